@@ -1,0 +1,37 @@
+"""Scalar math back ends, so one model expression serves floats and CasADi.
+
+Model functions in the core take an ``ops`` argument and use only the names
+defined here.  :data:`MATH` evaluates on Python floats (the reference
+implementation); :func:`casadi_ops` builds CasADi SX/MX expressions from the
+same code, which are compiled once into fast functions.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+from typing import Any
+
+
+def _clip(x: Any, lo: Any, hi: Any) -> Any:
+    return min(max(x, lo), hi)
+
+
+MATH = SimpleNamespace(
+    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
+    asin=math.asin, exp=math.exp, fabs=abs, fmin=min, fmax=max, clip=_clip,
+    name="math",
+)
+
+
+def casadi_ops() -> SimpleNamespace:
+    """The same names over CasADi symbolic scalars (imported lazily)."""
+    import casadi as ca
+
+    def clip(x: Any, lo: Any, hi: Any) -> Any:
+        return ca.fmin(ca.fmax(x, lo), hi)
+
+    return SimpleNamespace(
+        sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, asin=ca.asin,
+        exp=ca.exp, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, name="casadi",
+    )

@@ -1,0 +1,225 @@
+"""Vehicle data: loaded once from ``data/vehicle.toml`` into frozen records.
+
+All values are converted to SI on load (angles to rad, angular rates to rad/s).
+Every value has a flat name ``group.key`` (for example ``mass.Ixx``) which is
+also its FMU parameter name, so an SSV file can override it.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from functools import lru_cache
+from importlib import resources
+from typing import Any, Mapping
+
+from .errors import ParameterError
+
+_UNIT_TO_SI = {"deg": math.pi / 180.0, "deg/s": math.pi / 180.0}
+_SI_UNIT = {"deg": "rad", "deg/s": "rad/s"}
+
+
+@dataclass(frozen=True)
+class Environment:
+    g: float
+    rho: float
+
+
+@dataclass(frozen=True)
+class Mass:
+    m: float
+    Ixx: float
+    Iyy: float
+    Izz: float
+    Ixz: float
+
+
+@dataclass(frozen=True)
+class Geometry:
+    S: float
+    b: float
+    c: float
+    d_xt: float
+    d_yt: float
+    d_xf: float
+
+
+@dataclass(frozen=True)
+class Aero:
+    CL_c0: float
+    CL_sc: float
+    CD0: float
+    CD_s2: float
+    CY_sc: float
+    Cm_sc: float
+    Cl_beta: float
+    Cn_beta: float
+    Clp: float
+    Cmq: float
+    Cnr: float
+    Cl_da: float
+    Cm_de: float
+    Cn_da: float
+
+
+@dataclass(frozen=True)
+class Engines:
+    T_max: float
+    T_min: float
+    tau_T: float
+    delta_max: float
+    delta_min: float
+    delta_rate: float
+
+
+@dataclass(frozen=True)
+class Fan:
+    T_max: float
+    T_idle: float
+    tau_T: float
+    vane_max: float
+    vane_rate: float
+
+
+@dataclass(frozen=True)
+class Surfaces:
+    delta_max: float
+    rate: float
+    tau: float
+    channel_max: float
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """Metadata of one vehicle parameter (SI value, SI unit, source)."""
+
+    name: str
+    value: float
+    unit: str
+    source: str
+
+
+_GROUPS: dict[str, type] = {
+    "environment": Environment,
+    "mass": Mass,
+    "geometry": Geometry,
+    "aero": Aero,
+    "engines": Engines,
+    "fan": Fan,
+    "surfaces": Surfaces,
+}
+
+# Values that must be strictly positive for the model to make sense.
+_POSITIVE = {
+    "environment.g", "environment.rho", "mass.m", "mass.Ixx", "mass.Iyy", "mass.Izz",
+    "geometry.S", "geometry.b", "geometry.c", "engines.T_max", "engines.tau_T",
+    "engines.delta_rate", "fan.T_max", "fan.tau_T", "fan.vane_max", "fan.vane_rate",
+    "surfaces.delta_max", "surfaces.rate", "surfaces.tau", "surfaces.channel_max",
+}
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """All vehicle data in SI units."""
+
+    environment: Environment
+    mass: Mass
+    geometry: Geometry
+    aero: Aero
+    engines: Engines
+    fan: Fan
+    surfaces: Surfaces
+
+    @property
+    def inertia(self) -> tuple[tuple[float, float, float], ...]:
+        """Inertia tensor about the centre of mass, body FRD axes (kg m^2)."""
+        m = self.mass
+        return ((m.Ixx, 0.0, m.Ixz), (0.0, m.Iyy, 0.0), (m.Ixz, 0.0, m.Izz))
+
+    def to_flat(self) -> dict[str, float]:
+        """Flat ``{"group.key": SI value}`` mapping."""
+        out: dict[str, float] = {}
+        for group in _GROUPS:
+            rec = getattr(self, group)
+            for f in fields(rec):
+                out[f"{group}.{f.name}"] = float(getattr(rec, f.name))
+        return out
+
+    def replace(self, overrides: Mapping[str, float]) -> "VehicleParams":
+        """Return a copy with flat-named values (SI) replaced and checked."""
+        flat = self.to_flat()
+        for key, val in overrides.items():
+            if key not in flat:
+                raise ParameterError(f"unknown vehicle parameter '{key}'")
+            flat[key] = float(val)
+        return VehicleParams.from_flat(flat)
+
+    @staticmethod
+    def from_flat(flat: Mapping[str, float]) -> "VehicleParams":
+        groups: dict[str, Any] = {}
+        for group, cls in _GROUPS.items():
+            kw = {}
+            for f in fields(cls):
+                key = f"{group}.{f.name}"
+                if key not in flat:
+                    raise ParameterError(f"vehicle parameter '{key}' missing")
+                val = float(flat[key])
+                if not math.isfinite(val):
+                    raise ParameterError(f"vehicle parameter '{key}' = {val} is not finite")
+                if key in _POSITIVE and val <= 0.0:
+                    raise ParameterError(f"vehicle parameter '{key}' = {val} must be > 0")
+                kw[f.name] = val
+            groups[group] = cls(**kw)
+        p = VehicleParams(**groups)
+        _check_consistency(p)
+        return p
+
+
+def _check_consistency(p: VehicleParams) -> None:
+    e, m = p.engines, p.mass
+    if not e.delta_min < e.delta_max:
+        raise ParameterError("engines.delta_min must be below engines.delta_max")
+    if not 0.0 <= e.T_min < e.T_max:
+        raise ParameterError("engines.T_min must be in [0, engines.T_max)")
+    if not 0.0 <= p.fan.T_idle < p.fan.T_max:
+        raise ParameterError("fan.T_idle must be in [0, fan.T_max)")
+    if p.surfaces.channel_max * 2.0 > p.surfaces.delta_max * (1.0 + 1e-12):
+        raise ParameterError("surfaces.channel_max must be at most half of surfaces.delta_max")
+    if m.Ixz**2 >= m.Ixx * m.Izz:
+        raise ParameterError("inertia tensor is not positive definite (Ixz^2 >= Ixx Izz)")
+
+
+@lru_cache(maxsize=1)
+def param_table() -> tuple[ParamInfo, ...]:
+    """Every vehicle parameter with its SI value, SI unit and source, in file order."""
+    text = resources.files(__package__).joinpath("data/vehicle.toml").read_text("utf-8")
+    doc = tomllib.loads(text)
+    out = []
+    for group in _GROUPS:
+        for key, entry in doc[group].items():
+            unit = entry["unit"]
+            scale = _UNIT_TO_SI.get(unit, 1.0)
+            out.append(
+                ParamInfo(f"{group}.{key}", float(entry["value"]) * scale,
+                          _SI_UNIT.get(unit, unit), entry["source"])
+            )
+    return tuple(out)
+
+
+@lru_cache(maxsize=1)
+def data_version() -> str:
+    text = resources.files(__package__).joinpath("data/vehicle.toml").read_text("utf-8")
+    return str(tomllib.loads(text)["meta"]["data_version"])
+
+
+@lru_cache(maxsize=1)
+def default_params() -> VehicleParams:
+    """The nominal vehicle of ``data/vehicle.toml``."""
+    return VehicleParams.from_flat({p.name: p.value for p in param_table()})
+
+
+__all__ = [
+    "VehicleParams", "ParamInfo", "param_table", "default_params", "data_version",
+    "Environment", "Mass", "Geometry", "Aero", "Engines", "Fan", "Surfaces",
+]
