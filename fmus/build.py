@@ -1,0 +1,192 @@
+"""Build every FMU of the project into ``build/fmus/`` from the current checkout.
+
+Usage::
+
+    python -m fmus.build [--out build/fmus] [NAME ...]
+
+Each FMU bundles its own copy of the pure core (``microraptor``) and of the
+FMI glue (``microraptor_fmi``), stamped with one build id: a hash of every
+source file that goes into the FMUs.  All FMUs of one build carry the same id,
+and an FMU refuses to run beside a different build in the same interpreter.
+
+Each FMU is built in a fresh Python process whose import path holds only the
+staged copies, so the build never picks up the checkout's unstamped core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import html
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+FMUS = ROOT / "fmus"
+
+
+@dataclass(frozen=True)
+class FmuSource:
+    """One FMU: its script (module name = file stem, unique per FMU) and a one-line summary."""
+
+    name: str
+    script: Path
+    summary: str
+
+
+REGISTRY: tuple[FmuSource, ...] = (
+    FmuSource("Plant", FMUS / "plant" / "microraptor_plant.py",
+              "6-DOF nonlinear plant of the Microraptor thrust-vectored VTOL UAV"),
+    FmuSource("Scenario", FMUS / "scenario" / "microraptor_scenario.py",
+              "reference paths of the paper's examples, Eq. 22 disturbance, lift-fan schedule"),
+    FmuSource("Controller", FMUS / "controller" / "microraptor_controller.py",
+              "nonlinear dynamic inversion controller, four cascaded loops (Eq. 1-4)"),
+    FmuSource("Allocator", FMUS / "allocator" / "microraptor_allocator.py",
+              "two-stage progressive optimal control allocation with SC-AHP weights (Eq. 5-20)"),
+)
+
+_PACKAGES = (ROOT / "microraptor", FMUS / "microraptor_fmi")
+
+
+def _source_files() -> list[Path]:
+    files: list[Path] = []
+    for pkg in _PACKAGES:
+        files += sorted(p for p in pkg.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    files += [f.script for f in REGISTRY if f.script.exists()]
+    return files
+
+
+def build_id() -> str:
+    """Hash of every file bundled into the FMUs (12 hex digits)."""
+    h = hashlib.sha256()
+    for f in _source_files():
+        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+_BUILD_LINE = re.compile(r'^BUILD_ID = "[^"]*"', re.M)
+
+
+def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
+    for pkg in _PACKAGES:
+        dst = stage / pkg.name
+        shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        (dst / "_build.py").write_text(f'BUILD_ID = "{bid}"\n')
+    text = src.script.read_text()
+    if not _BUILD_LINE.search(text):
+        raise SystemExit(f"build: {src.script.name} has no 'BUILD_ID = \"...\"' line to stamp")
+    script = stage / src.script.name
+    script.write_text(_BUILD_LINE.sub(f'BUILD_ID = "{bid}"', text, count=1))
+    doc = stage / "documentation"
+    doc.mkdir()
+    (doc / "index.html").write_text(documentation_html(src, bid))
+    return script
+
+
+RUNTIME_CONTRACT = """\
+This FMU is a pythonfmu FMU: its binary embeds no Python of its own. It runs the
+Python code in resources/ on the Python interpreter of the process that loads it.
+
+Requirements of the host process
+- CPython 3.10 or newer (the same major.minor as the libpython it links), with
+  numpy, scipy and casadi importable.
+- Python hosts (fmpy, this project's master): nothing else.
+- Native hosts on Linux (C/C++/Java tools such as OMSimulator, libcosim's cosim,
+  a C test harness): preload libpython and point PYTHONPATH at a site-packages
+  that has the packages, for example
+      export LD_PRELOAD=$(python3 -c "import sysconfig,os;print(os.path.join(sysconfig.get_config_var('LIBDIR'),sysconfig.get_config_var('INSTSONAME')))")
+      export PYTHONPATH=$(python3 -c "import site;print(site.getsitepackages()[0])")
+  Without the preload, loading fails with "undefined symbol: _Py_NoneStruct".
+- Windows: no preload is needed, but the directory of python3X.dll must be on
+  PATH and PYTHONHOME/PYTHONPATH must name an installation with the packages.
+- One-line check of an environment:
+      python3 -c "import numpy, scipy, casadi; print('ok')"
+  An FMU instantiated where a package is missing fails in fmi2Instantiate with a
+  logged message naming the package.
+
+Errors: a failed step is logged with its Python traceback at fmi2Error level and
+returned as fmi2Discard; a non-finite input is refused with a message naming it;
+a bad parameter fails initialisation (fmi2Fatal) with a message naming it.
+All FMUs of one process must come from one build (build id below).
+"""
+
+
+def documentation_html(src: FmuSource, bid: str) -> str:
+    text = src.script.read_text()
+    m = re.search(r'^"""(.*?)"""', text, re.S)
+    doc = m.group(1).strip() if m else src.summary
+    return (
+        "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\">"
+        f"<title>{html.escape(src.name)}</title></head><body>\n"
+        f"<h1>{html.escape(src.name)}: {html.escape(src.summary)}</h1>\n"
+        f"<pre>{html.escape(doc)}</pre>\n"
+        "<h2>Using this FMU in other tools</h2>\n"
+        f"<pre>{html.escape(RUNTIME_CONTRACT)}</pre>\n"
+        f"<p>Build id: <code>{bid}</code>. Variables, units and descriptions: modelDescription.xml.</p>\n"
+        "</body></html>\n"
+    )
+
+
+_BUILDER = """
+import sys
+from pythonfmu.builder import FmuBuilder
+dest = FmuBuilder.build_FMU(sys.argv[1], dest=sys.argv[2], project_files=sys.argv[4:],
+                            documentation_folder=sys.argv[3])
+print(dest)
+"""
+
+
+def build_one(src: FmuSource, out: Path, bid: str) -> Path:
+    with tempfile.TemporaryDirectory(prefix="mr_fmu_") as tmp:
+        stage = Path(tmp)
+        script = _stage(src, bid, stage)
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env["PYTHONPATH"] = str(stage)
+        args = [sys.executable, "-c", _BUILDER, str(script), str(out / f"{src.name}.fmu"),
+                str(stage / "documentation"), *(str(stage / p.name) for p in _PACKAGES)]
+        proc = subprocess.run(args, cwd=stage, env=env, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"build: {src.name} failed:\n{proc.stderr.strip()}")
+    return out / f"{src.name}.fmu"
+
+
+def build_all(out: Path | None = None, names: list[str] | None = None, quiet: bool = False) -> list[Path]:
+    """Build the named FMUs (all that exist by default) into ``out``; return their paths."""
+    out = Path(out or ROOT / "build" / "fmus")
+    out.mkdir(parents=True, exist_ok=True)
+    bid = build_id()
+    wanted = [f for f in REGISTRY if (not names or f.name in names)]
+    unknown = set(names or ()) - {f.name for f in REGISTRY}
+    if unknown:
+        raise SystemExit(f"build: unknown FMU name(s) {sorted(unknown)}; known: {[f.name for f in REGISTRY]}")
+    built = []
+    for src in wanted:
+        if not src.script.exists():
+            if names:
+                raise SystemExit(f"build: {src.name}: {src.script.relative_to(ROOT)} does not exist")
+            continue
+        path = build_one(src, out, bid)
+        built.append(path)
+        if not quiet:
+            print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path} (build {bid})")
+    return built
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__.split("\n\n")[0])
+    ap.add_argument("names", nargs="*", help="FMUs to build (default: all)")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "fmus", help="output folder")
+    a = ap.parse_args(argv)
+    build_all(a.out, a.names)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,261 @@
+"""The base class of every FMU of the project, over ``pythonfmu.Fmi2Slave``.
+
+What it adds to pythonfmu 0.7.0 (which every FMU needs and none should repeat):
+
+* signals registered from the one signal table (:mod:`microraptor.signals`)
+  and parameters from records, each with a real ``unit`` attribute, a
+  ``UnitDefinitions`` section and the unit and frame in the description;
+* a legal variability for every Integer/Boolean variable and a complete
+  ``ModelStructure`` (``Outputs`` and ``InitialUnknowns``), so ``fmpy validate``
+  reports no problems;
+* no exception ever escapes into the pythonfmu C++ layer (which would turn it
+  into ``fmi2Fatal`` with the instance destroyed and the log lost): a failing
+  step is logged with its traceback at ``fmi2Error`` level and reported as
+  ``fmi2Discard`` (the only non-fatal error status pythonfmu 0.7.0 lets Python
+  code return from ``fmi2DoStep``);
+* non-finite inputs are refused with a message naming the variable;
+* a check, at instantiation, that the host's Python has the packages the FMU
+  needs and that no other build of the bundled core is loaded in the process.
+
+Subclasses implement :meth:`initialize` (called at the end of initialisation
+mode, parameters known) and :meth:`step` (one communication step).
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import sys
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable, Iterable, Sequence
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
+
+from ._build import BUILD_ID as FMI_BUILD_ID
+from .units import unit_definitions
+
+REQUIRED_PACKAGES: tuple[str, ...] = ("numpy", "scipy", "casadi")
+
+
+class FmuSetupError(RuntimeError):
+    """The FMU cannot run in this process (missing package, mixed builds, bad parameter)."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One FMU parameter: name, start value (SI), unit, description, type and range."""
+
+    name: str
+    start: float | int | bool
+    unit: str
+    description: str
+    type: str = "Real"
+    min: float | None = None
+    max: float | None = None
+
+
+def check_environment(packages: Iterable[str], expected_build: str, fmu_name: str) -> None:
+    """Fail early, with a message naming the problem, if this process cannot run the FMU."""
+    missing = []
+    for pkg in packages:
+        try:
+            importlib.import_module(pkg)
+        except Exception as exc:  # ImportError, or a broken binary extension
+            missing.append(f"{pkg} ({type(exc).__name__}: {exc})")
+    if missing:
+        raise FmuSetupError(
+            f"{fmu_name}: the host's Python ({sys.version.split()[0]}, {sys.executable or 'embedded'}) "
+            f"cannot import required package(s): {', '.join(missing)}. Install them into the Python "
+            f"that the FMU host uses, or set PYTHONPATH to a site-packages that has them."
+        )
+    import microraptor  # bundled in resources/
+
+    loaded = {"microraptor": getattr(microraptor, "BUILD_ID", "?"), "microraptor_fmi": FMI_BUILD_ID}
+    for mod, got in loaded.items():
+        if got != expected_build:
+            where = getattr(sys.modules.get(mod), "__file__", "?")
+            raise FmuSetupError(
+                f"{fmu_name}: this FMU was built with core build '{expected_build}', but the process "
+                f"already has '{mod}' build '{got}' loaded (from {where}). FMUs of different builds "
+                f"cannot share one Python interpreter; rebuild all FMUs from one checkout."
+            )
+
+
+class MicroraptorSlave(Fmi2Slave):
+    """Base class: see the module docstring.  Subclasses set ``fmu_name`` and ``build_id``."""
+
+    fmu_name = "Microraptor"
+    build_id = "dev"
+    required_packages: tuple[str, ...] = REQUIRED_PACKAGES
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        check_environment(self.required_packages, self.build_id, self.fmu_name)
+        self._values: dict[str, Any] = {}
+        self._units: dict[str, str] = {}
+        self._inputs: list[str] = []
+        self._outputs: list[str] = []
+        self._params: dict[str, ParamSpec] = {}
+        self._input_fault: str | None = None
+        self._initialized = False
+        self.time = 0.0
+
+    # ------------------------------------------------------------------ registration
+    def _register(self, var: ScalarVariable, name: str, unit: str) -> None:
+        var.getter = lambda n=name: self._values[n]  # type: ignore[misc]
+        var.setter = lambda v, n=name: self._set_value(n, v)  # type: ignore[misc]
+        self._units[name] = unit
+        self.register_variable(var, nested=False)
+
+    def _set_value(self, name: str, value: Any) -> None:
+        if isinstance(value, float) and not math.isfinite(value):
+            msg = f"{self.fmu_name}: input '{name}' = {value} is not finite at t = {self.time:.6g} s"
+            self._input_fault = msg
+            self.log(msg, Fmi2Status.error)
+            return
+        self._values[name] = value
+
+    @staticmethod
+    def _describe(desc: str, unit: str) -> str:
+        return f"{desc} [{unit}]" if unit and unit != "1" else desc
+
+    def register_signals(self, signals: Sequence[Any], causality: str) -> None:
+        """Register inputs or outputs from a signal table (``microraptor.signals``)."""
+        caus = Fmi2Causality.input if causality == "input" else Fmi2Causality.output
+        for s in signals:
+            desc = self._describe(s.description, s.unit)
+            if s.type == "Real":
+                var: ScalarVariable = Real(s.name, causality=caus, description=desc,
+                                           variability=Fmi2Variability.continuous,
+                                           **({"start": float(s.start)} if caus == Fmi2Causality.input else {}))
+                self._values[s.name] = float(s.start)
+            elif s.type == "Boolean":
+                var = Boolean(s.name, causality=caus, description=desc,
+                              variability=Fmi2Variability.discrete,
+                              **({"start": bool(s.start)} if caus == Fmi2Causality.input else {}))
+                self._values[s.name] = bool(s.start)
+            else:
+                var = Integer(s.name, causality=caus, description=desc,
+                              variability=Fmi2Variability.discrete,
+                              **({"start": int(s.start)} if caus == Fmi2Causality.input else {}))
+                self._values[s.name] = int(s.start)
+            self._register(var, s.name, s.unit)
+            (self._inputs if caus == Fmi2Causality.input else self._outputs).append(s.name)
+
+    def register_parameters(self, specs: Iterable[ParamSpec]) -> None:
+        """Register fixed parameters (set before initialisation, e.g. from an SSV file)."""
+        for p in specs:
+            desc = self._describe(p.description, p.unit)
+            kw = dict(causality=Fmi2Causality.parameter, variability=Fmi2Variability.fixed,
+                      description=desc)
+            if p.type == "Real":
+                var: ScalarVariable = Real(p.name, start=float(p.start), **kw)
+                self._values[p.name] = float(p.start)
+            elif p.type == "Boolean":
+                var = Boolean(p.name, start=bool(p.start), **kw)
+                self._values[p.name] = bool(p.start)
+            else:
+                var = Integer(p.name, start=int(p.start), **kw)
+                self._values[p.name] = int(p.start)
+            self._params[p.name] = p
+            self._register(var, p.name, p.unit)
+
+    # ------------------------------------------------------------------ values
+    def value(self, name: str) -> Any:
+        return self._values[name]
+
+    def values(self, names: Iterable[str]) -> list[Any]:
+        v = self._values
+        return [v[n] for n in names]
+
+    def set_outputs(self, names: Sequence[str], vals: Sequence[Any]) -> None:
+        v = self._values
+        for n, x in zip(names, vals):
+            v[n] = x
+
+    def check_parameters(self) -> None:
+        """Reject non-finite or out-of-range parameters, naming them."""
+        for name, p in self._params.items():
+            val = self._values[name]
+            if p.type == "Real" and not math.isfinite(val):
+                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is not finite")
+            if p.min is not None and val < p.min:
+                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is below its minimum {p.min}")
+            if p.max is not None and val > p.max:
+                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is above its maximum {p.max}")
+
+    # ------------------------------------------------------------------ FMI calls
+    def _guard(self, what: str, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except Exception as exc:
+            tb = traceback.format_exc()
+            self.log(f"{self.fmu_name}: {what} failed at t = {self.time:.6g} s: {exc}\n{tb}", Fmi2Status.error)
+            raise FmuSetupError(f"{self.fmu_name}: {what} failed: {exc}") from exc
+
+    def exit_initialization_mode(self) -> None:
+        def run() -> None:
+            self.check_parameters()
+            self.initialize()
+            self._initialized = True
+
+        # An error here must stop the host: raising gives fmi2Fatal with our message.
+        self._guard("initialisation", run)
+
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
+        self.time = float(start_time)
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._input_fault is not None:
+            self.log(self._input_fault + "; step refused", Fmi2Status.error)
+            return False
+        try:
+            self.time = float(current_time)
+            self.step(float(current_time), float(step_size))
+            self.time = float(current_time) + float(step_size)
+            return True
+        except Exception as exc:
+            self.log(f"{self.fmu_name}: step at t = {current_time:.6g} s (h = {step_size:.6g} s) failed: "
+                     f"{exc}\n{traceback.format_exc()}", Fmi2Status.error)
+            return False
+
+    # ------------------------------------------------------------------ subclass API
+    def initialize(self) -> None:
+        """Called once at the end of initialisation mode (parameters are set)."""
+
+    def step(self, t: float, h: float) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ modelDescription
+    def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+        root = super().to_xml(model_options or {})
+        # Units on every Real variable, and the UnitDefinitions they refer to.
+        used = set()
+        for sv in root.iter("ScalarVariable"):
+            name = sv.get("name", "")
+            real = sv.find("Real")
+            unit = self._units.get(name, "")
+            if real is not None and unit:
+                real.set("unit", unit)
+                used.add(unit)
+        cosim = root.find("CoSimulation")
+        root.insert(list(root).index(cosim) + 1 if cosim is not None else 0, unit_definitions(sorted(used)))
+        # ModelStructure: outputs change only in fmi2DoStep, so none depends directly on an input.
+        structure = root.find("ModelStructure")
+        assert structure is not None
+        for child in list(structure):
+            structure.remove(child)
+        order = {v.name: i + 1 for i, v in enumerate(self.vars.values())}
+        if self._outputs:
+            outs = SubElement(structure, "Outputs")
+            for n in self._outputs:
+                SubElement(outs, "Unknown", index=str(order[n]), dependencies="")
+            init = SubElement(structure, "InitialUnknowns")
+            for n in self._outputs:
+                SubElement(init, "Unknown", index=str(order[n]))
+        return root

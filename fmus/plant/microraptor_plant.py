@@ -1,0 +1,106 @@
+"""Plant FMU: the Microraptor 6-DOF nonlinear plant (pure core ``microraptor.plant``).
+
+Inputs are the eight effector commands, the lift-fan enable and the body-axis
+disturbance forces; outputs are the NED position and velocity, the flight-path
+and wind angles, the Euler angles, the body rates and the actual effector
+positions.  Integration: fixed-step RK4 with ``ceil(h / h_max)`` equal substeps
+inside each communication step of length h; actuators with first-order lags,
+exact rate and position limits.  Every vehicle value of ``vehicle.toml`` is a
+parameter (flat name, SI unit), so an SSV file can override it.
+
+With its default inputs and parameters the FMU starts trimmed in level cruise
+at 20 m/s (lift fan off), so ``fmpy simulate Plant.fmu`` flies it open loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from microraptor_fmi.base import ParamSpec
+from pythonfmu.default_experiment import DefaultExperiment
+
+from microraptor import frames, signals
+from microraptor.params import VehicleParams, default_params, param_table
+from microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, Plant as PlantModel, PlantState
+from microraptor.trim import trim
+
+BUILD_ID = "dev"  # rewritten by the build
+
+DEFAULT_V0 = (20.0, 0.0, 0.0)
+_CMD = CMD_NAMES[:8]
+_IC_REAL = (
+    ParamSpec("x0", 0.0, "m", "initial position north, NED"),
+    ParamSpec("y0", 0.0, "m", "initial position east, NED"),
+    ParamSpec("z0", 0.0, "m", "initial position down, NED"),
+    ParamSpec("vx0", DEFAULT_V0[0], "m/s", "initial velocity north, NED"),
+    ParamSpec("vy0", DEFAULT_V0[1], "m/s", "initial velocity east, NED"),
+    ParamSpec("vz0", DEFAULT_V0[2], "m/s", "initial velocity down, NED"),
+    ParamSpec("phi0", 0.0, "rad", "initial roll angle (used when trim_initial is false)"),
+    ParamSpec("theta0", 0.0, "rad", "initial pitch angle (used when trim_initial is false)"),
+    ParamSpec("psi0", 0.0, "rad", "initial yaw angle (used when trim_initial is false)"),
+    ParamSpec("p0", 0.0, "rad/s", "initial roll rate, body"),
+    ParamSpec("q0", 0.0, "rad/s", "initial pitch rate, body"),
+    ParamSpec("r0", 0.0, "rad/s", "initial yaw rate, body"),
+)
+
+
+class Plant(Fmi2Slave):
+    """Microraptor 6-DOF plant: thrust-vectoring engines, lift fan with vane, four surfaces."""
+
+    fmu_name = "Plant"
+    build_id = BUILD_ID
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = __doc__.split("\n\n")[0]
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
+        t0 = trim(DEFAULT_V0, fan_on=False)
+        starts = dict(zip(CMD_NAMES, t0.commands))
+        inputs = tuple(dataclasses.replace(s, start=starts.get(s.name, s.start)) for s in signals.PLANT_INPUTS)
+        self.register_signals(inputs, "input")
+        self.register_signals(signals.PLANT_OUTPUTS, "output")
+        self.register_parameters(
+            ParamSpec(p.name, p.value, p.unit, f"vehicle data ({p.source})") for p in param_table()
+        )
+        self.register_parameters(_IC_REAL)
+        self.register_parameters([
+            ParamSpec("trim_initial", True, "1",
+                      "start trimmed in straight flight at (vx0, vy0, vz0) with the lift fan as fan_on says",
+                      type="Boolean"),
+            ParamSpec("h_max", 0.002, "s", "largest integration substep (RK4)", min=1e-5, max=0.1),
+        ])
+        self.model: PlantModel | None = None
+        self.set_outputs(OUTPUT_NAMES, self._initial_outputs(t0.state))
+
+    @staticmethod
+    def _initial_outputs(state: PlantState) -> list[float]:
+        from microraptor.plant import outputs
+
+        return [float(v) for v in outputs(state.x, state.a)]
+
+    def vehicle_params(self) -> VehicleParams:
+        flat = {p.name: self.value(p.name) for p in param_table()}
+        return default_params().replace(flat)
+
+    def initialize(self) -> None:
+        vp = self.vehicle_params()
+        pos = tuple(self.values(("x0", "y0", "z0")))
+        vel = tuple(self.values(("vx0", "vy0", "vz0")))
+        if self.value("trim_initial"):
+            state = trim(vel, pos, vp, fan_on=bool(self.value("fan_on"))).state
+        else:
+            q = frames.euler_to_quat(*self.values(("phi0", "theta0", "psi0")))
+            x = [*pos, *vel, *q, *self.values(("p0", "q0", "r0"))]
+            u = self.values(_CMD)
+            a = [u[0], u[1], u[2], u[3], u[4], u[5], 0.0, 0.0, 0.0, 0.0]
+            state = PlantState(x, a)
+        state.x[10:13] = self.values(("p0", "q0", "r0"))
+        self.model = PlantModel(params=vp, h_max=self.value("h_max"), state=state)
+        self.set_outputs(OUTPUT_NAMES, self.model.outputs())
+
+    def step(self, t: float, h: float) -> None:
+        assert self.model is not None, "do_step before initialisation"
+        u = self.values(_CMD) + [1.0 if self.value("fan_on") else 0.0]
+        self.model.step(u, self.values(DIST_NAMES), h)
+        self.set_outputs(OUTPUT_NAMES, self.model.outputs())
