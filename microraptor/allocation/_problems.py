@@ -1,0 +1,130 @@
+"""The two stages' NLPs, built once per aero model from the core's own expressions.
+
+The vehicle data enter as CasADi parameters (in :meth:`VehicleParams.to_flat`
+order, after the stage's own parameters), so one compiled solver serves every
+parameter set.  Eq. 2 uses :mod:`microraptor.frames` and the aero model; stage 2
+uses :func:`microraptor.propulsion.effector_wrench` (Eq. 14) and
+:func:`~microraptor.propulsion.effector_wrench_fan_off` (Eq. 15): the very
+expressions the plant integrates.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+from .. import frames
+from ..ops import casadi_ops
+from ..plant import AeroFactory, symbolic_params
+from ..propulsion import effector_wrench, effector_wrench_fan_off
+from .backends import NLPDefinition
+
+# Stage 1 parameters before the vehicle data.
+STAGE1_P = ("V", "gamma", "chi", "Vdot_des", "chidot_des", "gammadot_des", "alpha0", "beta0", "mu0",
+            "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
+            "w_Tx", "w_Ty", "w_Tz")
+STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
+
+# Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
+STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
+            "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack")
+STAGE2_X_ON = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "s_l", "s_m")
+STAGE2_X_OFF = ("T_L", "T_R", "delta_L", "delta_R", "s_l")
+
+INF = float("inf")
+
+
+def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, Any, Any]:
+    """Eq. 2 as ``F_thrust + F_aero + m g - m a_des`` in the flight-path frame (N)."""
+    alpha, beta, mu, Tx, Ty, Tz = x
+    V, gamma, chi, Vd, chid, gd = prm[:6]
+    D, C, L = aero.forces(V, alpha, beta, ops)
+    FT = frames.matvec(frames.L_kb(alpha, beta, mu, ops), (Tx, Ty, Tz))
+    FA = frames.matvec(frames.L_ka(mu, ops), (-D, C, -L))
+    G = frames.matvec(frames.L_kg(gamma, chi, ops), (0.0, 0.0, vp.environment.g))
+    m = vp.mass.m
+    lhs = (Vd, V * chid * ops.cos(gamma), -V * gd)
+    return tuple(FT[i] + FA[i] + m * G[i] - m * lhs[i] for i in range(3))  # type: ignore[return-value]
+
+
+@lru_cache(maxsize=8)
+def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
+    """Eq. 7 subject to Eq. 2 (three equalities), x = (alpha, beta, mu, Tx, Ty, Tz)."""
+    import casadi as ca
+
+    ops = casadi_ops()
+    vp, psyms = symbolic_params(lambda n: ca.SX.sym(n))
+    aero = aero_factory(vp)
+    X = ca.SX.sym("x", len(STAGE1_X))
+    P = ca.SX.sym("p1", len(STAGE1_P))
+    x = [X[i] for i in range(X.numel())]
+    pr = [P[i] for i in range(P.numel())]
+    alpha, beta, mu, Tx, Ty, Tz = x
+    a0, b0, m0, abal = pr[6:10]
+    w = pr[10:19]
+    f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
+         + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
+         + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2)
+    g = ca.vertcat(*eq2_residual(x, pr, vp, aero, ops))
+    return NLPDefinition("stage1", X, ca.vertcat(P, *psyms), f, g, (0.0,) * 3, (0.0,) * 3)
+
+
+def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:
+    vp, psyms = symbolic_params(lambda n: ca.SX.sym(n))
+    P = ca.SX.sym("p2", len(STAGE2_P))
+    return vp, psyms, P, [P[i] for i in range(P.numel())]
+
+
+def _n_coupling(vp: Any, l_c: Any, l_T: Any) -> Any:
+    """Yawing moment of the aileron that absorbs the rolling residual (n_s = Cn_da / Cl_da l_s)."""
+    return vp.aero.Cn_da / vp.aero.Cl_da * (l_c - l_T)
+
+
+@lru_cache(maxsize=2)
+def stage2_nlp_fan_on() -> NLPDefinition:
+    """Eq. 18 s.t. Eq. 14: Tx, Ty, Tz, n equalities, l_T, m_T in the Eq. 17 range (L1-soft).
+
+    x = (T_L, T_R, T_F, delta_L, delta_R, delta_F, s_l, s_m); s_l, s_m >= 0 are the
+    range violations, priced by w_slack (an exact penalty: zero whenever the
+    range is reachable and w_slack exceeds the range multipliers).
+    """
+    import casadi as ca
+
+    ops = casadi_ops()
+    vp, psyms, P, pr = _stage2_common(ca)
+    X = ca.SX.sym("x", len(STAGE2_X_ON))
+    TL, TR, TF, dL, dR, dF, sl, sm = (X[i] for i in range(8))
+    Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = pr[:9]
+    w = pr[9:16]
+    Tx, Ty, Tz, lT, mT, nT = effector_wrench(TL, TR, TF, dL, dR, dF, vp.geometry, ops)
+    f = (w[0] * TL ** 2 + w[1] * TR ** 2 + w[2] * TF ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
+         + w[5] * dF ** 2 + w[6] * (sl + sm))
+    g = ca.vertcat(Tx - Txd, Ty - Tyd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c,
+                   lT + sl - l_lo, lT - sl - l_hi, mT + sm - m_lo, mT - sm - m_hi)
+    lbg = (0.0, 0.0, 0.0, 0.0, 0.0, -INF, 0.0, -INF)
+    ubg = (0.0, 0.0, 0.0, 0.0, INF, 0.0, INF, 0.0)
+    return NLPDefinition("stage2_fan_on", X, ca.vertcat(P, *psyms), f, g, lbg, ubg)
+
+
+@lru_cache(maxsize=2)
+def stage2_nlp_fan_off() -> NLPDefinition:
+    """Eq. 18 s.t. Eq. 15 (fan off): Tx, Tz, n equalities, l_T in range (L1-soft).
+
+    m_T = d_xt Tz is fixed by the Tz equality, so its range cannot be enforced:
+    it is left to the elevator (Eq. 20), which is the soft m_T constraint.
+    x = (T_L, T_R, delta_L, delta_R, s_l).
+    """
+    import casadi as ca
+
+    ops = casadi_ops()
+    vp, psyms, P, pr = _stage2_common(ca)
+    X = ca.SX.sym("x", len(STAGE2_X_OFF))
+    TL, TR, dL, dR, sl = (X[i] for i in range(5))
+    Txd, _, Tzd, l_c, n_c, l_lo, l_hi = pr[:7]
+    w = pr[9:16]
+    Tx, _, Tz, lT, _, nT = effector_wrench_fan_off(TL, TR, dL, dR, vp.geometry, ops)
+    f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2 + w[6] * sl
+    g = ca.vertcat(Tx - Txd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c, lT + sl - l_lo, lT - sl - l_hi)
+    lbg = (0.0, 0.0, 0.0, 0.0, -INF)
+    ubg = (0.0, 0.0, 0.0, INF, 0.0)
+    return NLPDefinition("stage2_fan_off", X, ca.vertcat(P, *psyms), f, g, lbg, ubg)

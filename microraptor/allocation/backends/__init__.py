@@ -1,0 +1,93 @@
+"""NLP solver back ends behind one signature.
+
+An allocation stage describes its problem once as an :class:`NLPDefinition`
+(CasADi symbols: decision variables ``x``, parameters ``p``, cost ``f``,
+constraints ``lbg <= g(x, p) <= ubg``).  A back end is built from it once and
+then solves many instances with :meth:`NLPBackend.solve` (new ``p``, box bounds
+and warm start each time), returning an :class:`NLPSolution`.
+
+Back ends: ``"casadi"`` (sqpmethod + qrqp, exact Hessian, the default) and
+``"slsqp"`` (scipy's SLSQP over the same compiled expressions, for comparison).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Protocol
+
+import numpy as np
+
+from ...errors import ParameterError
+
+
+@dataclass(frozen=True)
+class NLPDefinition:
+    """A parametric NLP ``min f(x, p) s.t. lbg <= g(x, p) <= ubg, lbx <= x <= ubx``.
+
+    ``x``, ``p``, ``f``, ``g`` are CasADi SX expressions; ``lbg`` / ``ubg`` are
+    constant (use +-inf for one-sided rows); box bounds are given per solve.
+    """
+
+    name: str
+    x: Any
+    p: Any
+    f: Any
+    g: Any
+    lbg: tuple[float, ...]
+    ubg: tuple[float, ...]
+
+    @property
+    def nx(self) -> int:
+        return int(self.x.numel())
+
+    @property
+    def np(self) -> int:
+        return int(self.p.numel())
+
+    @property
+    def ng(self) -> int:
+        return int(self.g.numel())
+
+
+@dataclass(frozen=True)
+class NLPSolution:
+    """Result of one solve: primal/dual solution and solver diagnostics (time in s)."""
+
+    x: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    f: float
+    success: bool
+    status: str
+    iterations: int
+    solve_time: float
+
+
+class NLPBackend(Protocol):
+    """One signature for every solver back end."""
+
+    name: str
+    definition: NLPDefinition
+
+    def solve(self, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+              lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> NLPSolution:
+        ...
+
+
+BACKENDS = ("casadi", "slsqp")
+
+
+def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> NLPBackend:
+    """Build the back end ``kind`` (one of :data:`BACKENDS`) for ``nlp``."""
+    if kind == "casadi":
+        from .casadi_sqp import CasadiSQPBackend
+
+        return CasadiSQPBackend(nlp, options)
+    if kind == "slsqp":
+        from .slsqp import SlsqpBackend
+
+        return SlsqpBackend(nlp, options)
+    raise ParameterError(f"unknown allocation solver back end '{kind}' (have {BACKENDS})")
+
+
+__all__ = ["NLPDefinition", "NLPSolution", "NLPBackend", "BACKENDS", "make_backend"]

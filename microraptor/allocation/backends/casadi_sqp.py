@@ -1,0 +1,68 @@
+"""CasADi ``sqpmethod`` + ``qrqp`` back end (exact Hessian), called through its buffer interface.
+
+Every input (``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``) and output is bound
+once to a NumPy array, so one solve costs the solver itself plus a few array
+copies, not the dozen DM conversions of a keyword call.  Warm starts pass the
+previous primal and dual solution.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import NLPDefinition, NLPSolution
+
+_QUIET = {
+    "print_header": False, "print_iteration": False, "print_time": False, "print_status": False,
+    "error_on_fail": False,
+}
+_QP_QUIET = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+
+
+class CasadiSQPBackend:
+    """SQP (Eq. 5-6) with CasADi's sqpmethod, qrqp QP solver, exact Hessian of the Lagrangian."""
+
+    name = "casadi"
+
+    def __init__(self, nlp: NLPDefinition, options: Mapping[str, Any]) -> None:
+        import casadi as ca
+
+        self.definition = nlp
+        opts: dict[str, Any] = {"qpsol": "qrqp", "hessian_approximation": "exact", **_QUIET}
+        opts["qpsol_options"] = dict(_QP_QUIET)
+        opts.update(options)
+        self.solver = ca.nlpsol(f"{nlp.name}_sqp", "sqpmethod",
+                                {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
+        s = self.solver
+        self._in = {n: np.zeros(s.size1_in(i)) for i, n in enumerate(s.name_in())}
+        self._out = {n: np.zeros(s.size1_out(i)) for i, n in enumerate(s.name_out())}
+        self._buf, self._trigger = s.buffer()
+        for i, n in enumerate(s.name_in()):
+            self._buf.set_arg(i, memoryview(self._in[n]))
+        for i, n in enumerate(s.name_out()):
+            self._buf.set_res(i, memoryview(self._out[n]))
+        self._in["lbg"][:] = nlp.lbg
+        self._in["ubg"][:] = nlp.ubg
+
+    def solve(self, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+              lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> NLPSolution:
+        i = self._in
+        i["x0"][:] = x0
+        i["p"][:] = p
+        i["lbx"][:] = lbx
+        i["ubx"][:] = ubx
+        i["lam_x0"][:] = 0.0 if lam_x0 is None else lam_x0
+        i["lam_g0"][:] = 0.0 if lam_g0 is None else lam_g0
+        t0 = time.perf_counter()
+        self._trigger()
+        elapsed = time.perf_counter() - t0
+        st = self._buf.stats()
+        o = self._out
+        return NLPSolution(
+            x=o["x"].copy(), lam_x=o["lam_x"].copy(), lam_g=o["lam_g"].copy(), f=float(o["f"][0]),
+            success=bool(st.get("success", False)), status=str(st.get("return_status", "unknown")),
+            iterations=int(st.get("iter_count", -1)), solve_time=elapsed,
+        )

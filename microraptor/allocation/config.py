@@ -1,0 +1,241 @@
+"""Allocation tuning data: ``data/allocation.toml`` loaded into frozen records.
+
+Angles are converted to rad on load.  A strategy is a set of judgement matrices
+per flight task; the expert system (:mod:`.ahp`) blends them from the flight
+state.  Nothing else in the allocation package holds tuning numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from typing import Any, Mapping
+
+from ..errors import ParameterError
+
+TASKS = ("vertical_takeoff", "hover", "transition", "cruise", "lateral_manoeuvre")
+STAGE1_MATRICES = ("group", "S1", "S2", "S3")
+STAGE2_MATRICES = ("stage2_group", "thrusts", "deflections")
+_DEG = math.pi / 180.0
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class VariableRange:
+    """Self-correction range of one optimisation variable (SI: rad or N)."""
+
+    name: str
+    lo: float
+    hi: float
+    group: int
+    index: int
+
+
+@dataclass(frozen=True)
+class TaskMatrices:
+    """Judgement matrices of one flight task (inverted AHP scale, see VEHICLE.md)."""
+
+    group: Matrix
+    S1: Matrix
+    S2: Matrix
+    S3: Matrix
+    stage2_group: Matrix
+    thrusts: Matrix
+    deflections: Matrix
+
+    @property
+    def stage1(self) -> tuple[Matrix, tuple[Matrix, Matrix, Matrix]]:
+        return self.group, (self.S1, self.S2, self.S3)
+
+    @property
+    def stage2(self) -> tuple[Matrix, tuple[Matrix, Matrix]]:
+        return self.stage2_group, (self.thrusts, self.deflections)
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """A weight strategy: one :class:`TaskMatrices` per flight task (order of :data:`TASKS`)."""
+
+    name: str
+    tasks: tuple[TaskMatrices, ...]
+
+    def task(self, name: str) -> TaskMatrices:
+        return self.tasks[TASKS.index(name)]
+
+
+@dataclass(frozen=True)
+class ExpertRules:
+    """Thresholds of the flight-task memberships (m/s, rad, m/s^2)."""
+
+    V_hover: tuple[float, float]
+    V_cruise: tuple[float, float]
+    gamma_climb: tuple[float, float]
+    a_lateral: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class SelfCorrection:
+    factor: float
+    cap: float
+    tau: float
+
+
+@dataclass(frozen=True)
+class Stage1Config:
+    correction: tuple[float, float, float]
+    alpha_balance: str
+    alpha_bounds: tuple[float, float]
+    beta_bounds: tuple[float, float]
+    mu_bounds: tuple[float, float]
+    ranges: tuple[VariableRange, ...]
+
+
+@dataclass(frozen=True)
+class Stage2Config:
+    correction: tuple[float, float]
+    w_slack: float
+    fan_on_threshold: float
+    fan_off_threshold: float
+    gain_eps: float
+    ranges: tuple[VariableRange, ...]
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """All allocation tuning data (SI)."""
+
+    data_version: str
+    default_strategy: str
+    stage1: Stage1Config
+    stage2: Stage2Config
+    self_correction: SelfCorrection
+    expert: ExpertRules
+    casadi_options: Mapping[str, Any]
+    slsqp_options: Mapping[str, Any]
+    strategies: Mapping[str, Strategy]
+
+    def strategy(self, name: str | None = None) -> Strategy:
+        key = name or self.default_strategy
+        if key not in self.strategies:
+            raise ParameterError(f"unknown allocation strategy '{key}' (have {sorted(self.strategies)})")
+        return self.strategies[key]
+
+
+def _matrix(value: Any, where: str, n: int) -> Matrix:
+    try:
+        rows = tuple(tuple(float(v) for v in row) for row in value)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{where}: not a matrix of numbers") from exc
+    if len(rows) != n or any(len(r) != n for r in rows):
+        raise ParameterError(f"{where}: expected a {n}x{n} matrix")
+    for i, row in enumerate(rows):
+        for j, v in enumerate(row):
+            if not (math.isfinite(v) and v > 0.0):
+                raise ParameterError(f"{where}[{i}][{j}] = {v}: judgements must be positive")
+            if abs(v * rows[j][i] - 1.0) > 1e-6:
+                raise ParameterError(f"{where}: a[{i}][{j}] a[{j}][{i}] != 1 (not reciprocal)")
+    return rows
+
+
+def _ranges(table: Mapping[str, Any]) -> tuple[VariableRange, ...]:
+    out = []
+    for name, e in table.items():
+        scale = _DEG if e.get("unit") == "deg" else 1.0
+        lo, hi = float(e["lo"]) * scale, float(e["hi"]) * scale
+        if not lo < hi:
+            raise ParameterError(f"range of '{name}': lo must be below hi")
+        out.append(VariableRange(name, lo, hi, int(e["group"]), int(e["index"])))
+    return tuple(out)
+
+
+def _pair(v: Any, scale: float = 1.0) -> tuple[float, float]:
+    a, b = (float(x) * scale for x in v)
+    if not a <= b:
+        raise ParameterError(f"threshold pair {v}: first must not exceed second")
+    return (a, b)
+
+
+def _strategy(name: str, doc: Mapping[str, Any]) -> Strategy:
+    if "default" not in doc:
+        raise ParameterError(f"strategy '{name}' has no default task")
+    for key in doc:
+        if key != "default" and key not in TASKS:
+            raise ParameterError(f"strategy '{name}': unknown task '{key}'")
+    tasks = []
+    for task in TASKS:
+        merged = dict(doc["default"])
+        merged.update(doc.get(task, {}))
+        kw = {}
+        for key in STAGE1_MATRICES + STAGE2_MATRICES:
+            if key not in merged:
+                raise ParameterError(f"strategy '{name}' task '{task}': matrix '{key}' missing")
+            n = 2 if key == "stage2_group" else 3
+            kw[key] = _matrix(merged[key], f"strategies.{name}.{task}.{key}", n)
+        tasks.append(TaskMatrices(**kw))
+    return Strategy(name, tuple(tasks))
+
+
+def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
+    """Build the records from a parsed TOML document (raises :class:`ParameterError`)."""
+    try:
+        s1, s2, sc, ex = doc["stage1"], doc["stage2"], doc["self_correction"], doc["expert"]
+        stage1 = Stage1Config(
+            correction=tuple(float(v) for v in s1["correction"]),  # type: ignore[arg-type]
+            alpha_balance=str(s1["alpha_balance"]),
+            alpha_bounds=_pair(s1["alpha_bounds_deg"], _DEG),
+            beta_bounds=_pair(s1["beta_bounds_deg"], _DEG),
+            mu_bounds=_pair(s1["mu_bounds_deg"], _DEG),
+            ranges=_ranges(s1["ranges"]),
+        )
+        stage2 = Stage2Config(
+            correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
+            w_slack=float(s2["w_slack"]),
+            fan_on_threshold=float(s2["fan_on_threshold"]),
+            fan_off_threshold=float(s2["fan_off_threshold"]),
+            gain_eps=float(s2["gain_eps"]),
+            ranges=_ranges(s2["ranges"]),
+        )
+        cfg = AllocationConfig(
+            data_version=str(doc["meta"]["data_version"]),
+            default_strategy=str(doc["meta"]["default_strategy"]),
+            stage1=stage1,
+            stage2=stage2,
+            self_correction=SelfCorrection(float(sc["factor"]), float(sc["cap"]), float(sc["tau"])),
+            expert=ExpertRules(_pair(ex["V_hover"]), _pair(ex["V_cruise"]),
+                               _pair(ex["gamma_climb_deg"], _DEG), _pair(ex["a_lateral"])),
+            casadi_options=dict(doc["solver"]["casadi"]),
+            slsqp_options=dict(doc["solver"]["slsqp"]),
+            strategies={k: _strategy(k, v) for k, v in doc["strategies"].items()},
+        )
+    except KeyError as exc:
+        raise ParameterError(f"allocation data: entry {exc} missing") from exc
+    if len(stage1.correction) != 3 or len(stage2.correction) != 2:
+        raise ParameterError("allocation data: correction factors need 3 (stage 1) and 2 (stage 2) values")
+    if stage1.alpha_balance not in ("minus_gamma", "zero"):
+        raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
+    if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
+        raise ParameterError("stage2: need 0 <= fan_off_threshold <= fan_on_threshold")
+    if not (cfg.self_correction.factor >= 1.0 and cfg.self_correction.cap >= 1.0
+            and cfg.self_correction.tau > 0.0):
+        raise ParameterError("self_correction: need factor >= 1, cap >= 1, tau > 0")
+    if cfg.expert.V_hover[1] > cfg.expert.V_cruise[0]:
+        raise ParameterError("expert: V_hover must end before V_cruise begins")
+    cfg.strategy(None)
+    return cfg
+
+
+@lru_cache(maxsize=1)
+def default_config() -> AllocationConfig:
+    """The allocation data of ``microraptor/data/allocation.toml``."""
+    text = resources.files("microraptor").joinpath("data/allocation.toml").read_text("utf-8")
+    return config_from_dict(tomllib.loads(text))
+
+
+__all__ = [
+    "TASKS", "VariableRange", "TaskMatrices", "Strategy", "ExpertRules", "SelfCorrection",
+    "Stage1Config", "Stage2Config", "AllocationConfig", "config_from_dict", "default_config",
+]

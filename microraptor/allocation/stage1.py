@@ -1,0 +1,182 @@
+"""Stage 1: optimal split of the translational demand between wind angles and thrust (Section 4).
+
+Minimise Eq. 7 over ``(alpha_c, beta_c, mu_c, Tx, Ty, Tz)`` subject to Eq. 2 as
+three equalities, with the aerodynamic forces evaluated at the candidate wind
+angles and the measured V, gamma, chi.  ``alpha_0, beta_0, mu_0`` are the
+previous stage-1 output; ``alpha_balance`` is ``-gamma`` (default) or 0.  The
+weights come from the SC-AHP (:mod:`.ahp`): the expert system blends the
+strategy's task matrices from the flight state, and a variable that leaves its
+range raises its own weight for the next cycle.  With the lift fan inactive,
+Ty is held at 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .. import frames
+from ..ops import MATH
+from ..params import VehicleParams, default_params
+from ..plant import AeroFactory, default_aero
+from . import ahp
+from ._common import backend_for, finite_array
+from ._problems import STAGE1_P, eq2_residual, stage1_nlp
+from .backends import NLPSolution
+from .config import AllocationConfig, Strategy, default_config
+from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
+
+INF = math.inf
+
+
+def thrust_for_angles(demand: TranslationalDemand, state: FlightState, alpha: float, beta: float,
+                      mu: float, vp: VehicleParams, aero_factory: AeroFactory = default_aero
+                      ) -> tuple[float, float, float]:
+    """Body-axis thrust (N) that satisfies Eq. 2 exactly at the given wind angles (rad)."""
+    aero = aero_factory(vp)
+    prm = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des, demand.gammadot_des)
+    r = eq2_residual((alpha, beta, mu, 0.0, 0.0, 0.0), prm, vp, aero, MATH)
+    # residual = L_kb T + rest = 0  =>  T = -L_kb^T rest
+    T = frames.matvec(frames.transpose(frames.L_kb(alpha, beta, mu)), r)
+    return (-T[0], -T[1], -T[2])
+
+
+@dataclass
+class Stage1Allocator:
+    """Stateful stage-1 allocator (one call per control cycle).
+
+    Parameters
+    ----------
+    params : vehicle data (SI).
+    config : allocation tuning data.
+    strategy : name of the weight strategy (``config.default_strategy`` if None).
+    backend : ``"casadi"`` (default) or ``"slsqp"``.
+    alpha_balance : ``"minus_gamma"`` or ``"zero"`` (``config.stage1.alpha_balance`` if None).
+    """
+
+    params: VehicleParams = field(default_factory=default_params)
+    config: AllocationConfig = field(default_factory=default_config)
+    strategy: str | None = None
+    backend: str = "casadi"
+    alpha_balance: str | None = None
+    aero_factory: AeroFactory = default_aero
+
+    def __post_init__(self) -> None:
+        self._strategy: Strategy = self.config.strategy(self.strategy)
+        self._nlp = stage1_nlp(self.aero_factory)
+        self._solver = backend_for(self.backend, self._nlp, self.config)
+        c = self.config.stage1
+        self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3, 3), c.ranges, self.config.self_correction)
+        self._balance = self.alpha_balance or c.alpha_balance
+        self._pvec = np.array(list(self.params.to_flat().values()))
+        self.reset()
+
+    def set_params(self, params: VehicleParams) -> None:
+        self.params = params
+        self._pvec = np.array(list(params.to_flat().values()))
+
+    def reset(self) -> None:
+        """Forget the previous output, the warm start and every self-correction."""
+        self.previous: Stage1Result | None = None
+        self._x: np.ndarray | None = None
+        self._lam_x: np.ndarray | None = None
+        self._lam_g: np.ndarray | None = None
+        self.sc.reset()
+
+    def weights(self, memberships: Sequence[float]) -> np.ndarray:
+        """Current Eq. 7 weights (9) from the scheduled and self-corrected judgement matrices."""
+        group, subs = ahp.scheduled_matrices(self._strategy, memberships, 1)
+        return self.sc.weights(group, subs)
+
+    def memberships(self, demand: TranslationalDemand, state: FlightState) -> np.ndarray:
+        a_lat = state.V * demand.chidot_des * math.cos(state.gamma)
+        return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
+
+    def _bounds(self, fan_active: bool) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config.stage1
+        ty = INF if fan_active else 0.0
+        lbx = np.array([c.alpha_bounds[0], c.beta_bounds[0], c.mu_bounds[0], -INF, -ty, -INF])
+        ubx = np.array([c.alpha_bounds[1], c.beta_bounds[1], c.mu_bounds[1], INF, ty, INF])
+        return lbx, ubx
+
+    def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
+                  angles0: tuple[float, float, float], fan_active: bool = True,
+                  x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
+                  lam_g0: np.ndarray | None = None) -> NLPSolution:
+        """One solve of Eq. 7 s.t. Eq. 2 with explicit weights and alpha_0, beta_0, mu_0 (no state change)."""
+        abal = -state.gamma if self._balance == "minus_gamma" else 0.0
+        p = np.concatenate([[state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des,
+                             demand.gammadot_des, *angles0, abal], np.asarray(weights, float),
+                            self._pvec])
+        assert p.size - self._pvec.size == len(STAGE1_P)
+        lbx, ubx = self._bounds(fan_active)
+        if x0 is None:
+            a, b, m = angles0
+            x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
+                                                        self.aero_factory)])
+        x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
+        return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+
+    def steady_optimum(self, demand: TranslationalDemand, state: FlightState,
+                       memberships: Sequence[float] | None = None, fan_active: bool = True
+                       ) -> NLPSolution:
+        """Fixed point of the cycle-to-cycle iteration: Eq. 7 without the S1 (change) term.
+
+        At a fixed point alpha = alpha_0 (and so on), so the S1 term and its
+        gradient vanish and the KKT conditions are those of the problem without it.
+        """
+        mem = self.memberships(demand, state) if memberships is None else memberships
+        w = self.weights(mem).copy()
+        w[:3] = 0.0
+        best: NLPSolution | None = None
+        for a0 in (state.alpha, 0.0, 0.35, 0.7, 1.05, 1.4):
+            sol = self.solve_raw(demand, state, w, (a0, state.beta, state.mu), fan_active)
+            if sol.success and (best is None or sol.f < best.f):
+                best = sol
+        if best is None:
+            raise RuntimeError("stage 1 steady optimum: no start converged")
+        return best
+
+    def solve(self, demand: TranslationalDemand, state: FlightState, fan_active: bool = True,
+              dt: float = 0.01) -> Stage1Result:
+        """One control cycle: weights, solve (warm-started), fallback, self-correction update."""
+        mem = self.memberships(demand, state)
+        w = self.weights(mem)
+        prev = self.previous
+        angles0 = (prev.alpha_c, prev.beta_c, prev.mu_c) if prev else (state.alpha, state.beta, state.mu)
+        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g)
+        ok = sol.success and finite_array(sol.x)
+        if ok:
+            x = sol.x
+            self._x, self._lam_x, self._lam_g = sol.x, sol.lam_x, sol.lam_g
+        else:
+            a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
+            T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
+            if not all(math.isfinite(v) for v in T):
+                T = prev_T(prev)
+            x = np.array([a, b, m, T[0], T[1] if fan_active else 0.0, T[2]])
+            self._x, self._lam_x, self._lam_g = None, None, None
+        values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
+        bad = self.sc.update(values, dt)
+        demand_p = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des, demand.gammadot_des)
+        res = eq2_residual(tuple(float(v) for v in x), demand_p, self.params,
+                           self.aero_factory(self.params), MATH)
+        resid = max(abs(float(v)) for v in res)
+        info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
+        out = Stage1Result(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]),
+                           tuple(float(v) for v in w), tuple(float(v) for v in mem), tuple(bad),
+                           fan_active, resid if math.isfinite(resid) else INF, info)
+        self.previous = out
+        return out
+
+
+def prev_T(prev: Stage1Result | None) -> tuple[float, float, float]:
+    if prev is None:
+        return (0.0, 0.0, 0.0)
+    return (prev.Tx_c, prev.Ty_c, prev.Tz_c)
+
+
+__all__ = ["Stage1Allocator", "thrust_for_angles"]
