@@ -13,9 +13,10 @@ body axes (Eq. 22).
 
 One substep of length h first advances the actuators exactly (first-order lag
 as its exact exponential, then the rate limit h * rate, then the position
-limit), then integrates the rigid body with classical RK4 while the actuator
-positions are held.  So rate and position limits hold for every command
-sequence, by construction.
+limit), then integrates the rigid body with classical RK4 while the actuators
+are held at the mean of their positions at the two ends of the substep (a
+second-order hold; a convex combination, so still inside every limit).  So
+rate and position limits hold for every command sequence, by construction.
 
 The same expressions are evaluated on floats (``MATH``, the reference) or
 compiled once into a CasADi function (the fast path, see :class:`Plant`).
@@ -140,9 +141,10 @@ def substep(x: Sequence[Any], a: Sequence[Any], u: Sequence[Any], d: Sequence[An
             vp: VehicleParams, aero: AeroModel, ops: Any = MATH) -> tuple[list[Any], list[Any]]:
     """Advance plant state and actuator state by one integration substep h (s)."""
     a_new = actuator_update(a, u, h, vp, ops)
+    a_mid = [0.5 * (ai + bi) for ai, bi in zip(a, a_new)]
 
     def f(xs: Sequence[Any]) -> list[Any]:
-        F, M = body_wrench(xs, a_new, d, vp, aero, ops)
+        F, M = body_wrench(xs, a_mid, d, vp, aero, ops)
         return rigid_body_derivative(xs, F, M, vp)
 
     xn = _rk4(f, x, h)
@@ -212,6 +214,8 @@ class Plant:
     state: PlantState = field(default_factory=lambda: PlantState([0.0] * 6 + [1.0, 0, 0, 0] + [0.0] * 3,
                                                                    [0.0] * NA))
     _fns: dict[int, Any] = field(default_factory=dict, repr=False)
+    _y: list[float] = field(default_factory=list, repr=False)
+    _y_of: tuple[list[float], list[float]] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.h_max) and self.h_max > 0):
@@ -243,8 +247,10 @@ class Plant:
         n = self.nsub(dt)
         h = dt / n
         if self.backend == "casadi":
-            self.state.x, self.state.a = self._compiled(n).run(self.state.x, self.state.a, u, d, h,
-                                                                self._pvec)
+            self.state.x, self.state.a, self._y = self._compiled(n).run(
+                self.state.x, self.state.a, u, d, h, self._pvec)
+            self._y_of = (self.state.x, self.state.a)
+            return
         else:
             x, a = self.state.x, self.state.a
             for _ in range(n):
@@ -252,6 +258,9 @@ class Plant:
             self.state.x, self.state.a = [float(v) for v in x], [float(v) for v in a]
 
     def outputs(self) -> list[float]:
+        """Outputs of :data:`OUTPUT_NAMES` for the current state (cached from the compiled step)."""
+        if self._y_of is not None and self._y_of[0] is self.state.x and self._y_of[1] is self.state.a:
+            return list(self._y)
         return [float(v) for v in outputs(self.state.x, self.state.a, MATH)]
 
     def output_dict(self) -> dict[str, float]:
@@ -277,7 +286,7 @@ class _StepBuffer:
         self.buf.set_res(0, memoryview(self.res))
 
     def run(self, x: Sequence[float], a: Sequence[float], u: Sequence[float], d: Sequence[float],
-            h: float, p: Sequence[float]) -> tuple[list[float], list[float]]:
+            h: float, p: Sequence[float]) -> tuple[list[float], list[float], list[float]]:
         z = self.z
         i = 0
         for block in (x, a, u, d, (h,), p):
@@ -285,11 +294,11 @@ class _StepBuffer:
             i += len(block)
         self.trigger()
         out = self.res.tolist()
-        return out[:NX], out[NX:NX + NA]
+        return out[:NX], out[NX:NX + NA], out[NX + NA:]
 
 
 def build_step_function(n: int, aero_factory: AeroFactory = default_aero) -> Any:
-    """CasADi function ``z -> (x+, a+)`` of n unrolled substeps of length h.
+    """CasADi function ``z -> (x+, a+, y+)`` of n unrolled substeps of length h.
 
     ``z`` packs ``(x, a, u, d, h, p)`` with ``p`` the vehicle data in
     :meth:`VehicleParams.to_flat` order, so one compiled function serves every
@@ -309,4 +318,5 @@ def build_step_function(n: int, aero_factory: AeroFactory = default_aero) -> Any
     for _ in range(n):
         x, a = substep(x, a, u, d, H, vp, aero, ops)
     Z = ca.vertcat(X, A, U, D, H, *psyms)
-    return ca.Function(f"plant_step_{n}", [Z], [ca.vertcat(*x, *a)], ["z"], ["xa_next"])
+    y = outputs(x, a, ops)
+    return ca.Function(f"plant_step_{n}", [Z], [ca.vertcat(*x, *a, *y)], ["z"], ["xay_next"])

@@ -1,0 +1,29 @@
+"""Shared test fixtures.
+
+The FMU wrapper classes are importable in-process (no build) because their
+folders are put on ``sys.path`` here, exactly as the FMU's ``resources/``
+folder is on the host's path at run time.  ``built_fmus`` builds every FMU of
+the checkout once per test session into a temporary folder.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+for sub in ("fmus", "fmus/plant", "fmus/controller", "fmus/allocator", "fmus/scenario"):
+    p = str(ROOT / sub)
+    if p not in sys.path:
+        sys.path.insert(0, p)
+
+
+@pytest.fixture(scope="session")
+def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Build every FMU of this checkout once; map FMU name -> .fmu path."""
+    from fmus.build import build_all
+
+    out = tmp_path_factory.mktemp("fmus")
+    return {p.stem: p for p in build_all(out, quiet=True)}

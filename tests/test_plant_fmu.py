@@ -1,0 +1,125 @@
+"""Plant FMU: the wrapper in-process (no build) and the built FMU through fmpy."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+
+import numpy as np
+import pytest
+from fmpy import simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+from fmu_driver import FmuRunner, SlaveRunner
+
+from microraptor.signals import PLANT_INPUTS, PLANT_OUTPUTS
+
+OUT = [s.name for s in PLANT_OUTPUTS]
+ROUND_OFF = 1e-12
+
+
+def _inputs(k: int) -> dict[str, float]:
+    """A deterministic manoeuvre: thrust, nozzle, vane, surface and disturbance changes."""
+    t = 0.01 * k
+    return {
+        "T_L_cmd": 4.0 + 2.0 * math.sin(t), "T_R_cmd": 4.0 - 1.0 * math.sin(0.7 * t),
+        "T_F_cmd": 3.0 * (1 + math.sin(0.5 * t)), "delta_L_cmd": -0.2 * math.sin(0.3 * t),
+        "delta_R_cmd": -0.1, "delta_F_cmd": 0.05 * math.cos(t), "delta_a_cmd": 0.01 * math.sin(2 * t),
+        "delta_e_cmd": 0.02, "fan_on": k > 50, "F_xd": 1.0, "F_yd": -0.5, "F_zd": 0.2 * math.sin(t),
+    }
+
+
+def _run(runner, n: int) -> np.ndarray:
+    rows = [runner.get(OUT)]
+    for k in range(n):
+        runner.set(_inputs(k))
+        runner.step(0.01)
+        rows.append(runner.get(OUT))
+    return np.array(rows, dtype=float)
+
+
+def test_in_process_wrapper_flies_and_matches_core():
+    from microraptor_plant import Plant
+
+    from microraptor.plant import Plant as Core
+    from microraptor.trim import trim
+
+    r = SlaveRunner(Plant)
+    traj = _run(r, 200)
+    assert np.all(np.isfinite(traj))
+    core = Core(state=trim((20.0, 0.0, 0.0), fan_on=False).state)
+    for k in range(200):
+        u = _inputs(k)
+        core.step([u[s.name] for s in PLANT_INPUTS[:8]] + [float(u["fan_on"])],
+                  [u["F_xd"], u["F_yd"], u["F_zd"]], 0.01)
+    np.testing.assert_allclose(traj[-1], core.outputs(), rtol=ROUND_OFF, atol=ROUND_OFF)
+
+
+@pytest.mark.fmu
+def test_built_fmu_validates_clean(built_fmus):
+    assert validate_fmu(str(built_fmus["Plant"])) == []
+    with zipfile.ZipFile(built_fmus["Plant"]) as z:
+        names = z.namelist()
+        md = z.read("modelDescription.xml").decode()
+    assert "documentation/index.html" in names
+    assert "resources/microraptor/plant.py" in names
+    assert '<Unit name="N.m">' in md or '<Unit name="N">' in md
+    assert 'unit="rad/s"' in md and "<InitialUnknowns>" in md
+
+
+@pytest.mark.fmu
+def test_built_fmu_matches_in_process_wrapper(built_fmus):
+    from microraptor_plant import Plant
+
+    fmu = FmuRunner(built_fmus["Plant"])
+    try:
+        a = _run(fmu, 300)
+    finally:
+        fmu.close()
+    b = _run(SlaveRunner(Plant), 300)
+    np.testing.assert_allclose(a, b, rtol=ROUND_OFF, atol=ROUND_OFF)
+
+
+@pytest.mark.fmu
+def test_built_fmu_rejects_nan_input_naming_it(built_fmus):
+    fmu = FmuRunner(built_fmus["Plant"])
+    try:
+        fmu.step(0.01)
+        fmu.set({"delta_e_cmd": float("nan")})
+        with pytest.raises(FMICallException, match="discard|error"):
+            fmu.step(0.01)
+        assert any(status >= 3 and "delta_e_cmd" in msg for status, msg in fmu.log)
+        assert all(math.isfinite(v) for v in fmu.get(OUT))
+    finally:
+        fmu.close()
+
+
+@pytest.mark.fmu
+def test_built_fmu_rejects_bad_parameter_at_initialisation(built_fmus):
+    with pytest.raises(Exception):
+        FmuRunner(built_fmus["Plant"], start={"h_max": -1.0})
+
+
+@pytest.mark.fmu
+def test_default_experiment_flies_trimmed_open_loop(built_fmus):
+    res = simulate_fmu(str(built_fmus["Plant"]))
+    assert res["time"][-1] == pytest.approx(10.0)
+    for name in OUT:
+        assert np.all(np.isfinite(res[name])), name
+    # Trimmed level cruise: stays at 20 m/s and holds altitude to millimetres over 10 s.
+    assert np.max(np.abs(res["vx"] - 20.0)) < 1e-6
+    assert np.max(np.abs(res["z"])) < 1e-3
+    assert res["x"][-1] == pytest.approx(200.0, abs=1e-3)
+
+
+def test_exception_in_step_is_logged_with_traceback_and_reported():
+    from microraptor_plant import Plant
+
+    class Broken(Plant):
+        def step(self, t, h):
+            raise ZeroDivisionError("boom in the physics")
+
+    r = SlaveRunner(Broken)
+    assert r.step(0.01) is False  # -> fmi2Discard through pythonfmu
+    msgs = [m for s, m in r.log if s == 3]
+    assert msgs and "boom in the physics" in msgs[-1] and "Traceback" in msgs[-1]
