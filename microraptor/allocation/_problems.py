@@ -28,8 +28,10 @@ STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
 STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
             "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack")
-STAGE2_X_ON = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "s_l", "s_m")
-STAGE2_X_OFF = ("T_L", "T_R", "delta_L", "delta_R", "s_l")
+STAGE2_U_ON = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
+STAGE2_U_OFF = ("T_L", "T_R", "delta_L", "delta_R")
+STAGE2_NSLACK_ON = 2 * 4 + 2
+STAGE2_NSLACK_OFF = 2 * 3 + 1
 
 INF = float("inf")
 
@@ -80,51 +82,74 @@ def _n_coupling(vp: Any, l_c: Any, l_T: Any) -> Any:
     return vp.aero.Cn_da / vp.aero.Cl_da * (l_c - l_T)
 
 
+def _elastic(ca: Any, residuals: list[Any], ranged: list[tuple[Any, Any, Any]], effectors: list[Any],
+             cost: Any, w_slack: Any, name: str, psyms: list[Any], P: Any) -> NLPDefinition:
+    """Equalities ``r = 0`` and ranges ``lo <= v <= hi`` made elastic with an exact L1 penalty.
+
+    Each equality gets a pair of non-negative slacks (``r = e+ - e-``), each range
+    one non-negative slack; all are priced by ``w_slack`` per N or N m.  The
+    problem is then feasible for every demand inside the box bounds, and its
+    solution has zero slack (the exact demand) whenever the demand is attainable
+    and ``w_slack`` exceeds the constraint multipliers.  Slack variables follow
+    the effectors in ``x``: ``e+`` (one per equality), ``e-``, then the range slacks.
+    """
+    ne, nr = len(residuals), len(ranged)
+    E = ca.SX.sym("e", 2 * ne + nr)
+    ep, en, sr = [E[i] for i in range(ne)], [E[ne + i] for i in range(ne)], [E[2 * ne + i] for i in range(nr)]
+    g, lbg, ubg = [], [], []
+    for r, a, b in zip(residuals, ep, en, strict=False):
+        g.append(r - a + b)
+        lbg.append(0.0)
+        ubg.append(0.0)
+    for (v, lo, hi), s in zip(ranged, sr, strict=False):
+        g += [v + s - lo, v - s - hi]
+        lbg += [0.0, -INF]
+        ubg += [INF, 0.0]
+    X = ca.vertcat(*effectors, E)
+    f = cost + w_slack * ca.sum1(E)
+    return NLPDefinition(name, X, ca.vertcat(P, *psyms), f, ca.vertcat(*g), tuple(lbg), tuple(ubg))
+
+
 @lru_cache(maxsize=2)
 def stage2_nlp_fan_on() -> NLPDefinition:
-    """Eq. 18 s.t. Eq. 14: Tx, Ty, Tz, n equalities, l_T, m_T in the Eq. 17 range (L1-soft).
+    """Eq. 18 s.t. Eq. 14: Tx, Ty, Tz, n equalities, l_T, m_T in the Eq. 17 range (elastic, L1).
 
-    x = (T_L, T_R, T_F, delta_L, delta_R, delta_F, s_l, s_m); s_l, s_m >= 0 are the
-    range violations, priced by w_slack (an exact penalty: zero whenever the
-    range is reachable and w_slack exceeds the range multipliers).
+    x = (T_L, T_R, T_F, delta_L, delta_R, delta_F, e+[4], e-[4], s_l, s_m).
     """
     import casadi as ca
 
     ops = casadi_ops()
     vp, psyms, P, pr = _stage2_common(ca)
-    X = ca.SX.sym("x", len(STAGE2_X_ON))
-    TL, TR, TF, dL, dR, dF, sl, sm = (X[i] for i in range(8))
+    U = ca.SX.sym("u", 6)
+    TL, TR, TF, dL, dR, dF = (U[i] for i in range(6))
     Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = pr[:9]
     w = pr[9:16]
     Tx, Ty, Tz, lT, mT, nT = effector_wrench(TL, TR, TF, dL, dR, dF, vp.geometry, ops)
     f = (w[0] * TL ** 2 + w[1] * TR ** 2 + w[2] * TF ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
-         + w[5] * dF ** 2 + w[6] * (sl + sm))
-    g = ca.vertcat(Tx - Txd, Ty - Tyd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c,
-                   lT + sl - l_lo, lT - sl - l_hi, mT + sm - m_lo, mT - sm - m_hi)
-    lbg = (0.0, 0.0, 0.0, 0.0, 0.0, -INF, 0.0, -INF)
-    ubg = (0.0, 0.0, 0.0, 0.0, INF, 0.0, INF, 0.0)
-    return NLPDefinition("stage2_fan_on", X, ca.vertcat(P, *psyms), f, g, lbg, ubg)
+         + w[5] * dF ** 2)
+    res = [Tx - Txd, Ty - Tyd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
+    return _elastic(ca, res, [(lT, l_lo, l_hi), (mT, m_lo, m_hi)], [U[i] for i in range(6)], f, w[6],
+                    "stage2_fan_on", psyms, P)
 
 
 @lru_cache(maxsize=2)
 def stage2_nlp_fan_off() -> NLPDefinition:
-    """Eq. 18 s.t. Eq. 15 (fan off): Tx, Tz, n equalities, l_T in range (L1-soft).
+    """Eq. 18 s.t. Eq. 15 (fan off): Tx, Tz, n equalities, l_T in range (elastic, L1).
 
     m_T = d_xt Tz is fixed by the Tz equality, so its range cannot be enforced:
     it is left to the elevator (Eq. 20), which is the soft m_T constraint.
-    x = (T_L, T_R, delta_L, delta_R, s_l).
+    x = (T_L, T_R, delta_L, delta_R, e+[3], e-[3], s_l).
     """
     import casadi as ca
 
     ops = casadi_ops()
     vp, psyms, P, pr = _stage2_common(ca)
-    X = ca.SX.sym("x", len(STAGE2_X_OFF))
-    TL, TR, dL, dR, sl = (X[i] for i in range(5))
+    U = ca.SX.sym("u", 4)
+    TL, TR, dL, dR = (U[i] for i in range(4))
     Txd, _, Tzd, l_c, n_c, l_lo, l_hi = pr[:7]
     w = pr[9:16]
     Tx, _, Tz, lT, _, nT = effector_wrench_fan_off(TL, TR, dL, dR, vp.geometry, ops)
-    f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2 + w[6] * sl
-    g = ca.vertcat(Tx - Txd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c, lT + sl - l_lo, lT - sl - l_hi)
-    lbg = (0.0, 0.0, 0.0, 0.0, -INF)
-    ubg = (0.0, 0.0, 0.0, INF, 0.0)
-    return NLPDefinition("stage2_fan_off", X, ca.vertcat(P, *psyms), f, g, lbg, ubg)
+    f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
+    res = [Tx - Txd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
+    return _elastic(ca, res, [(lT, l_lo, l_hi)], [U[i] for i in range(4)], f, w[6],
+                    "stage2_fan_off", psyms, P)

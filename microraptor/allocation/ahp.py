@@ -21,8 +21,8 @@ maps consistent matrices to a consistent matrix.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -30,6 +30,8 @@ from ..errors import ParameterError
 from .config import TASKS, ExpertRules, SelfCorrection, Strategy, VariableRange
 
 # Saaty's random consistency index by matrix order.
+# Log-multipliers below this are dropped: the correction has relaxed back to the nominal.
+RELAX_FLOOR = 1e-9
 RANDOM_INDEX = {1: 0.0, 2: 0.0, 3: 0.58, 4: 0.90, 5: 1.12, 6: 1.24, 7: 1.32, 8: 1.41, 9: 1.45}
 
 
@@ -94,7 +96,7 @@ def blend_matrices(mats: Sequence[Sequence[Sequence[float]]], memberships: Seque
     total = mu.sum()
     if not (np.all(mu >= 0) and total > 0):
         raise ParameterError("memberships must be non-negative and not all zero")
-    logs = sum(w * np.log(_as_matrix(m)) for w, m in zip(mu / total, mats))
+    logs = sum(w * np.log(_as_matrix(m)) for w, m in zip(mu / total, mats, strict=False))
     return np.exp(logs)
 
 
@@ -145,6 +147,7 @@ class SelfCorrectingAHP:
     rules: SelfCorrection
     group_log: np.ndarray = field(init=False)
     sub_log: list[np.ndarray] = field(init=False)
+    _corrected: bool = field(init=False, default=False)
 
     def __post_init__(self) -> None:
         if len(self.correction) != len(self.sizes):
@@ -158,10 +161,11 @@ class SelfCorrectingAHP:
         """Drop every correction (back to the nominal judgements)."""
         self.group_log = np.zeros(len(self.sizes))
         self.sub_log = [np.zeros(n) for n in self.sizes]
+        self._corrected = False
 
     @property
     def corrected(self) -> bool:
-        return bool(np.any(self.group_log != 0.0) or any(np.any(s != 0.0) for s in self.sub_log))
+        return self._corrected
 
     def out_of_range(self, values: dict[str, float]) -> list[str]:
         """Names of the range variables whose value lies outside their range."""
@@ -181,18 +185,23 @@ class SelfCorrectingAHP:
                     groups.add(r.group)
             for g in groups:
                 self.group_log[g] = min(self.group_log[g] + step, cap)
-        else:
+            self._corrected = True
+        elif self._corrected:
             k = math.exp(-max(dt, 0.0) / self.rules.tau)
             self.group_log *= k
             for s in self.sub_log:
                 s *= k
+            if max(float(np.max(np.abs(self.group_log))),
+                   max(float(np.max(np.abs(s))) for s in self.sub_log)) < RELAX_FLOOR:
+                self.reset()
         return bad
 
     def matrices(self, group: Sequence[Sequence[float]], subs: Sequence[Sequence[Sequence[float]]]
                  ) -> tuple[np.ndarray, list[np.ndarray]]:
         """Corrected judgement matrices, rebuilt consistent from their priority vectors (Eq. 8)."""
         g = consistent_matrix(priority_vector(group) * np.exp(self.group_log))
-        s = [consistent_matrix(priority_vector(m) * np.exp(lg)) for m, lg in zip(subs, self.sub_log)]
+        s = [consistent_matrix(priority_vector(m) * np.exp(lg))
+             for m, lg in zip(subs, self.sub_log, strict=False)]
         return g, s
 
     def weights(self, group: Sequence[Sequence[float]], subs: Sequence[Sequence[Sequence[float]]]

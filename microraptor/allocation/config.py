@@ -8,11 +8,13 @@ state.  Nothing else in the allocation package holds tuning numbers.
 from __future__ import annotations
 
 import math
-import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
-from typing import Any, Mapping
+from typing import Any
+
+import tomllib
 
 from ..errors import ParameterError
 

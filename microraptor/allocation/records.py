@@ -6,7 +6,7 @@ frame (Eq. 1-2); forces ``Tx, Ty, Tz`` and moments ``l, m, n`` are body FRD axes
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 
 EFFECTOR_NAMES = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "delta_a", "delta_e")
 
@@ -65,10 +65,11 @@ class EffectorState:
     delta_e: float = 0.0
 
     def as_tuple(self) -> tuple[float, ...]:
-        return astuple(self)
+        return (self.T_L, self.T_R, self.T_F, self.delta_L, self.delta_R, self.delta_F, self.delta_a,
+                self.delta_e)
 
     @staticmethod
-    def from_sequence(v: "tuple[float, ...] | list[float]") -> "EffectorState":
+    def from_sequence(v: tuple[float, ...] | list[float]) -> EffectorState:
         return EffectorState(*(float(x) for x in v))
 
 
@@ -84,7 +85,7 @@ class Wrench:
     n: float
 
     def as_tuple(self) -> tuple[float, ...]:
-        return astuple(self)
+        return (self.Tx, self.Ty, self.Tz, self.l, self.m, self.n)
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,9 @@ Back ends: ``"casadi"`` (sqpmethod + qrqp, exact Hessian, the default) and
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 

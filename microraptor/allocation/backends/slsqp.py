@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -64,7 +65,7 @@ class SlsqpBackend:
 
             cons.append({"type": "ineq", "fun": fun, "jac": jac})
         bounds = [(None if not math.isfinite(a) else float(a), None if not math.isfinite(b) else float(b))
-                  for a, b in zip(lbx, ubx)]
+                  for a, b in zip(lbx, ubx, strict=False)]
         x_start = np.clip(np.asarray(x0, float), lbx, ubx)
         t0 = time.perf_counter()
         res = minimize(lambda x: ev(x)["f"], x_start, jac=lambda x: ev(x)["gf"], method="SLSQP",

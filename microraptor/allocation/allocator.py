@@ -1,0 +1,121 @@
+"""The two-stage progressive optimal control allocator (paper Sections 4-5), one call per cycle.
+
+A control cycle is split in two halves because the controller's inner loops sit
+between them (DESIGN.md, signal flow):
+
+1. :meth:`TwoStageAllocator.stage1` takes the translational demand
+   (Vdot_des, chidot_des, gammadot_des), the measured state, the fan enable and
+   the actual effector positions, and returns alpha_c, beta_c, mu_c, Tx, Ty, Tz;
+2. :meth:`TwoStageAllocator.stage2` takes l_c, m_c, n_c and returns the eight
+   effector commands.
+
+:meth:`TwoStageAllocator.step` does both with the moments given up front.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..errors import InputError
+from ..params import VehicleParams, default_params
+from ..plant import AeroFactory, default_aero
+from .config import AllocationConfig, default_config
+from .limits import FanSwitch
+from .records import (
+    AllocationResult,
+    EffectorState,
+    FlightState,
+    MomentDemand,
+    Stage1Result,
+    Stage2Result,
+    TranslationalDemand,
+)
+from .stage1 import Stage1Allocator
+from .stage2 import Stage2Allocator
+
+
+@dataclass
+class TwoStageAllocator:
+    """Stage 1 + stage 2 + the constraint strategy, with their state between cycles.
+
+    Parameters
+    ----------
+    params : vehicle data (SI).
+    config : allocation tuning data.
+    strategy : weight strategy name (``"strategy1"``, ``"strategy2"``; default from the data).
+    backend : ``"casadi"`` (sqpmethod + qrqp, default) or ``"slsqp"`` (scipy).
+    alpha_balance : ``"minus_gamma"`` (default) or ``"zero"``.
+    """
+
+    params: VehicleParams = field(default_factory=default_params)
+    config: AllocationConfig = field(default_factory=default_config)
+    strategy: str | None = None
+    backend: str = "casadi"
+    alpha_balance: str | None = None
+    aero_factory: AeroFactory = default_aero
+
+    def __post_init__(self) -> None:
+        self.s1 = Stage1Allocator(self.params, self.config, self.strategy, self.backend,
+                                  self.alpha_balance, self.aero_factory)
+        self.s2 = Stage2Allocator(self.params, self.config, self.strategy, self.backend, self.aero_factory)
+        c = self.config.stage2
+        self.fan = FanSwitch(c.fan_on_threshold, c.fan_off_threshold)
+        self._pending: tuple[Stage1Result, FlightState, EffectorState, float] | None = None
+
+    def reset(self) -> None:
+        """Forget every previous command, warm start and self-correction."""
+        self.s1.reset()
+        self.s2.reset()
+        self.fan.active = False
+        self._pending = None
+
+    def set_params(self, params: VehicleParams) -> None:
+        self.params = params
+        self.s1.set_params(params)
+        self.s2.set_params(params)
+
+    def stage1(self, demand: TranslationalDemand, state: FlightState, fan_enable: bool,
+               measured: EffectorState, dt: float) -> Stage1Result:
+        """First half of a cycle: the fan-model switch (hysteresis) and the stage-1 solve."""
+        _check_dt(dt)
+        active = self.fan.update(bool(fan_enable), measured.T_F)
+        r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt)
+        self._pending = (r1, state, measured, dt)
+        return r1
+
+    def stage2(self, moments: MomentDemand) -> Stage2Result:
+        """Second half of a cycle: the stage-2 solve with the forces of the last :meth:`stage1`."""
+        if self._pending is None:
+            raise InputError("TwoStageAllocator.stage2 called before stage1 in this cycle")
+        r1, state, measured, dt = self._pending
+        self._pending = None
+        return self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
+                             r1.memberships)
+
+    def step(self, demand: TranslationalDemand, moments: MomentDemand, state: FlightState,
+             fan_enable: bool, measured: EffectorState, dt: float) -> AllocationResult:
+        """One whole control cycle (stage 1 then stage 2)."""
+        r1 = self.stage1(demand, state, fan_enable, measured, dt)
+        return AllocationResult(r1, self.stage2(moments))
+
+
+def _check_dt(dt: float) -> None:
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise InputError(f"allocator control period dt = {dt} must be a positive number")
+
+
+def _f(v: float) -> float:
+    return float(v) if math.isfinite(v) else 0.0
+
+
+def _finite_demand(d: TranslationalDemand) -> TranslationalDemand:
+    return TranslationalDemand(_f(d.Vdot_des), _f(d.chidot_des), _f(d.gammadot_des))
+
+
+def _finite_state(s: FlightState) -> FlightState:
+    return FlightState(max(_f(s.V), 0.0), _f(s.gamma), _f(s.chi), _f(s.alpha), _f(s.beta), _f(s.mu),
+                       _f(s.p), _f(s.q), _f(s.r))
+
+
+__all__ = ["TwoStageAllocator"]

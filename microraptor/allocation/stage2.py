@@ -1,0 +1,177 @@
+"""Stage 2: effector allocation (Section 5), with the constraint strategy of Section 5.2.
+
+Minimise Eq. 18 over ``(T_L, T_R, T_F, delta_L, delta_R, delta_F)`` subject to
+Tx, Ty, Tz and n_T as equalities and l_T, m_T inside the Eq. 17 range, which
+comes from the surfaces' moment capability at the current dynamic pressure
+(and within their rate window).  With the lift fan inactive the Eq. 15 model is
+used (4 variables; m_T is fixed by Tz and its range is left to the elevator).
+Box bounds are the Eq. 19 position-and-rate windows about the previous command,
+so the solution is feasible by construction; Eq. 19 is applied once more as
+the final clamp, Eq. 20 hands the residual moments to the aileron and
+elevator channels, and a command that saturates raises its weight for the next
+cycle (two-group SC-AHP).  A failed solve falls back to the previous command
+(clamped) and is flagged; nothing here emits a NaN.
+
+The yawing moment of the aileron (Cn_da) is accounted for in the n equality:
+``n_T + (Cn_da / Cl_da) (l_c - l_T) = n_c``, exact whenever the aileron is not
+saturated; the paper's n_s = 0 is the case Cn_da = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..ops import MATH
+from ..params import VehicleParams, default_params
+from ..plant import AeroFactory, default_aero
+from ..propulsion import effector_wrench
+from . import ahp
+from ._common import backend_for, finite_array
+from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
+from .backends import NLPSolution
+from .config import AllocationConfig, Strategy, default_config
+from .limits import Window, effector_windows, moment_range, surface_handoff
+from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench
+
+INF = math.inf
+SAT_TOL = 1e-9
+_ON_IDX = (0, 1, 2, 3, 4, 5)  # effector index of each fan-on decision variable
+_OFF_IDX = (0, 1, 3, 4)
+
+
+@dataclass
+class Stage2Allocator:
+    """Stateful stage-2 allocator (one call per control cycle).
+
+    Parameters
+    ----------
+    params : vehicle data (SI).
+    config : allocation tuning data.
+    strategy : name of the weight strategy (``config.default_strategy`` if None).
+    backend : ``"casadi"`` (default) or ``"slsqp"``.
+    """
+
+    params: VehicleParams = field(default_factory=default_params)
+    config: AllocationConfig = field(default_factory=default_config)
+    strategy: str | None = None
+    backend: str = "casadi"
+    aero_factory: AeroFactory = default_aero
+
+    def __post_init__(self) -> None:
+        self._strategy: Strategy = self.config.strategy(self.strategy)
+        self._nlp_on = stage2_nlp_fan_on()
+        self._nlp_off = stage2_nlp_fan_off()
+        self._solver_on = backend_for(self.backend, self._nlp_on, self.config)
+        self._solver_off = backend_for(self.backend, self._nlp_off, self.config)
+        c = self.config.stage2
+        self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3), c.ranges, self.config.self_correction)
+        self.set_params(self.params)
+        self.reset()
+
+    def set_params(self, params: VehicleParams) -> None:
+        self.params = params
+        self._aero = self.aero_factory(params)
+        self._pvec = np.array(list(params.to_flat().values()))
+
+    def reset(self) -> None:
+        """Forget the previous command, the warm starts and every self-correction."""
+        self.previous: EffectorState | None = None
+        self._warm: dict[bool, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.sc.reset()
+        self._w_cache: tuple[tuple[float, ...], np.ndarray] | None = None
+
+    def weights(self, memberships: Sequence[float]) -> np.ndarray:
+        """Eq. 18 weights (w_TL, w_TR, w_TF, w_dL, w_dR, w_dF) from the two-group SC-AHP."""
+        key = tuple(memberships)
+        if self._w_cache is not None and self._w_cache[0] == key and not self.sc.corrected:
+            return self._w_cache[1]
+        group, subs = ahp.scheduled_matrices(self._strategy, memberships, 2)
+        w = self.sc.weights(group, subs)
+        if not self.sc.corrected:
+            self._w_cache = (key, w)
+        return w
+
+    def solve(self, forces: tuple[float, float, float], moments: MomentDemand, V: float,
+              fan_active: bool, measured: EffectorState | None = None, dt: float = 0.01,
+              memberships: Sequence[float] | None = None) -> Stage2Result:
+        """One control cycle.
+
+        Parameters
+        ----------
+        forces : stage-1 thrust demand (Tx, Ty, Tz), N, body axes.
+        moments : l_c, m_c, n_c from the rotational dynamics loop (Eq. 4), N m, body axes.
+        V : airspeed (m/s), for the surface gains.
+        fan_active : use Eq. 14 (True) or Eq. 15 (False).
+        measured : actual effector positions; the rate windows start from them on the
+            first call (afterwards from the previous command).
+        dt : control period (s).
+        memberships : flight-task memberships for the weight schedule (cruise-like default).
+        """
+        vp, cfg = self.params, self.config.stage2
+        prev = self.previous or measured or EffectorState()
+        prev_t = prev.as_tuple()
+        wins = effector_windows(vp, prev_t, dt, fan_active)
+        Vs = V if math.isfinite(V) else 0.0
+        k_l, k_m, k_n = self._aero.surface_gains(Vs)
+        l_c, m_c, n_c = (v if math.isfinite(v) else 0.0 for v in (moments.l_c, moments.m_c, moments.n_c))
+        Txd, Tyd, Tzd = (v if math.isfinite(v) else 0.0 for v in forces)
+        if not fan_active:
+            Tyd = 0.0
+        mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7])
+        mem = memberships if memberships is not None else (0.0, 0.0, 0.0, 1.0, 0.0)
+        w = self.weights(mem)
+        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, [cfg.w_slack], self._pvec])
+        assert p.size - self._pvec.size == len(STAGE2_P)
+        idx = _ON_IDX if fan_active else _OFF_IDX
+        nslack = STAGE2_NSLACK_ON if fan_active else STAGE2_NSLACK_OFF
+        lbx = np.array([wins[i].lo for i in idx] + [0.0] * nslack)
+        ubx = np.array([wins[i].hi for i in idx] + [INF] * nslack)
+        warm = self._warm.get(fan_active)
+        if warm is not None:
+            x0, lx, lg = warm
+        else:
+            x0, lx, lg = np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None
+        x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
+        solver = self._solver_on if fan_active else self._solver_off
+        sol: NLPSolution = solver.solve(x0, p, lbx, ubx, lx, lg)
+        ok = sol.success and finite_array(sol.x)
+        cand = list(prev_t)
+        if ok:
+            for j, i in enumerate(idx):
+                cand[i] = float(sol.x[j])
+            self._warm[fan_active] = (sol.x, sol.lam_x, sol.lam_g)
+        else:
+            self._warm.pop(fan_active, None)
+        if not fan_active:
+            cand[2] = 0.0
+        # Eq. 19: final position/rate clamp of the engine and fan commands.
+        cmd = [wins[i].clamp(cand[i]) for i in range(6)]
+        Tx, Ty, Tz, l_T, m_T, n_T = (float(v) for v in effector_wrench(*cmd, vp.geometry, MATH))
+        # Eq. 20: residual moments to the surfaces, within their windows.
+        da, de = surface_handoff(l_c - l_T, m_c - m_T, k_l, k_m, wins[6], wins[7], cfg.gain_eps)
+        cmd += [da, de]
+        l_s, m_s, n_s = k_l * da, k_m * de, k_n * da
+        achieved = Wrench(Tx, Ty, Tz, l_T + l_s, m_T + m_s, n_T + n_s)
+        sat = tuple(_saturated(cmd[i], wins[i]) for i in range(6)) + (
+            abs(l_c - l_T - l_s) > 1e-9 * (1.0 + abs(l_c)),
+            abs(m_c - m_T - m_s) > 1e-9 * (1.0 + abs(m_c)),
+        )
+        names = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
+        bad = self.sc.update({n: cmd[i] for i, n in enumerate(names)}, dt)
+        commands = EffectorState(*cmd)
+        self.previous = commands
+        info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
+        return Stage2Result(commands, Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c), achieved, sat, mr,
+                            tuple(float(v) for v in w), tuple(bad), fan_active, info)
+
+
+def _saturated(x: float, w: Window) -> bool:
+    """A command sits on its Eq. 19 window while the window is a real interval or a rate step."""
+    return w.hi > w.lo and w.at_bound(x, SAT_TOL * (1.0 + abs(x)))
+
+
+__all__ = ["Stage2Allocator"]
