@@ -1,0 +1,16 @@
+"""Co-simulation orchestration: SSP loader, fmpy master algorithm, results, command line.
+
+The pieces follow libcosim's separation:
+
+- :mod:`orchestration.ssp`: the *system structure*, parsed from SSD/SSV/SSM files
+  or an ``.ssp`` archive, validated against the SSP 1.0 schema and checked
+  without running any FMU code;
+- :mod:`orchestration.master`: the *execution* (owns integer-nanosecond time
+  and the slaves), the fixed-step *algorithm* (Gauss-Seidel or Jacobi, one
+  step multiple per component) and the *slave adapter* over ``fmpy``;
+- :mod:`orchestration.results`: *observers* that record time series, write
+  CSV and Parquet, show progress and summarise a run;
+- :mod:`orchestration.cli`: the ``microraptor`` command line.
+"""
+
+__all__ = ["ssp", "master", "results", "cli"]

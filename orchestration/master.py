@@ -1,0 +1,796 @@
+"""Fixed-step co-simulation master over fmpy, in libcosim's separation.
+
+- **Slave adapter** (:class:`FmuSlave`): one FMI 2.0 Co-Simulation instance
+  through ``fmpy.fmi2.FMU2Slave``, with batched get/set on preallocated ctypes
+  buffers and every FMI status checked (errors name component, function,
+  variable where it can be found, and time).  Anything with the same methods
+  (see :class:`Slave`) can stand in for it, e.g. a mock slave in the tests.
+- **Execution** (:class:`Execution`): owns the slaves, their connections, the
+  observers and the time, kept as integer nanoseconds (``t = t0 + n * h``,
+  never accumulated as floats).
+- **Algorithm** (:class:`FixedStepAlgorithm`): fixed base step ``h`` and a
+  step multiple (decimation) ``d_i`` per slave; slave ``i`` steps at base steps
+  ``n`` with ``n % d_i == 0`` over ``d_i * h``.
+
+Call order of :class:`FixedStepAlgorithm`
+------------------------------------------
+``initialize``
+    1. each slave, in execution order: start values (parameter bindings and
+       start values; only variables with initial exact/approx or causality
+       input), ``fmi2SetupExperiment``, ``fmi2EnterInitializationMode``;
+    2. initial outputs propagated: as many passes as there are slaves, each
+       pass, in order, sets a slave's connected inputs from its sources'
+       current outputs and reads its outputs back (this reaches the fixed
+       point of any acyclic chain of direct feed-through);
+    3. ``fmi2ExitInitializationMode`` on each slave, then all outputs read: these
+       are the outputs at ``t0`` that the first step uses; observers record ``t0``.
+``do_step`` (base step ``n``, ``t = t0 + n h``)
+    - ``gauss-seidel``: for each slave in order with ``n % d_i == 0``: set its
+      inputs from the latest outputs, ``fmi2DoStep(t, d_i h)``, read its
+      outputs, so later slaves in the order see them in the same step;
+    - ``jacobi``: the inputs of every due slave are set from the outputs
+      published at ``t``, then every due slave steps; outputs are published
+      when a slave's step ends (at ``n + 1`` with ``(n + 1) % d_i == 0``).
+    Observers record after each base step.
+
+The controller/allocator double meeting (DESIGN.md)
+---------------------------------------------------
+The controller and the allocator exchange signals both ways in one step (stage
+1 feeds the inner loops, which feed stage 2).  This master does not iterate:
+it runs the fixed Gauss-Seidel order scenario, controller, allocator, plant
+(the ``mr:ExecutionOrder`` annotation of the SSD, or the order of its
+elements), so the controller reads ``alpha_c, beta_c, mu_c`` from the
+allocator's previous step (a one-step delay on these three signals) while the
+allocator reads the controller's ``Vdot_des, ..., l_c, m_c, n_c`` of the same
+step.  Under Jacobi every connection has that one-step delay.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import logging
+import math
+import shutil
+import tempfile
+import time as _time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from microraptor.errors import SimulationError, SspError
+
+from .ssp import NS_PER_S, ParameterValue, SystemStructure, seconds_to_ns
+
+log = logging.getLogger(__name__)
+
+FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+SCHEDULES = ("gauss-seidel", "jacobi")
+VAR_TYPES = ("Real", "Integer", "Boolean", "String")
+
+
+# --------------------------------------------------------------------------- slaves
+@dataclass(frozen=True)
+class VariableInfo:
+    """A model variable: FMI name, value reference, base type and attributes."""
+
+    name: str
+    vr: int
+    type: str
+    causality: str = "local"
+    variability: str = "continuous"
+    initial: str | None = None
+    start: Any = None
+
+
+class Slave(Protocol):
+    """What the algorithm needs of a slave (an FMU instance, or a mock in tests)."""
+
+    name: str
+    variables: Mapping[str, VariableInfo]
+
+    def setup(self, start_time: float, stop_time: float | None) -> None: ...
+
+    def enter_initialization(self) -> None: ...
+
+    def exit_initialization(self) -> None: ...
+
+    def get(self, type: str, vrs: tuple[int, ...]) -> list[Any]: ...
+
+    def set(self, type: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None: ...
+
+    def do_step(self, t: float, h: float) -> None: ...
+
+    def terminate(self) -> None: ...
+
+    def free(self) -> None: ...
+
+
+def settable_before_init(v: VariableInfo) -> bool:
+    """FMI 2.0: settable after instantiation: not constant, and initial exact/approx or an input."""
+    return v.variability != "constant" and (v.initial in ("exact", "approx") or v.causality == "input")
+
+
+def coerce(value: Any, typ: str, where: str) -> Any:
+    """Convert a parameter/start value to the FMI base type ``typ``; raise naming ``where``."""
+    try:
+        if typ == "Real":
+            if isinstance(value, str):
+                raise ValueError
+            return float(value)
+        if typ == "Integer":
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(value)
+        if typ == "Boolean":
+            if isinstance(value, bool):
+                return value
+            if isinstance(value, (int, float)) and value in (0, 1):
+                return bool(value)
+            raise ValueError
+        if typ == "String":
+            return str(value)
+    except (TypeError, ValueError):
+        pass
+    raise SspError(f"{where}: value {value!r} does not fit the variable's type {typ}")
+
+
+_CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
+          "String": ctypes.c_char_p}
+
+
+class FmuSlave:
+    """One FMI 2.0 Co-Simulation FMU instance through fmpy.
+
+    Parameters
+    ----------
+    name
+        Instance name (the SSD element name); used in every error message.
+    fmu_path
+        The ``.fmu`` file (or an already extracted folder).
+    unzip_dir
+        Where to extract (default: a temporary folder removed by :meth:`free`).
+    logging_on
+        Pass ``loggingOn`` to the FMU.
+    """
+
+    def __init__(self, name: str, fmu_path: str | Path, *, unzip_dir: str | Path | None = None,
+                 logging_on: bool = False) -> None:
+        from fmpy import extract, read_model_description
+
+        self.name = name
+        self.path = Path(fmu_path)
+        self.time = 0.0
+        self.log_tail: collections.deque[str] = collections.deque(maxlen=20)
+        try:
+            md = read_model_description(str(self.path), validate=False)
+        except Exception as exc:  # fmpy raises plain exceptions for bad archives/XML
+            raise SspError(f"Component {name!r}: cannot read the FMU {self.path}: {exc}") from exc
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            raise SspError(f"Component {name!r}: {self.path} is not an FMI 2.0 Co-Simulation FMU")
+        self.model_description = md
+        self.variables: dict[str, VariableInfo] = {
+            v.name: VariableInfo(v.name, v.valueReference, "Integer" if v.type == "Enumeration" else v.type,
+                                 v.causality, v.variability, v.initial, v.start)
+            for v in md.modelVariables
+        }
+        self._tmp: str | None = None
+        if self.path.is_dir():
+            unzip = str(self.path)
+        else:
+            if unzip_dir is None:
+                self._tmp = tempfile.mkdtemp(prefix=f"fmu_{name}_")
+                unzip_dir = self._tmp
+            unzip = extract(str(self.path), unzipdir=str(unzip_dir))
+        self._unzip = unzip
+        self._logging_on = logging_on
+        self._fmu: Any = None
+        self._c: Any = None
+        self._cache: dict[tuple[str, tuple[int, ...], str], Any] = {}
+        self._state = "loaded"
+
+    # -- FMI plumbing ---------------------------------------------------------
+    def _logger(self, component: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
+        self.log_tail.append(f"[{label}] {text}")
+        (log.warning if status >= 1 else log.debug)("%s: [%s] %s", self.name, label, text)
+
+    def _fail(self, function: str, status: int, detail: str = "") -> None:
+        label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else f"illegal status {status}"
+        tail = f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
+        raise SimulationError(
+            f"Component {self.name!r}: {function} returned {label}{detail} at t = {self.time:.9g} s{tail}"
+        )
+
+    def _check(self, function: str, status: int) -> None:
+        if status == 1:
+            log.warning("%s: %s returned Warning at t = %.9g s", self.name, function, self.time)
+        elif status != 0:
+            self._fail(function, status)
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        """Instantiate and call ``fmi2SetupExperiment`` (start values must be set in between: see
+        :meth:`instantiate`)."""
+        if self._state == "loaded":
+            self.instantiate()
+        self.time = start_time
+        status = self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        self._check("fmi2SetupExperiment", status)
+
+    def instantiate(self) -> None:
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        md = self.model_description
+        try:
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip,
+                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.name)
+        except Exception as exc:
+            raise SimulationError(f"Component {self.name!r}: cannot load the FMU binary: {exc}") from exc
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        try:
+            from fmpy.logging import addLoggerProxy
+
+            addLoggerProxy(ctypes.byref(cb))
+        except Exception:  # the proxy formats varargs; without it messages arrive unformatted
+            pass
+        self._callbacks = cb
+        try:
+            self._fmu.instantiate(callbacks=cb, loggingOn=self._logging_on)
+        except Exception as exc:
+            tail = f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
+            raise SimulationError(f"Component {self.name!r}: fmi2Instantiate failed{tail}") from exc
+        self._c = self._fmu.component
+        self._fns = self._fmu._functions
+        self._state = "instantiated"
+
+    def enter_initialization(self) -> None:
+        self._check("fmi2EnterInitializationMode", self._fns["fmi2EnterInitializationMode"](self._c))
+
+    def exit_initialization(self) -> None:
+        self._check("fmi2ExitInitializationMode", self._fns["fmi2ExitInitializationMode"](self._c))
+        self._state = "stepping"
+
+    def _buffers(self, typ: str, vrs: tuple[int, ...], direction: str) -> Any:
+        key = (typ, vrs, direction)
+        entry = self._cache.get(key)
+        if entry is None:
+            n = len(vrs)
+            fname = f"fmi2{direction}{typ}"
+            entry = ((ctypes.c_uint * n)(*vrs), n, (_CTYPE[typ] * n)(), self._fns[fname], fname)
+            self._cache[key] = entry
+        return entry
+
+    def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
+        vr_arr, n, buf, fn, fname = self._buffers(typ, vrs, "Get")
+        status = fn(self._c, vr_arr, n, buf)
+        if status:
+            if status != 1:
+                self._fail(fname, status, f" for {self._names(vrs, typ)}")
+            self._check(fname, status)
+        if typ == "Real" or typ == "Integer":
+            return buf[:]
+        if typ == "Boolean":
+            return [v != 0 for v in buf]
+        return [(v or b"").decode("utf-8") for v in buf]
+
+    def set(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None:
+        vr_arr, n, buf, fn, fname = self._buffers(typ, vrs, "Set")
+        if typ == "Real" or typ == "Integer":
+            buf[:] = values
+        elif typ == "Boolean":
+            buf[:] = [1 if v else 0 for v in values]
+        else:
+            buf[:] = [str(v).encode("utf-8") for v in values]
+        status = fn(self._c, vr_arr, n, buf)
+        if status:
+            if status != 1:
+                self._fail(fname, status, f" for {self._culprit(typ, vrs, values)}")
+            self._check(fname, status)
+
+    def _names(self, vrs: Iterable[int], typ: str) -> str:
+        by_vr = {(v.type, v.vr): v.name for v in self.variables.values()}
+        return ", ".join(by_vr.get((typ, vr), f"vr {vr}") for vr in vrs)
+
+    def _culprit(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> str:
+        """Find which variable a failed batched set refused, by setting them one at a time."""
+        fn = self._fns[f"fmi2Set{typ}"]
+        for vr, v in zip(vrs, values, strict=False):
+            one = (_CTYPE[typ] * 1)()
+            one[0] = (1 if v else 0) if typ == "Boolean" else (str(v).encode() if typ == "String" else v)
+            if fn(self._c, (ctypes.c_uint * 1)(vr), 1, one) > 1:
+                return f"{self._names([vr], typ)} = {v!r}"
+        return self._names(vrs, typ)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.time = t
+        status = self._fns["fmi2DoStep"](self._c, t, h, 1)
+        if status:
+            if status != 1:
+                self._fail("fmi2DoStep", status, f" (step {t:.9g} s + {h:.9g} s)")
+            self._check("fmi2DoStep", status)
+        self.time = t + h
+
+    def terminate(self) -> None:
+        if self._state in ("instantiated", "stepping"):
+            status = self._fns["fmi2Terminate"](self._c)
+            self._state = "terminated"
+            self._check("fmi2Terminate", status)
+
+    def free(self) -> None:
+        if self._fmu is not None and self._state != "freed":
+            try:
+                self._fmu.freeInstance()
+            finally:
+                self._state = "freed"
+                self._fmu = None
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+
+# --------------------------------------------------------------------------- execution
+@dataclass
+class _Link:
+    src: int
+    src_var: VariableInfo
+    dst: int
+    dst_var: VariableInfo
+    transform: Callable[[Any], Any] | None
+
+
+class Observer(Protocol):
+    """Reads the execution; called by :class:`Execution`."""
+
+    def attach(self, execution: Execution) -> None: ...
+
+    def record(self, execution: Execution) -> None: ...
+
+    def finish(self, execution: Execution, error: BaseException | None) -> None: ...
+
+
+@dataclass
+class Execution:
+    """Owns the slaves, connections, observers and the integer time (ns).
+
+    Parameters
+    ----------
+    start_ns
+        Start time in integer nanoseconds.
+    algorithm
+        A :class:`FixedStepAlgorithm`.
+    check_finite
+        After each read of a slave's Real outputs, stop with a
+        :class:`SimulationError` naming the first non-finite one (a diverging run).
+    """
+
+    algorithm: FixedStepAlgorithm
+    start_ns: int = 0
+    check_finite: bool = True
+    slaves: list[Any] = field(default_factory=list)
+    decimation: list[int] = field(default_factory=list)
+    links: list[_Link] = field(default_factory=list)
+    observers: list[Any] = field(default_factory=list)
+    start_values: list[dict[str, Any]] = field(default_factory=list)
+    cpu_time: list[float] = field(default_factory=list)
+    step_count: int = 0
+    initialized: bool = False
+
+    def __post_init__(self) -> None:
+        self._exposed: list[dict[str, list[int]]] = []
+        self.values: list[dict[str, list[Any]]] = []
+        self._out_pos: list[dict[tuple[str, int], int]] = []
+        self._index: dict[str, int] = {}
+
+    # -- building -------------------------------------------------------------
+    def add_slave(self, slave: Any, decimation: int = 1) -> int:
+        """Add a slave with a step multiple ``decimation`` (>= 1); returns its index."""
+        if slave.name in self._index:
+            raise SspError(f"duplicate slave name {slave.name!r}")
+        if int(decimation) != decimation or decimation < 1:
+            raise SspError(f"Component {slave.name!r}: step multiple {decimation} must be a positive integer")
+        self._index[slave.name] = len(self.slaves)
+        self.slaves.append(slave)
+        self.decimation.append(int(decimation))
+        self.start_values.append({})
+        self.cpu_time.append(0.0)
+        self._exposed.append({t: [] for t in VAR_TYPES})
+        return self._index[slave.name]
+
+    def index(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise SspError(f"no component named {name!r}") from None
+
+    def variable(self, slave: str | int, var: str) -> VariableInfo:
+        i = slave if isinstance(slave, int) else self.index(slave)
+        try:
+            return self.slaves[i].variables[var]
+        except KeyError:
+            raise SspError(f"Component {self.slaves[i].name!r} has no variable {var!r}") from None
+
+    def connect(self, src: str, src_var: str, dst: str, dst_var: str,
+                transform: Callable[[Any], Any] | None = None) -> None:
+        """Connect output ``src.src_var`` to input ``dst.dst_var`` (types must agree)."""
+        si, di = self.index(src), self.index(dst)
+        sv, dv = self.variable(si, src_var), self.variable(di, dst_var)
+        label = f"{src}.{src_var} -> {dst}.{dst_var}"
+        if sv.type != dv.type:
+            raise SspError(f"connection {label}: type mismatch {sv.type} -> {dv.type}")
+        if dv.causality != "input":
+            raise SspError(f"connection {label}: {dst}.{dst_var} has causality {dv.causality!r}, not input")
+        if any(lk.dst == di and lk.dst_var.vr == dv.vr and lk.dst_var.type == dv.type for lk in self.links):
+            raise SspError(f"connection {label}: {dst}.{dst_var} already has a source")
+        self.links.append(_Link(si, sv, di, dv, transform))
+        self.expose(si, [src_var])
+
+    def set_start_value(self, slave: str, var: str, value: Any, where: str = "start value") -> None:
+        """Set a variable before initialisation (a parameter binding or a start value)."""
+        i = self.index(slave)
+        v = self.variable(i, var)
+        if not settable_before_init(v):
+            raise SspError(f"{where}: {slave}.{var} (causality {v.causality}, variability {v.variability}, "
+                           f"initial {v.initial}) cannot be set")
+        self.start_values[i][var] = coerce(value, v.type, f"{where}: {slave}.{var}")
+
+    def expose(self, slave: str | int, names: Iterable[str]) -> list[tuple[int, str, int]]:
+        """Have the algorithm read these variables after each step of ``slave``.
+
+        Returns handles ``(slave index, type, position)`` into :attr:`values`.
+        Must be called before :meth:`initialize`.
+        """
+        if self.initialized:
+            raise SimulationError("variables must be exposed before the execution is initialised")
+        i = slave if isinstance(slave, int) else self.index(slave)
+        handles = []
+        for n in names:
+            v = self.variable(i, n)
+            lst = self._exposed[i][v.type]
+            if v.vr not in lst:
+                lst.append(v.vr)
+            handles.append((i, v.type, lst.index(v.vr)))
+        return handles
+
+    # -- time -----------------------------------------------------------------
+    @property
+    def time_ns(self) -> int:
+        return self.start_ns + self.step_count * self.algorithm.base_step_ns
+
+    @property
+    def time(self) -> float:
+        """Current time (s), computed from integer ticks."""
+        return self.time_ns / NS_PER_S
+
+    # -- running --------------------------------------------------------------
+    def initialize(self, stop_ns: int | None = None) -> None:
+        for obs in self.observers:
+            obs.attach(self)
+        self._out_vrs = [{t: tuple(self._exposed[i][t]) for t in VAR_TYPES if self._exposed[i][t]}
+                         for i in range(len(self.slaves))]
+        self.values = [{t: [None] * len(v) for t, v in o.items()} for o in self._out_vrs]
+        self.algorithm.setup(self)
+        self.algorithm.initialize(self, stop_ns)
+        self.initialized = True
+        for obs in self.observers:
+            obs.record(self)
+
+    def read_outputs(self, i: int) -> None:
+        slave = self.slaves[i]
+        vals = self.values[i]
+        for typ, vrs in self._out_vrs[i].items():
+            vals[typ] = got = slave.get(typ, vrs)
+            if typ == "Real" and self.check_finite and not math.isfinite(sum(got)):
+                bad = next(k for k, x in enumerate(got) if not math.isfinite(x))
+                name = next(v.name for v in slave.variables.values() if v.type == "Real" and v.vr == vrs[bad])
+                raise SimulationError(f"Component {slave.name!r}: variable {name!r} is {got[bad]} at "
+                                      f"t = {self.time:.9g} s (diverged)")
+
+    def step(self) -> None:
+        """Advance one base step."""
+        self.algorithm.do_step(self)
+        for obs in self.observers:
+            obs.record(self)
+
+    def simulate_until(self, stop_ns: int, progress: Callable[[int], None] | None = None) -> None:
+        """Step until ``time_ns == stop_ns`` (must be a whole number of base steps ahead)."""
+        h = self.algorithm.base_step_ns
+        remaining = stop_ns - self.time_ns
+        if remaining < 0 or remaining % h:
+            raise SimulationError(f"stop time {stop_ns / NS_PER_S} s is not a whole number of base steps "
+                                  f"({h / NS_PER_S} s) after t = {self.time} s")
+        for _ in range(remaining // h):
+            self.step()
+            if progress is not None:
+                progress(self.step_count)
+
+    def terminate(self, error: BaseException | None = None) -> None:
+        """Tell observers, terminate and free every slave (errors while freeing are logged)."""
+        for obs in self.observers:
+            try:
+                obs.finish(self, error)
+            except Exception:  # an observer must not hide the run's own error
+                log.exception("observer failed while finishing")
+        for slave in self.slaves:
+            try:
+                if error is None:
+                    slave.terminate()
+            except SimulationError:
+                if error is None:
+                    raise
+            finally:
+                try:
+                    slave.free()
+                except Exception:
+                    log.exception("freeing %s failed", slave.name)
+
+
+@dataclass
+class FixedStepAlgorithm:
+    """Fixed base step (integer ns), Gauss-Seidel or Jacobi; see the module docstring for the call order.
+
+    Parameters
+    ----------
+    base_step_ns
+        Base communication step (ns).
+    schedule
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    order
+        Gauss-Seidel order by slave name (default: the order slaves were added).
+    """
+
+    base_step_ns: int
+    schedule: str = "gauss-seidel"
+    order: Sequence[str] | None = None
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise SspError(f"unknown algorithm {self.schedule!r} (use {' or '.join(SCHEDULES)})")
+        if int(self.base_step_ns) != self.base_step_ns or self.base_step_ns <= 0:
+            raise SspError(f"base step {self.base_step_ns} ns must be a positive integer")
+
+    def setup(self, ex: Execution) -> None:
+        n = len(ex.slaves)
+        self._order = [ex.index(s) for s in self.order] if self.order else list(range(n))
+        if sorted(self._order) != list(range(n)):
+            raise SspError("the execution order must name every component exactly once")
+        # per destination slave and type: vrs tuple and (src slave, type, position, transform)
+        plans: list[dict[str, tuple[list[int], list[tuple[int, str, int, Any]]]]] = [{} for _ in range(n)]
+        for lk in ex.links:
+            pos = ex._out_vrs[lk.src][lk.src_var.type].index(lk.src_var.vr)
+            vrs, srcs = plans[lk.dst].setdefault(lk.dst_var.type, ([], []))
+            vrs.append(lk.dst_var.vr)
+            srcs.append((lk.src, lk.src_var.type, pos, lk.transform))
+        self._plans = [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
+
+    def _set_inputs(self, ex: Execution, i: int) -> None:
+        values = ex.values
+        slave = ex.slaves[i]
+        for typ, (vrs, srcs) in self._plans[i].items():
+            vals = [values[s][t][p] if tf is None else tf(values[s][t][p]) for s, t, p, tf in srcs]
+            slave.set(typ, vrs, vals)
+
+    def initialize(self, ex: Execution, stop_ns: int | None) -> None:
+        t0 = ex.start_ns / NS_PER_S
+        stop = None if stop_ns is None else stop_ns / NS_PER_S
+        for i in self._order:
+            slave = ex.slaves[i]
+            if hasattr(slave, "instantiate") and getattr(slave, "_state", None) == "loaded":
+                slave.instantiate()
+            by_type: dict[str, tuple[list[int], list[Any]]] = {}
+            for name, value in ex.start_values[i].items():
+                v = slave.variables[name]
+                vrs, vals = by_type.setdefault(v.type, ([], []))
+                vrs.append(v.vr)
+                vals.append(value)
+            for typ, (vrs, vals) in by_type.items():
+                slave.set(typ, tuple(vrs), vals)
+            slave.setup(t0, stop)
+            slave.enter_initialization()
+        for _ in range(len(self._order)):
+            for i in self._order:
+                self._set_inputs(ex, i)
+                ex.read_outputs(i)
+        for i in self._order:
+            ex.slaves[i].exit_initialization()
+        for i in self._order:
+            ex.read_outputs(i)
+
+    def do_step(self, ex: Execution) -> None:
+        n = ex.step_count
+        h = self.base_step_ns
+        t = (ex.start_ns + n * h) / NS_PER_S
+        dec = ex.decimation
+        cpu = ex.cpu_time
+        clock = _time.perf_counter
+        slaves = ex.slaves
+        if self.schedule == "gauss-seidel":
+            for i in self._order:
+                d = dec[i]
+                if n % d:
+                    continue
+                t_a = clock()
+                self._set_inputs(ex, i)
+                slaves[i].do_step(t, d * h / NS_PER_S)
+                ex.read_outputs(i)
+                cpu[i] += clock() - t_a
+            ex.step_count = n + 1
+        else:
+            due = [i for i in self._order if n % dec[i] == 0]
+            for i in due:
+                t_a = clock()
+                self._set_inputs(ex, i)
+                cpu[i] += clock() - t_a
+            for i in due:
+                t_a = clock()
+                slaves[i].do_step(t, dec[i] * h / NS_PER_S)
+                cpu[i] += clock() - t_a
+            ex.step_count = n + 1
+            for i in self._order:
+                if (n + 1) % dec[i] == 0:
+                    t_a = clock()
+                    ex.read_outputs(i)
+                    cpu[i] += clock() - t_a
+
+
+# --------------------------------------------------------------------------- from an SSD
+@dataclass(frozen=True)
+class FmuCheck:
+    """Outcome of checking an SSD against its FMUs' model descriptions (no FMU code is run)."""
+
+    errors: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+
+_KIND_CAUSALITY = {
+    "input": ("input",), "output": ("output",), "inout": ("input", "output"),
+    "parameter": ("parameter",), "calculatedParameter": ("calculatedParameter",),
+}
+
+
+def _check_component(comp: Any, variables: Mapping[str, VariableInfo]) -> tuple[list[str], list[str]]:
+    errors, warnings = [], []
+    for c in comp.connectors:
+        v = variables.get(c.name)
+        if v is None:
+            errors.append(f"{c.location}: Component {comp.name!r}: the FMU has no variable for connector "
+                          f"{c.name!r}")
+            continue
+        if v.causality not in _KIND_CAUSALITY.get(c.kind, ()):
+            errors.append(f"{c.location}: Component {comp.name!r}: connector {c.name!r} of kind {c.kind!r} "
+                          f"but the FMU variable has causality {v.causality!r}")
+        ctype = "Integer" if c.type == "Enumeration" else c.type
+        if ctype is not None and ctype != v.type:
+            errors.append(f"{c.location}: Component {comp.name!r}: connector {c.name!r} is {c.type} but the "
+                          f"FMU variable is {v.type}")
+    for name, pv in comp.parameters.items():
+        v = variables.get(name)
+        if v is None:
+            warnings.append(f"{pv.origin}: parameter {name!r} matches no variable of Component "
+                            f"{comp.name!r}; ignored")
+            continue
+        if not settable_before_init(v):
+            errors.append(f"{pv.origin}: {comp.name}.{name} (causality {v.causality}, variability "
+                          f"{v.variability}) cannot be parameterised")
+            continue
+        try:
+            coerce(pv.value, v.type, f"{pv.origin}: {comp.name}.{name}")
+        except SspError as exc:
+            errors.append(str(exc))
+    return errors, warnings
+
+
+def check_against_fmus(structure: SystemStructure) -> FmuCheck:
+    """Check connectors and parameter bindings against each FMU's modelDescription.xml."""
+    from fmpy import read_model_description
+
+    errors: list[str] = []
+    warnings = list(f"{u}: matches no element; ignored" for u in structure.unbound)
+    for comp in structure.components:
+        try:
+            md = read_model_description(str(comp.path), validate=True)
+        except Exception as exc:
+            errors.append(f"{comp.location}: Component {comp.name!r}: invalid FMU {comp.source!r}: {exc}")
+            continue
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            errors.append(f"{comp.location}: Component {comp.name!r}: {comp.source!r} is not an FMI 2.0 "
+                          "Co-Simulation FMU")
+            continue
+        variables = {v.name: VariableInfo(v.name, v.valueReference,
+                                          "Integer" if v.type == "Enumeration" else v.type,
+                                          v.causality, v.variability, v.initial, v.start)
+                     for v in md.modelVariables}
+        e, w = _check_component(comp, variables)
+        errors += e
+        warnings += w
+    return FmuCheck(tuple(errors), tuple(warnings))
+
+
+def build_execution(
+    structure: SystemStructure,
+    *,
+    algorithm: str = "gauss-seidel",
+    step_size: float | None = None,
+    start_time: float | None = None,
+    slave_factory: Callable[[Any], Any] | None = None,
+    check_finite: bool = True,
+) -> Execution:
+    """Load every component's FMU, apply the parameter bindings and connect them.
+
+    Parameters
+    ----------
+    structure
+        A loaded :class:`~orchestration.ssp.SystemStructure`.
+    algorithm
+        ``"gauss-seidel"`` (in ``structure.order``) or ``"jacobi"``.
+    step_size
+        Base step (s); default the SSD's ``osp:FixedStepAlgorithm`` base step.
+    start_time
+        Start time (s); default the SSD's DefaultExperiment start time.
+    slave_factory
+        ``component -> slave``; default :class:`FmuSlave` on the component's source.
+
+    Raises
+    ------
+    SspError
+        No step size, connectors or bindings that do not fit the FMUs.
+    """
+    de = structure.default_experiment
+    h = step_size if step_size is not None else de.base_step_size
+    if h is None:
+        raise SspError(f"{structure.ssd_path}: no step size: give one, or an osp:FixedStepAlgorithm "
+                       "baseStepSize in ssd:DefaultExperiment")
+    if not h > 0:
+        raise SspError(f"step size {h} s must be positive")
+    base_ns = seconds_to_ns(h)
+    t0 = de.start_time if start_time is None else start_time
+    ex = Execution(FixedStepAlgorithm(base_ns, algorithm, structure.order), seconds_to_ns(t0),
+                   check_finite=check_finite)
+    factory = slave_factory or (lambda comp: FmuSlave(comp.name, comp.path))
+    try:
+        for comp in structure.components:
+            slave = factory(comp)
+            ex.add_slave(slave, structure.decimation(comp.name, base_ns))
+            errors, warnings = _check_component(comp, slave.variables)
+            if errors:
+                raise SspError(errors[0])
+            for w in warnings:
+                log.warning("%s", w)
+            for name, pv in comp.parameters.items():
+                if name in slave.variables:
+                    ex.set_start_value(comp.name, name, pv.value, pv.origin)
+        for u in structure.unbound:
+            log.warning("%s: matches no element; ignored", u)
+        for c in structure.connections:
+            try:
+                ex.connect(c.start_element, c.start_connector, c.end_element, c.end_connector, c.transform)
+            except SspError as exc:
+                raise SspError(f"{c.location}: {exc}") from exc
+    except BaseException:
+        for s in ex.slaves:
+            s.free()
+        raise
+    return ex
+
+
+def apply_start_values(ex: Execution, values: Iterable[ParameterValue]) -> None:
+    """Set ``Element.name`` start values (command line) on a built execution."""
+    names = {s.name: None for s in ex.slaves}
+    from .ssp import _split_hierarchical
+
+    for pv in values:
+        target = _split_hierarchical(pv.name, names)
+        if target is None:
+            raise SspError(f"{pv.origin}: {pv.name!r} names no component (use Element.variable)")
+        ex.set_start_value(target[0], target[1], pv.value, pv.origin)

@@ -1,0 +1,132 @@
+"""One co-simulation run of a system structure: build, initialise, step, record, summarise."""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from microraptor.errors import MicroraptorError, SimulationError, SspError
+
+from .master import apply_start_values, build_execution
+from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_result
+from .ssp import NS_PER_S, ParameterValue, SystemStructure, seconds_to_ns
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Recorded series (structured array, first field ``time``) and the run summary."""
+
+    result: np.ndarray
+    summary: RunSummary
+    output_file: Path | None
+
+
+class RunFailed(SimulationError):
+    """A run stopped midway; ``partial`` holds what was recorded up to then."""
+
+    def __init__(self, message: str, partial: RunResult) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+def simulate(
+    structure: SystemStructure,
+    *,
+    stop_time: float | None = None,
+    step_size: float | None = None,
+    start_time: float | None = None,
+    algorithm: str = "gauss-seidel",
+    output_file: str | Path | None = None,
+    variables: Mapping[str, Sequence[str]] | None = None,
+    start_values: Iterable[ParameterValue] = (),
+    progress: bool | None = None,
+    slave_factory: Any = None,
+) -> RunResult:
+    """Run ``structure`` from its (or the given) start time to ``stop_time``.
+
+    Parameters
+    ----------
+    stop_time, step_size, start_time
+        Seconds; default the SSD's DefaultExperiment and its ``osp:FixedStepAlgorithm`` base step.
+    algorithm
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    output_file
+        ``.csv`` (streamed while running) or ``.parquet`` (written at the end); on a
+        failure the rows recorded so far are kept in it.
+    variables
+        ``{element: [variable, ...]}`` to record; default every output of every component.
+    start_values
+        ``Element.variable`` values set before initialisation (command line); unknown names are errors.
+    progress
+        Progress bar: ``None`` shows one on a terminal for runs over a few seconds.
+
+    Raises
+    ------
+    SspError
+        Bad structure, step or stop time.
+    RunFailed
+        The run failed midway (FMI error, divergence); ``.partial`` has the results so far.
+    """
+    de = structure.default_experiment
+    t_stop = stop_time if stop_time is not None else de.stop_time
+    if t_stop is None:
+        raise SspError(f"{structure.ssd_path}: no stop time: give one, or stopTime in ssd:DefaultExperiment")
+    fmt = output_format(output_file) if output_file is not None else None
+    t_wall0 = _time.perf_counter()
+    ex = build_execution(structure, algorithm=algorithm, step_size=step_size, start_time=start_time,
+                         slave_factory=slave_factory)
+    stop_ns = seconds_to_ns(t_stop)
+    h_ns = ex.algorithm.base_step_ns
+    if stop_ns <= ex.start_ns or (stop_ns - ex.start_ns) % h_ns:
+        for s in ex.slaves:
+            s.free()
+        raise SspError(f"stop time {t_stop} s must be after the start time {ex.start_ns / NS_PER_S} s by a "
+                       f"whole number of steps of {h_ns / NS_PER_S} s")
+    try:
+        apply_start_values(ex, start_values)
+    except MicroraptorError:
+        for s in ex.slaves:
+            s.free()
+        raise
+    recorder = TimeSeriesObserver(variables, csv_path=output_file if fmt == "csv" else None)
+    ex.observers.append(recorder)
+    if progress is not False:
+        ex.observers.append(ProgressObserver(stop_ns, disable=None if progress is None else not progress))
+    error: BaseException | None = None
+    t_init = 0.0
+    try:
+        ex.initialize(stop_ns)
+        t_init = _time.perf_counter() - t_wall0
+        ex.simulate_until(stop_ns)
+    except BaseException as exc:
+        error = exc
+    finally:
+        try:
+            ex.terminate(error)
+        except MicroraptorError as exc:
+            error = error or exc
+    wall = _time.perf_counter() - t_wall0
+    summary = RunSummary(
+        algorithm=algorithm, step_size=h_ns / NS_PER_S, start_time=ex.start_ns / NS_PER_S,
+        stop_time=stop_ns / NS_PER_S, steps=ex.step_count, wall_time=wall, initialization_time=t_init,
+        component_time={s.name: t for s, t in zip(ex.slaves, ex.cpu_time, strict=False)}, ok=error is None,
+        error=None if error is None else str(error),
+    )
+    result = recorder.result()
+    out = Path(output_file) if output_file is not None else None
+    if out is not None and fmt == "parquet":
+        write_result(out, result, {"algorithm": algorithm, "ssd": structure.ssd_path.name,
+                                   "complete": str(error is None)})
+    run = RunResult(result, summary, out)
+    if error is not None:
+        if isinstance(error, SspError):
+            raise error
+        if isinstance(error, KeyboardInterrupt):
+            raise error
+        raise RunFailed(str(error), run) from error
+    return run
