@@ -1,0 +1,296 @@
+"""Flight scenarios: reference paths, the Eq. 22 disturbance and the lift-fan schedule.
+
+Three reference paths (NED earth frame, position in m, velocity in m/s,
+acceleration in m/s^2, time in s from the start of the run):
+
+1. Example 1 (paper Eq. 21): ``V_cx = 15 sin(t/30 - pi/2) + 16``, ``V_cy = 0``,
+   ``V_cz = -2`` until 40 s then 0 (altitude hold 80 m above the start), 280 s.
+   Position is the exact integral from the origin:
+   ``x_c = 16 t - 450 (cos(t/30 - pi/2) - cos(-pi/2))``.  The climb stops with a
+   velocity step at 40 s; the acceleration output is the derivative away from
+   that instant (0 in z), so the step itself is left to the feedback.
+2. Example 2 (SCENARIOS.md reading): ``V_cx = min(5 + 0.2 t, 15)``,
+   ``V_cy = A sin(w t + phi) - A sin(phi)``, altitude held at 40 m, 40 s.
+3. Hover hold at rest above the origin.
+
+The disturbance (Eq. 22, body FRD axes) is ``F_id = amp_i U_i sin(omega t)`` with
+``U_i ~ Uniform[0, 1]`` drawn per axis from a seeded generator and zero-order
+held over each ``hold`` = 3 s interval ``[k hold, (k + 1) hold)``: the same seed
+gives the same forces for any query order.
+
+The lift-fan schedule (strategy 2): ``fan_on`` is false for ``t_off <= t < t_on``
+(60 s to 130 s) when the schedule is enabled, true otherwise.
+
+All numbers live in ``data/scenario.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from .errors import ParameterError
+from .ndi import flat_of, read_data_table, records_from_flat
+from .params import ParamInfo
+
+Vec3 = tuple[float, float, float]
+
+EXAMPLE_1, EXAMPLE_2, HOVER_HOLD = 1, 2, 3
+SCENARIO_NAMES = {EXAMPLE_1: "example 1 (Eq. 21)", EXAMPLE_2: "example 2 (lateral manoeuvre)",
+                  HOVER_HOLD: "hover hold"}
+
+
+# --------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class Example1Data:
+    V_mean: float
+    V_amp: float
+    T_x: float
+    climb_rate: float
+    t_climb: float
+    duration: float
+
+
+@dataclass(frozen=True)
+class Example2Data:
+    V_x0: float
+    a_x: float
+    V_x_max: float
+    A: float
+    w: float
+    phi: float
+    altitude: float
+    duration: float
+
+
+@dataclass(frozen=True)
+class HoverData:
+    altitude: float
+    duration: float
+
+
+@dataclass(frozen=True)
+class DisturbanceData:
+    amp_x: float
+    amp_y: float
+    amp_z: float
+    omega: float
+    hold: float
+
+
+@dataclass(frozen=True)
+class FanData:
+    t_off: float
+    t_on: float
+
+
+_GROUPS: dict[str, type] = {"example1": Example1Data, "example2": Example2Data, "hover": HoverData,
+                            "disturbance": DisturbanceData, "fan": FanData}
+
+
+@dataclass(frozen=True)
+class ScenarioData:
+    """All scenario numbers in SI units."""
+
+    example1: Example1Data
+    example2: Example2Data
+    hover: HoverData
+    disturbance: DisturbanceData
+    fan: FanData
+
+    def to_flat(self) -> dict[str, float]:
+        return flat_of(self, _GROUPS)
+
+    def replace(self, overrides: Mapping[str, float]) -> ScenarioData:
+        flat = self.to_flat()
+        for key, val in overrides.items():
+            if key not in flat:
+                raise ParameterError(f"unknown scenario parameter '{key}'")
+            flat[key] = float(val)
+        return ScenarioData.from_flat(flat)
+
+    @staticmethod
+    def from_flat(flat: Mapping[str, float]) -> ScenarioData:
+        d = ScenarioData(**records_from_flat(_GROUPS, flat, "scenario"))
+        for key in ("example1.T_x", "example1.duration", "example2.w", "example2.duration",
+                    "hover.duration", "disturbance.hold"):
+            if flat[key] <= 0.0:
+                raise ParameterError(f"scenario parameter '{key}' = {flat[key]} must be > 0")
+        if d.example2.a_x <= 0.0 or d.example2.V_x_max < d.example2.V_x0:
+            raise ParameterError("example2 needs a_x > 0 and V_x_max >= V_x0")
+        if d.fan.t_on < d.fan.t_off:
+            raise ParameterError("fan.t_on must not be before fan.t_off")
+        return d
+
+
+@lru_cache(maxsize=1)
+def scenario_param_table() -> tuple[ParamInfo, ...]:
+    """Every scenario parameter (SI value, unit, source), in file order."""
+    return read_data_table("scenario.toml", tuple(_GROUPS))
+
+
+@lru_cache(maxsize=1)
+def default_scenario_data() -> ScenarioData:
+    return ScenarioData.from_flat({p.name: p.value for p in scenario_param_table()})
+
+
+# --------------------------------------------------------------------------- paths
+@dataclass(frozen=True)
+class ReferenceSample:
+    """One point of a reference path (NED): position (m), velocity (m/s), acceleration (m/s^2)."""
+
+    t: float
+    pos: Vec3
+    vel: Vec3
+    acc: Vec3
+
+
+def example1(t: float, d: Example1Data) -> ReferenceSample:
+    """Eq. 21 and its integral from the origin."""
+    ph = t / d.T_x - 0.5 * math.pi
+    x = d.V_mean * t - d.V_amp * d.T_x * (math.cos(ph) - math.cos(-0.5 * math.pi))
+    vx = d.V_amp * math.sin(ph) + d.V_mean
+    ax = d.V_amp / d.T_x * math.cos(ph)
+    if t <= d.t_climb:
+        z, vz = -d.climb_rate * t, -d.climb_rate
+    else:
+        z, vz = -d.climb_rate * d.t_climb, 0.0
+    return ReferenceSample(t, (x, 0.0, z), (vx, 0.0, vz), (ax, 0.0, 0.0))
+
+
+def example2(t: float, d: Example2Data) -> ReferenceSample:
+    """The lateral manoeuvre of SCENARIOS.md, from (0, 0, -altitude)."""
+    t_cap = (d.V_x_max - d.V_x0) / d.a_x
+    if t <= t_cap:
+        x, vx, ax = d.V_x0 * t + 0.5 * d.a_x * t * t, d.V_x0 + d.a_x * t, d.a_x
+    else:
+        x = d.V_x0 * t_cap + 0.5 * d.a_x * t_cap * t_cap + d.V_x_max * (t - t_cap)
+        vx, ax = d.V_x_max, 0.0
+    ph = d.w * t + d.phi
+    sp = math.sin(d.phi)
+    y = -d.A / d.w * (math.cos(ph) - math.cos(d.phi)) - d.A * sp * t
+    vy = d.A * math.sin(ph) - d.A * sp
+    ay = d.A * d.w * math.cos(ph)
+    return ReferenceSample(t, (x, y, -d.altitude), (vx, vy, 0.0), (ax, ay, 0.0))
+
+
+def hover(t: float, d: HoverData) -> ReferenceSample:
+    """At rest at (0, 0, -altitude)."""
+    return ReferenceSample(t, (0.0, 0.0, -d.altitude), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+# --------------------------------------------------------------------------- disturbance, events
+class Eq22Disturbance:
+    """Eq. 22 body-axis disturbance force with seeded, 3-s zero-order-held U ~ Uniform[0, 1]."""
+
+    def __init__(self, d: DisturbanceData, seed: int) -> None:
+        self.d = d
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        self._factors: list[Vec3] = []
+
+    def hold_index(self, t: float) -> int:
+        """Index k of the hold interval [k hold, (k + 1) hold) containing t (s)."""
+        return max(0, int(math.floor(t / self.d.hold + 1e-9)))
+
+    def factors(self, t: float) -> Vec3:
+        """The held (U_x, U_y, U_z) in [0, 1) at time t (s)."""
+        k = self.hold_index(t)
+        while len(self._factors) <= k:
+            self._factors.append(tuple(float(u) for u in self._rng.random(3)))  # type: ignore[arg-type]
+        return self._factors[k]
+
+    def force(self, t: float) -> Vec3:
+        """(F_xd, F_yd, F_zd) in N, body FRD axes."""
+        u = self.factors(t)
+        s = math.sin(self.d.omega * t)
+        return (self.d.amp_x * u[0] * s, self.d.amp_y * u[1] * s, self.d.amp_z * u[2] * s)
+
+
+@dataclass(frozen=True)
+class FanSchedule:
+    """Lift fan off for ``t_off <= t < t_on`` (s) when ``enabled``."""
+
+    enabled: bool
+    t_off: float
+    t_on: float
+
+    def fan_on(self, t: float) -> bool:
+        return not (self.enabled and self.t_off <= t < self.t_on)
+
+    def event_times(self) -> tuple[float, ...]:
+        """Times (s) at which ``fan_on`` changes."""
+        return (self.t_off, self.t_on) if self.enabled and self.t_on > self.t_off else ()
+
+
+# --------------------------------------------------------------------------- the scenario
+class Scenario:
+    """A reference path, a disturbance and the fan schedule, chosen by parameters.
+
+    Parameters
+    ----------
+    scenario : 1 = Example 1 (Eq. 21), 2 = Example 2, 3 = hover hold.
+    disturbance_on : add the Eq. 22 disturbance.
+    seed : seed of the disturbance's random factors.
+    fan_schedule : switch the lift fan off from ``fan.t_off`` to ``fan.t_on`` (strategy 2).
+    data : scenario numbers (default ``data/scenario.toml``).
+    """
+
+    def __init__(self, scenario: int = EXAMPLE_1, disturbance_on: bool = False, seed: int = 1,
+                 fan_schedule: bool = False, data: ScenarioData | None = None) -> None:
+        if scenario not in SCENARIO_NAMES:
+            raise ParameterError(f"scenario = {scenario} is not one of {sorted(SCENARIO_NAMES)}")
+        self.scenario = int(scenario)
+        self.data = data if data is not None else default_scenario_data()
+        self.disturbance_on = bool(disturbance_on)
+        self.disturbance = Eq22Disturbance(self.data.disturbance, seed)
+        self.fan = FanSchedule(bool(fan_schedule), self.data.fan.t_off, self.data.fan.t_on)
+
+    @property
+    def name(self) -> str:
+        return SCENARIO_NAMES[self.scenario]
+
+    @property
+    def duration(self) -> float:
+        """Length of the run (s)."""
+        d = self.data
+        return {EXAMPLE_1: d.example1.duration, EXAMPLE_2: d.example2.duration,
+                HOVER_HOLD: d.hover.duration}[self.scenario]
+
+    def reference(self, t: float) -> ReferenceSample:
+        """The reference path at time t (s)."""
+        if not math.isfinite(t):
+            raise ParameterError(f"scenario time t = {t} is not finite")
+        t = max(t, 0.0)
+        if self.scenario == EXAMPLE_1:
+            return example1(t, self.data.example1)
+        if self.scenario == EXAMPLE_2:
+            return example2(t, self.data.example2)
+        return hover(t, self.data.hover)
+
+    def disturbance_force(self, t: float) -> Vec3:
+        """(F_xd, F_yd, F_zd) in N, body axes; zero when the disturbance is off."""
+        return self.disturbance.force(t) if self.disturbance_on else (0.0, 0.0, 0.0)
+
+    def outputs(self, t: float) -> dict[str, float]:
+        """Every output of ``signals.SCENARIO_OUTPUTS`` at time t (s); ``fan_on`` as 0.0 / 1.0."""
+        r = self.reference(t)
+        F = self.disturbance_force(t)
+        return {
+            "x_c": r.pos[0], "y_c": r.pos[1], "z_c": r.pos[2],
+            "vx_c": r.vel[0], "vy_c": r.vel[1], "vz_c": r.vel[2],
+            "ax_c": r.acc[0], "ay_c": r.acc[1], "az_c": r.acc[2],
+            "fan_on": 1.0 if self.fan.fan_on(t) else 0.0,
+            "F_xd": F[0], "F_yd": F[1], "F_zd": F[2],
+        }
+
+
+__all__ = [
+    "EXAMPLE_1", "EXAMPLE_2", "HOVER_HOLD", "SCENARIO_NAMES", "ScenarioData", "default_scenario_data",
+    "scenario_param_table", "ReferenceSample", "example1", "example2", "hover", "Eq22Disturbance",
+    "FanSchedule", "Scenario",
+]
