@@ -1,0 +1,333 @@
+"""SSD/SSV loader: bindings and their precedence, transformations, schema and structure errors, archives."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import pytest
+from cfmu import build_filter_fmu, have_gcc
+
+from microraptor.errors import SspError
+from orchestration import ssp
+from orchestration.run import simulate
+
+SSD_NS = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+          'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
+          'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
+          'xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping" '
+          'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations" '
+          'xmlns:mr="urn:microraptor:ssp-annotations"')
+
+FILTER_CONNECTORS = """
+        <ssd:Connectors>
+          <ssd:Connector name="u" kind="input"><ssc:Real{u_unit}/></ssd:Connector>
+          <ssd:Connector name="enable" kind="input"><ssc:Boolean/></ssd:Connector>
+          <ssd:Connector name="y" kind="output"><ssc:Real{y_unit}/></ssd:Connector>
+          <ssd:Connector name="n" kind="output"><ssc:Integer/></ssd:Connector>
+          <ssd:Connector name="above" kind="output"><ssc:Boolean/></ssd:Connector>
+        </ssd:Connectors>"""
+
+EXACT = 1e-15
+"""Relative tolerance for values that go through the same floating-point operations."""
+
+
+def inline_set(values: dict[str, float]) -> str:
+    pars = "".join(f'<ssv:Parameter name="{k}"><ssv:Real value="{v!r}"/></ssv:Parameter>'
+                   for k, v in values.items())
+    return (f'<ssd:ParameterBinding><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="inline">'
+            f'<ssv:Parameters>{pars}</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>'
+            f'</ssd:ParameterBinding>')
+
+
+def ssd_text(*, a_bindings: str = "", b_bindings: str = "", sys_bindings: str = "",
+             connection_extra: str = "", extra_connections: str = "", units: str = "", u_unit: str = "", y_unit: str = "",
+             order: str = "", source: str = "Filter.fmu", stop: float = 1.0, step: float = 0.1) -> str:
+    def comp(name: str, bindings: str, src: str = source) -> str:
+        pb = f"<ssd:ParameterBindings>{bindings}</ssd:ParameterBindings>" if bindings else ""
+        return (f'<ssd:Component name="{name}" source="{src}">'
+                f'{FILTER_CONNECTORS.format(u_unit=u_unit, y_unit=y_unit)}{pb}</ssd:Component>')
+    sys_pb = f"<ssd:ParameterBindings>{sys_bindings}</ssd:ParameterBindings>" if sys_bindings else ""
+    ann = (f'<ssd:Annotations><ssc:Annotation type="org.microraptor.cosim"><mr:ExecutionOrder>{order}'
+           f'</mr:ExecutionOrder></ssc:Annotation></ssd:Annotations>') if order else ""
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="pair">
+  <ssd:System name="pair">
+    {sys_pb}
+    <ssd:Elements>
+      {comp("A", a_bindings)}
+      {comp("B", b_bindings)}
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startElement="A" startConnector="y" endElement="B" endConnector="u">{connection_extra}
+      </ssd:Connection>
+      {extra_connections}
+    </ssd:Connections>
+    {ann}
+  </ssd:System>
+  {units}
+  <ssd:DefaultExperiment startTime="0" stopTime="{stop!r}">
+    <ssd:Annotations><ssc:Annotation type="com.opensimulationplatform">
+      <osp:Algorithm><osp:FixedStepAlgorithm baseStepSize="{step!r}"/></osp:Algorithm>
+    </ssc:Annotation></ssd:Annotations>
+  </ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+
+def ssv_text(values: dict[str, float], name: str = "set") -> str:
+    pars = "".join(f'<ssv:Parameter name="{k}"><ssv:Real value="{v!r}"/></ssv:Parameter>'
+                   for k, v in values.items())
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<ssv:ParameterSet '
+            f'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" '
+            f'name="{name}"><ssv:Parameters>{pars}</ssv:Parameters></ssv:ParameterSet>\n')
+
+
+@pytest.fixture(scope="module")
+def filter_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    if not have_gcc():
+        pytest.fail("gcc is needed to build the test FMU")
+    return build_filter_fmu(tmp_path_factory.mktemp("cfmu"))
+
+
+@pytest.fixture()
+def folder(tmp_path: Path, filter_fmu: Path) -> Path:
+    (tmp_path / "Filter.fmu").write_bytes(filter_fmu.read_bytes())
+    return tmp_path
+
+
+def write(folder: Path, text: str, name: str = "pair.ssd") -> Path:
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def value(structure: ssp.SystemStructure, comp: str, name: str) -> object:
+    return structure.component(comp).parameters[name].value
+
+
+# ----------------------------------------------------------------------------- bindings
+def test_component_bindings_later_wins(folder: Path) -> None:
+    (folder / "slow.ssv").write_text(ssv_text({"tau": 2.0, "thr": 0.25}))
+    text = ssd_text(a_bindings='<ssd:ParameterBinding source="slow.ssv"/>' + inline_set({"tau": 0.3}))
+    s = ssp.load(write(folder, text))
+    assert value(s, "A", "tau") == 0.3  # the later (inline) binding wins
+    assert value(s, "A", "thr") == 0.25  # what only the first one sets stays
+    assert s.component("B").parameters == {}
+
+
+def test_system_binding_wins_over_component_binding(folder: Path) -> None:
+    text = ssd_text(a_bindings=inline_set({"tau": 0.3}),
+                    sys_bindings=inline_set({"A.tau": 0.7, "B.thr": 0.9}))
+    s = ssp.load(write(folder, text))
+    assert value(s, "A", "tau") == 0.7
+    assert value(s, "B", "thr") == 0.9
+
+
+def test_prefix_and_parameter_mapping_with_transformation(folder: Path) -> None:
+    mapping = ('<ssd:ParameterMapping><ssm:ParameterMapping version="1.0">'
+               '<ssm:MappingEntry source="B.time_constant_ms" target="B.tau">'
+               '<ssc:LinearTransformation factor="0.001"/></ssm:MappingEntry>'
+               '</ssm:ParameterMapping></ssd:ParameterMapping>')
+    binding = ('<ssd:ParameterBinding prefix="B."><ssd:ParameterValues>'
+               '<ssv:ParameterSet version="1.0" name="ms"><ssv:Parameters>'
+               '<ssv:Parameter name="time_constant_ms"><ssv:Real value="250"/></ssv:Parameter>'
+               '<ssv:Parameter name="thr"><ssv:Real value="0.125"/></ssv:Parameter>'
+               f'</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>{mapping}</ssd:ParameterBinding>')
+    s = ssp.load(write(folder, ssd_text(sys_bindings=binding)))
+    assert value(s, "B", "tau") == pytest.approx(0.25, rel=EXACT)
+    assert value(s, "B", "thr") == 0.125
+
+
+def test_unknown_hierarchical_names_are_listed_not_bound(folder: Path) -> None:
+    s = ssp.load(write(folder, ssd_text(sys_bindings=inline_set({"Nobody.tau": 1.0}))))
+    assert any("Nobody.tau" in u for u in s.unbound)
+    assert all(c.parameters == {} for c in s.components)
+
+
+def test_binding_changes_the_result(folder: Path) -> None:
+    h, tau_default, tau_bound = 0.1, 0.5, 0.05
+    base = ssd_text()
+    bound = ssd_text(sys_bindings=inline_set({"A.tau": tau_bound}))
+    runs = []
+    for name, text in (("base.ssd", base), ("bound.ssd", bound)):
+        s = ssp.load(write(folder, text, name))
+        runs.append(simulate(s, start_values=[ssp.parse_start_value("A.u=1")], progress=False).result)
+    for r, tau in zip(runs, (tau_default, tau_bound), strict=True):
+        # exact discretisation of y' = (1 - y) / tau from y = 0: y(t) = 1 - exp(-t / tau)
+        expected = 1.0 - math.exp(-h / tau)
+        assert r["A.y"][1] == pytest.approx(expected, rel=1e-12)
+    assert runs[0]["A.y"][1] != pytest.approx(runs[1]["A.y"][1], rel=1e-3)
+
+
+# ----------------------------------------------------------------------------- transformations
+def test_linear_transformation_scales_the_value(folder: Path) -> None:
+    factor, offset = 2.5, -0.75
+    text = ssd_text(connection_extra=f'<ssc:LinearTransformation factor="{factor}" offset="{offset}"/>')
+    s = ssp.load(write(folder, text))
+    r = simulate(s, start_values=[ssp.parse_start_value("A.u=1")], variables={"A": ["y"], "B": ["u"]},
+                 progress=False).result
+    assert len(r) == 11
+    for ya, ub in zip(r["A.y"], r["B.u"], strict=True):
+        assert ub == pytest.approx(factor * ya + offset, rel=EXACT, abs=EXACT)
+    assert r["A.y"][-1] > 0.5  # a transformation of a moving signal, not of zeros
+
+
+def test_unit_conversion_between_defined_units(folder: Path) -> None:
+    units = ('<ssd:Units><ssc:Unit name="m"><ssc:BaseUnit m="1"/></ssc:Unit>'
+             '<ssc:Unit name="cm"><ssc:BaseUnit m="1" factor="0.01"/></ssc:Unit></ssd:Units>')
+    text = ssd_text(units=units, y_unit=' unit="m"', u_unit=' unit="cm"')
+    s = ssp.load(write(folder, text))
+    r = simulate(s, start_values=[ssp.parse_start_value("A.u=1")], variables={"A": ["y"], "B": ["u"]},
+                 progress=False).result
+    assert r["B.u"][-1] == pytest.approx(100.0 * r["A.y"][-1], rel=1e-14)
+
+
+def test_undefined_differing_units_are_an_error(folder: Path) -> None:
+    text = ssd_text(y_unit=' unit="m"', u_unit=' unit="ft"')
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: ssd:Connection A\.y -> B\.u: units 'm' and 'ft'"):
+        ssp.load(write(folder, text))
+
+
+# ----------------------------------------------------------------------------- errors
+def test_malformed_xml_names_file_and_line(folder: Path) -> None:
+    text = ssd_text().replace("</ssd:Elements>", "</ssd:Element>")
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: not well-formed XML"):
+        ssp.load(write(folder, text))
+
+
+def test_schema_violation_names_the_element(folder: Path) -> None:
+    text = ssd_text().replace('<ssd:Connector name="n" kind="output">', '<ssd:Connector name="n">')
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: schema violation: .*ssd:Connector.*kind"):
+        ssp.load(write(folder, text))
+
+
+def test_schema_invalid_ssv_names_the_ssv_file(folder: Path) -> None:
+    (folder / "bad.ssv").write_text(ssv_text({"tau": 1.0}).replace(' version="1.0" name=', " name="))
+    text = ssd_text(a_bindings='<ssd:ParameterBinding source="bad.ssv"/>')
+    with pytest.raises(SspError, match=r"bad\.ssv:\d+: schema violation: .*ParameterSet.*version"):
+        ssp.load(write(folder, text))
+
+
+def test_doctype_and_entities_are_refused(folder: Path) -> None:
+    secret = folder / "secret.txt"
+    secret.write_text("do-not-read")
+    text = ssd_text().replace('<?xml version="1.0" encoding="UTF-8"?>',
+                              f'<?xml version="1.0"?>\n<!DOCTYPE x [<!ENTITY e SYSTEM "file://{secret}">]>')
+    text = text.replace('name="pair">', 'name="&e;">', 1)
+    with pytest.raises(SspError, match="DOCTYPE|external entity") as info:
+        ssp.load(write(folder, text))
+    assert "do-not-read" not in str(info.value)
+
+
+STRUCTURE_ERRORS = {
+    "unknown connector": (
+        dict(extra_connections='<ssd:Connection startElement="A" startConnector="nope" endElement="B" '
+                               'endConnector="enable"/>'),
+        r"ssd:Connection A\.nope -> B\.enable: element 'A' has no connector 'nope'"),
+    "unknown element": (
+        dict(extra_connections='<ssd:Connection startElement="C" startConnector="y" endElement="B" '
+                               'endConnector="enable"/>'),
+        r"unknown startElement 'C'"),
+    "type mismatch": (
+        dict(extra_connections='<ssd:Connection startElement="A" startConnector="n" endElement="B" '
+                               'endConnector="enable"/>'),
+        r"A\.n -> B\.enable: type mismatch Integer -> Boolean"),
+    "output to output": (
+        dict(extra_connections='<ssd:Connection startElement="A" startConnector="above" endElement="B" '
+                               'endConnector="above"/>'),
+        r"A\.above -> B\.above: end connector is of kind 'output'"),
+    "two sources": (
+        dict(extra_connections='<ssd:Connection startElement="B" startConnector="y" endElement="B" '
+                               'endConnector="u"/>'),
+        r"B\.y -> B\.u: input B\.u already has a source \(A\.y -> B\.u"),
+    "transformation on Boolean": (
+        dict(extra_connections='<ssd:Connection startElement="A" startConnector="above" endElement="B" '
+                               'endConnector="enable"><ssc:LinearTransformation factor="2"/>'
+                               '</ssd:Connection>'),
+        r"LinearTransformation on a Boolean connection"),
+    "bad order": (dict(order="A C"), r"mr:ExecutionOrder names unknown element\(s\) C"),
+}
+
+
+@pytest.mark.parametrize("case", list(STRUCTURE_ERRORS))
+def test_structure_errors_name_file_line_and_element(folder: Path, case: str) -> None:
+    kwargs, pattern = STRUCTURE_ERRORS[case]
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: .*" + pattern):
+        ssp.load(write(folder, ssd_text(**kwargs)))
+
+
+def test_duplicate_component_names(folder: Path) -> None:
+    text = ssd_text().replace('name="B"', 'name="A"')
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: duplicate element name 'A'"):
+        ssp.load(write(folder, text))
+
+
+def test_missing_fmu_is_named_but_optional_for_inspection(folder: Path) -> None:
+    text = ssd_text(source="Missing.fmu")
+    with pytest.raises(SspError, match=r"Component 'A': source 'Missing.fmu' not found"):
+        ssp.load(write(folder, text))
+    s = ssp.load(folder / "pair.ssd", check_sources=False)
+    assert [c.name for c in s.components] == ["A", "B"]
+
+
+def test_execution_order_annotation_and_default(folder: Path) -> None:
+    assert ssp.load(write(folder, ssd_text())).order == ("A", "B")
+    assert ssp.load(write(folder, ssd_text(order="B A"))).order == ("B", "A")
+
+
+# ----------------------------------------------------------------------------- inputs and archives
+def test_folder_input_finds_the_only_ssd_and_refuses_ambiguity(folder: Path) -> None:
+    write(folder, ssd_text())
+    assert ssp.load(folder).ssd_path.name == "pair.ssd"
+    write(folder, ssd_text(), "other.ssd")
+    with pytest.raises(SspError, match="several .ssd files"):
+        ssp.load(folder)
+
+
+def test_ssp_archive_with_resources_runs(tmp_path: Path, filter_fmu: Path) -> None:
+    text = ssd_text(source="resources/Filter.fmu",
+                    a_bindings='<ssd:ParameterBinding source="resources/a.ssv"/>')
+    archive = tmp_path / "pair.ssp"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("SystemStructure.ssd", text)
+        zf.write(filter_fmu, "resources/Filter.fmu")
+        zf.writestr("resources/a.ssv", ssv_text({"tau": 0.05}))
+    s = ssp.load(archive)
+    assert value(s, "A", "tau") == 0.05
+    r = simulate(s, start_values=[ssp.parse_start_value("A.u=1")], progress=False).result
+    assert r["A.y"][1] == pytest.approx(1.0 - math.exp(-0.1 / 0.05), rel=1e-12)
+
+
+@pytest.mark.parametrize("member", ["../evil.txt", "/abs/evil.txt", "resources/../../evil.txt"])
+def test_archive_members_cannot_escape(tmp_path: Path, member: str) -> None:
+    archive = tmp_path / "bad.ssp"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("SystemStructure.ssd", ssd_text())
+        zf.writestr(member, "x")
+    dest = tmp_path / "x" / "y"
+    with pytest.raises(SspError, match="escapes the archive"):
+        ssp.load(archive, extract_dir=dest)
+    assert not (tmp_path / "evil.txt").exists() and not (tmp_path / "x" / "evil.txt").exists()
+
+
+def test_component_source_cannot_point_outside_the_archive(tmp_path: Path) -> None:
+    archive = tmp_path / "out.ssp"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("SystemStructure.ssd", ssd_text(source="../Filter.fmu"))
+    with pytest.raises(SspError, match="points outside the SSP archive"):
+        ssp.load(archive, check_sources=False)
+
+
+def test_network_sources_are_refused(folder: Path) -> None:
+    with pytest.raises(SspError, match="no network"):
+        ssp.load(write(folder, ssd_text(source="http://example.invalid/Filter.fmu")))
+
+
+# ----------------------------------------------------------------------------- time
+@pytest.mark.parametrize(("text", "ns"), [("0.01", 10_000_000), ("280", 280_000_000_000), ("1e-9", 1),
+                                          ("0.1", 100_000_000)])
+def test_seconds_to_ns_is_exact_for_decimal_strings(text: str, ns: int) -> None:
+    assert ssp.seconds_to_ns(text) == ns
+    assert ssp.seconds_to_ns(float(text)) == ns
