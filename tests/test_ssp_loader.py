@@ -42,7 +42,8 @@ def inline_set(values: dict[str, float]) -> str:
 
 
 def ssd_text(*, a_bindings: str = "", b_bindings: str = "", sys_bindings: str = "",
-             connection_extra: str = "", extra_connections: str = "", units: str = "", u_unit: str = "", y_unit: str = "",
+             connection_extra: str = "", extra_connections: str = "", units: str = "",
+             u_unit: str = "", y_unit: str = "",
              order: str = "", source: str = "Filter.fmu", stop: float = 1.0, step: float = 0.1) -> str:
     def comp(name: str, bindings: str, src: str = source) -> str:
         pb = f"<ssd:ParameterBindings>{bindings}</ssd:ParameterBindings>" if bindings else ""
