@@ -1,0 +1,138 @@
+"""SC-AHP (paper Section 4.2, Eq. 8-13): consistency, the paper's priorities, self-correction, blending."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from microraptor.allocation import ahp
+from microraptor.allocation.config import TASKS, default_config
+from microraptor.errors import ParameterError
+
+EQ9 = [[1.0, 5.0, 2.5], [0.2, 1.0, 0.5], [0.4, 2.0, 1.0]]
+A_PAPER = (62.50, 0.1250, 2.50e-5)  # Eq. 10-11 (VEHICLE.md)
+W_PAPER = (20.83, 0.04167, 8.33e-6)  # Eq. 13 with equal subordinate priorities
+REL_PRINTED = 5e-4  # the paper's numbers carry 4 significant digits
+CONSISTENT = 1e-12
+CFG = default_config()
+
+
+def test_eq9_is_consistent() -> None:
+    a = np.array(EQ9)
+    assert ahp.consistency_ratio(a) < CONSISTENT
+    for i in range(3):
+        for j in range(3):
+            for k in range(3):
+                assert a[i, j] == pytest.approx(a[i, k] / a[j, k], rel=1e-12)  # Eq. 8
+
+
+def test_eq10_11_group_priorities() -> None:
+    A = ahp.group_priorities(EQ9, CFG.stage1.correction)
+    assert A == pytest.approx(A_PAPER, rel=REL_PRINTED)
+
+
+def test_eq13_weights_of_strategy1() -> None:
+    t = CFG.strategy("strategy1").task("cruise")
+    w = ahp.hierarchy_weights(t.group, [t.S1, t.S2, t.S3], CFG.stage1.correction)
+    for k in range(3):
+        assert w[3 * k:3 * k + 3] == pytest.approx([W_PAPER[k]] * 3, rel=REL_PRINTED)
+
+
+def test_strategy2_weight_ratios() -> None:
+    t = CFG.strategy("strategy2").task("cruise")
+    w = ahp.hierarchy_weights(t.group, [t.S1, t.S2, t.S3], CFG.stage1.correction)
+    assert w[3] / w[6] == pytest.approx(100.0, rel=1e-9)  # w_alpha2 / w_Tx (VEHICLE.md)
+    assert w[8] / w[6] == pytest.approx(2.0, rel=1e-9)  # w_Tz = 2 w_Tx
+
+
+def test_stage2_weight_ratio() -> None:
+    t = CFG.strategy("strategy1").task("cruise")
+    w = ahp.hierarchy_weights(t.stage2_group, [t.thrusts, t.deflections], CFG.stage2.correction)
+    assert w[:3] / w[3] == pytest.approx([1e-2, 1e-2, 1.5e-2], rel=1e-9)  # VEHICLE.md
+
+
+def test_inconsistent_matrix_has_positive_cr() -> None:
+    bad = [[1.0, 9.0, 1 / 9], [1 / 9, 1.0, 9.0], [9.0, 1 / 9, 1.0]]
+    assert ahp.consistency_ratio(bad) > 0.1
+
+
+def _sc() -> ahp.SelfCorrectingAHP:
+    c = CFG.stage1
+    return ahp.SelfCorrectingAHP(c.correction, (3, 3, 3), c.ranges, CFG.self_correction)
+
+
+def test_self_correction_raises_and_relaxes() -> None:
+    t = CFG.strategy("strategy1").task("cruise")
+    mats = (t.group, [t.S1, t.S2, t.S3])
+    sc = _sc()
+    w0 = sc.weights(*mats)
+    bad = sc.update({"alpha": 0.0, "beta": math.radians(45.0), "mu": 0.0, "Ty": 0.0}, 0.01)
+    assert bad == ["beta"]
+    w1 = sc.weights(*mats)
+    # beta's weight within S2 and S2 against the other groups both rise
+    assert w1[4] / w1[3] == pytest.approx(CFG.self_correction.factor * w0[4] / w0[3], rel=1e-12)
+    assert w1[4] / w1[1] > w0[4] / w0[1]
+    g, subs = sc.matrices(*mats)
+    for m in [g, *subs]:
+        assert ahp.consistency_ratio(m) < CONSISTENT
+    # relax: after 20 time constants with everything in range, back to nominal
+    tau = CFG.self_correction.tau
+    for _ in range(200):
+        sc.update({"alpha": 0.0, "beta": 0.0, "mu": 0.0, "Ty": 0.0}, 0.1 * tau)
+    assert sc.weights(*mats) == pytest.approx(w0, rel=1e-8)
+    assert not sc.corrected
+
+
+def test_self_correction_is_capped() -> None:
+    t = CFG.strategy("strategy1").task("cruise")
+    mats = (t.group, [t.S1, t.S2, t.S3])
+    sc = _sc()
+    w0 = sc.weights(*mats)
+    for _ in range(100):
+        sc.update({"Ty": 50.0}, 0.01)
+    w = sc.weights(*mats)
+    ratio = (w[7] / w[6]) / (w0[7] / w0[6])
+    assert ratio == pytest.approx(CFG.self_correction.cap, rel=1e-12)
+
+
+def test_blend_keeps_consistency() -> None:
+    s = CFG.strategy("strategy1")
+    for V, gamma, a_lat in ((0.0, 0.0, 0.0), (3.0, 0.5, 0.0), (12.0, 0.0, 2.0), (30.0, 0.0, 5.0)):
+        mem = ahp.task_memberships(CFG.expert, V, gamma, a_lat)
+        assert mem.sum() == pytest.approx(1.0, abs=1e-12) and np.all(mem >= 0)
+        g, subs = ahp.scheduled_matrices(s, mem, 1)
+        for m in [g, *subs]:
+            assert ahp.consistency_ratio(m) < 1e-9
+            assert np.allclose(m * m.T, 1.0)
+
+
+@pytest.mark.parametrize(
+    ("V", "gamma_deg", "a_lat", "task"),
+    [(0.5, 0.0, 0.0, "hover"), (1.0, 63.0, 0.0, "vertical_takeoff"), (10.0, 0.0, 0.0, "transition"),
+     (30.0, 0.0, 0.0, "cruise"), (10.0, 0.0, 5.0, "lateral_manoeuvre")],
+)
+def test_expert_rule_picks_task(V: float, gamma_deg: float, a_lat: float, task: str) -> None:
+    mem = ahp.task_memberships(CFG.expert, V, math.radians(gamma_deg), a_lat)
+    assert mem[TASKS.index(task)] == pytest.approx(1.0)
+
+
+def test_lateral_manoeuvre_relaxes_bank_weight() -> None:
+    s = CFG.strategy("strategy1")
+    w_lat = ahp.hierarchy_weights(*ahp.scheduled_matrices(s, np.eye(5)[4], 1), CFG.stage1.correction)
+    w_cru = ahp.hierarchy_weights(*ahp.scheduled_matrices(s, np.eye(5)[3], 1), CFG.stage1.correction)
+    assert w_lat[5] < w_cru[5]
+
+
+def test_config_rejects_non_reciprocal() -> None:
+    from microraptor.allocation.config import _matrix
+
+    with pytest.raises(ParameterError):
+        _matrix([[1.0, 2.0, 1.0], [2.0, 1.0, 1.0], [1.0, 1.0, 1.0]], "m", 3)
+    with pytest.raises(ParameterError):
+        ahp.SelfCorrectingAHP((1.0,), (3, 3), CFG.stage1.ranges, CFG.self_correction)
+    with pytest.raises(ParameterError):
+        CFG.strategy("no_such_strategy")
+    assert replace(CFG.self_correction, factor=2.0).factor == 2.0

@@ -1,0 +1,133 @@
+"""Stage 2 (Eq. 18 s.t. Eq. 14/15 and Eq. 17) and the constraint strategy (Eq. 19-20)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from microraptor.allocation import EffectorState, MomentDemand, Stage2Allocator
+from microraptor.allocation.limits import FanSwitch
+from microraptor.params import default_params
+from microraptor.propulsion import effector_wrench
+
+VP = default_params()
+D = math.radians
+# Table 2 (strategy 1): T_L, T_R, T_F (N), delta_L, delta_R, delta_F (deg)
+TABLE2 = {
+    153.0: (8.117, 8.111, 11.13, -52.55, -53.6, 0.3158),
+    193.3: (12.31, 12.22, 24.39, -81.75, -89.31, 0.2814),
+    224.0: (8.285, 8.274, 10.06, -46.04, -47.73, -0.435),
+}
+HOVER_TOL = (0.5, 0.5)  # N, deg at 193.3 s (issue 4)
+TRANSITION_TOL = (2.0, 4.0)  # N, deg at 153 s and 224 s
+C11_TOL = (0.01, 0.01)  # N, deg
+WRENCH_TOL = 1e-6  # N, N m
+
+
+def _speed(t: float) -> float:
+    return 15.0 * math.sin(t / 30.0 - 0.5 * math.pi) + 16.0
+
+
+def _table_case(t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    r = TABLE2[t]
+    u = (r[0], r[1], r[2], D(r[3]), D(r[4]), D(r[5]))
+    return u, effector_wrench(*u, VP.geometry)
+
+
+@pytest.mark.parametrize(("t", "tol"), [(193.3, HOVER_TOL), (153.0, TRANSITION_TOL), (224.0, TRANSITION_TOL)])
+def test_table2_effectors(t: float, tol: tuple[float, float]) -> None:
+    u, (Tx, Ty, Tz, l, m, n) = _table_case(t)
+    s2 = Stage2Allocator(strategy="strategy1")
+    # a long period so the rate limits do not bind: the optimum itself is compared
+    r = s2.solve((Tx, Ty, Tz), MomentDemand(l, m, n), _speed(t), True, EffectorState(*u, 0.0, 0.0), dt=1.0)
+    c = r.commands.as_tuple()
+    assert r.info.success and not r.info.fallback
+    for k in range(3):
+        assert c[k] == pytest.approx(u[k], abs=tol[0])
+        assert math.degrees(c[3 + k]) == pytest.approx(math.degrees(u[3 + k]), abs=tol[1])
+    assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=WRENCH_TOL)
+
+
+C11_STARTS = [(6.0, 6.0, 0.0, 0.02, -0.02, 0.0, 0.0, 0.0), (3.0, 9.0, 0.0, -0.3, 0.1, 0.0, 0.0, 0.0)]
+
+
+@pytest.mark.parametrize("start", C11_STARTS)
+def test_c11_fan_off_optimum(start: tuple[float, ...]) -> None:
+    T = 6.122
+    s2 = Stage2Allocator(strategy="strategy2")
+    r = s2.solve((2 * T, 0.0, 0.0), MomentDemand(0.0, 0.0, 0.0), _speed(260.2), False,
+                 EffectorState(*start), dt=1.0)
+    c = r.commands
+    assert c.T_L == pytest.approx(T, abs=C11_TOL[0]) and c.T_R == pytest.approx(T, abs=C11_TOL[0])
+    assert c.T_F == 0.0
+    for d in (c.delta_L, c.delta_R, c.delta_F, c.delta_a, c.delta_e):
+        assert math.degrees(d) == pytest.approx(0.0, abs=C11_TOL[1])
+
+
+def test_fan_off_ignores_side_thrust_and_leaves_pitch_to_elevator() -> None:
+    s2 = Stage2Allocator()
+    r = s2.solve((10.0, 3.0, -5.0), MomentDemand(0.0, 0.0, 0.0), 20.0, False,
+                 EffectorState(5.0, 5.0, 0.0, 0.0, 0.0, 0.0), dt=1.0)
+    assert r.demand.Ty == 0.0 and r.commands.T_F == 0.0
+    # Eq. 15: m_T = d_xt Tz is fixed; the elevator takes it back
+    assert r.achieved.m == pytest.approx(0.0, abs=WRENCH_TOL)
+    assert r.commands.delta_e != 0.0
+
+
+def test_hover_no_surface_authority_is_finite() -> None:
+    s2 = Stage2Allocator()
+    # yaw needs T_L cos d_L != T_R cos d_R, so a little forward thrust (cos d >= 0 on [-90, 15] deg)
+    r = s2.solve((1.0, 0.0, -49.0), MomentDemand(0.3, -0.2, 0.05), 0.0, True,
+                 EffectorState(12.0, 12.0, 24.0, D(-85), D(-85), 0.0), dt=1.0)
+    assert r.commands.delta_a == 0.0 and r.commands.delta_e == 0.0
+    assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=WRENCH_TOL)
+
+
+def test_rate_limit_and_saturation_reweighting() -> None:
+    """A demand out of reach in one period: the commands stop at the Eq. 19 window and saturate."""
+    s2 = Stage2Allocator()
+    prev = EffectorState(10.0, 10.0, 0.5, 0.0, 0.0, 0.0)
+    dt = 0.01
+    r = s2.solve((15.0, 0.0, -45.0), MomentDemand(0.0, 0.0, 0.0), 5.0, True, prev, dt)
+    step = VP.engines.delta_rate * dt
+    assert r.commands.delta_L == pytest.approx(-step, rel=1e-9)
+    assert r.commands.delta_R == pytest.approx(-step, rel=1e-9)
+    assert r.saturated[3] and r.saturated[4] and r.saturated[2]  # nozzles on the rate step, fan at T_max
+    assert r.achieved.Tz > r.demand.Tz + 1.0  # out of reach this period
+    assert not r.info.fallback
+    # T_F beyond its self-correction range raises its weight in the next cycle
+    w0 = s2.weights((0.0, 0.0, 0.0, 1.0, 0.0))
+    for _ in range(3):
+        r = s2.solve((0.0, 0.0, -45.0), MomentDemand(0.0, 0.0, 0.0), 5.0, True, None, dt)
+    s2.sc.update({"T_F": 40.0}, dt)
+    w1 = s2.weights((0.0, 0.0, 0.0, 1.0, 0.0))
+    assert w1[2] / w1[0] > w0[2] / w0[0]
+
+
+def test_failed_solve_falls_back_and_is_flagged() -> None:
+    s2 = Stage2Allocator()
+    opts = dict(s2.config.casadi_options, max_iter=1)
+    s2 = Stage2Allocator(config=replace(s2.config, casadi_options=opts))
+    prev = EffectorState(3.0, 20.0, 30.0, D(-80), D(10), D(10), 0.0, 0.0)
+    r = s2.solve((20.0, -5.0, -30.0), MomentDemand(1.0, -1.0, 0.5), 12.0, True, prev, dt=0.01)
+    assert r.info.fallback and not r.info.success
+    assert r.commands.as_tuple()[:6] == pytest.approx(prev.as_tuple()[:6], abs=1e-12)
+    assert all(math.isfinite(v) for v in r.commands.as_tuple() + r.achieved.as_tuple())
+
+
+def test_non_finite_inputs_never_give_nan() -> None:
+    s2 = Stage2Allocator()
+    nan = float("nan")
+    r = s2.solve((nan, 1.0, -20.0), MomentDemand(nan, 0.0, float("inf")), nan, True,
+                 EffectorState(nan, 5.0, 5.0, 0.0, nan, 0.0, 0.0, 0.0), dt=0.01)
+    assert all(math.isfinite(v) for v in r.commands.as_tuple() + r.achieved.as_tuple())
+
+
+def test_fan_switch_hysteresis() -> None:
+    fs = FanSwitch(on=0.4, off=0.2)
+    seq = [(True, 0.0, False), (True, 0.3, False), (True, 0.45, True), (True, 0.3, True), (True, 0.1, False),
+           (True, 0.3, False), (True, 0.5, True), (False, 0.5, False)]
+    for enabled, T_F, want in seq:
+        assert fs.update(enabled, T_F) is want
