@@ -18,9 +18,9 @@ Call order of :class:`FixedStepAlgorithm`
     1. each slave, in execution order: start values (parameter bindings and
        start values; only variables with initial exact/approx or causality
        input), ``fmi2SetupExperiment``, ``fmi2EnterInitializationMode``;
-    2. initial outputs propagated: as many passes as there are slaves, each
-       pass, in order, sets a slave's connected inputs from its sources'
-       current outputs and reads its outputs back (this reaches the fixed
+    2. initial outputs propagated: all outputs are read once, then, in as
+       many passes as there are slaves, each pass, in order, sets a slave's
+       connected inputs from its sources' current outputs and reads its outputs back (this reaches the fixed
        point of any acyclic chain of direct feed-through);
     3. ``fmi2ExitInitializationMode`` on each slave, then all outputs read: these
        are the outputs at ``t0`` that the first step uses; observers record ``t0``.
@@ -486,7 +486,8 @@ class Execution:
         for obs in self.observers:
             obs.record(self)
 
-    def read_outputs(self, i: int) -> None:
+    def read_outputs(self, i: int, at_ns: int | None = None) -> None:
+        """Read the exposed variables of slave ``i`` (their time is ``at_ns``, default now)."""
         slave = self.slaves[i]
         vals = self.values[i]
         for typ, vrs in self._out_vrs[i].items():
@@ -494,8 +495,9 @@ class Execution:
             if typ == "Real" and self.check_finite and not math.isfinite(sum(got)):
                 bad = next(k for k, x in enumerate(got) if not math.isfinite(x))
                 name = next(v.name for v in slave.variables.values() if v.type == "Real" and v.vr == vrs[bad])
+                t = (self.time_ns if at_ns is None else at_ns) / NS_PER_S
                 raise SimulationError(f"Component {slave.name!r}: variable {name!r} is {got[bad]} at "
-                                      f"t = {self.time:.9g} s (diverged)")
+                                      f"t = {t:.9g} s (diverged)")
 
     def step(self) -> None:
         """Advance one base step."""
@@ -598,6 +600,8 @@ class FixedStepAlgorithm:
                 slave.set(typ, tuple(vrs), vals)
             slave.setup(t0, stop)
             slave.enter_initialization()
+        for i in self._order:
+            ex.read_outputs(i)
         for _ in range(len(self._order)):
             for i in self._order:
                 self._set_inputs(ex, i)
@@ -623,7 +627,7 @@ class FixedStepAlgorithm:
                 t_a = clock()
                 self._set_inputs(ex, i)
                 slaves[i].do_step(t, d * h / NS_PER_S)
-                ex.read_outputs(i)
+                ex.read_outputs(i, ex.start_ns + (n + d) * h)
                 cpu[i] += clock() - t_a
             ex.step_count = n + 1
         else:

@@ -1,0 +1,263 @@
+"""Master algorithm on mock slaves: integer time, step multiples, Gauss-Seidel vs Jacobi, initialisation."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import pytest
+
+from microraptor.errors import SimulationError, SspError
+from orchestration.master import Execution, FixedStepAlgorithm, VariableInfo
+from orchestration.results import TimeSeriesObserver
+
+NS = 1_000_000_000
+
+
+class Mock:
+    """A slave with Real input ``u`` (vr 0), output ``y`` (vr 1) and Integer output ``n`` (steps taken).
+
+    ``step_fn(u, y, t, h) -> y`` runs in ``do_step``; ``feedthrough`` makes
+    ``y`` a direct function of ``u`` whenever it is read (``y = 2 u + 1``).
+    """
+
+    def __init__(self, name: str, step_fn: Any = None, feedthrough: bool = False) -> None:
+        self.name = name
+        self.variables = {
+            "u": VariableInfo("u", 0, "Real", "input", "continuous", None, 0.0),
+            "y": VariableInfo("y", 1, "Real", "output", "continuous", "calculated"),
+            "n": VariableInfo("n", 0, "Integer", "output", "discrete", "calculated"),
+            "k": VariableInfo("k", 2, "Real", "parameter", "fixed", "exact", 1.0),
+        }
+        self.vals = {("Real", 0): 0.0, ("Real", 1): 0.0, ("Integer", 0): 0, ("Real", 2): 1.0}
+        self.step_fn = step_fn or (lambda u, y, t, h: u + 1.0)
+        self.feedthrough = feedthrough
+        self.steps: list[tuple[float, float]] = []
+        self.calls: list[str] = []
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        self.calls.append("setup")
+
+    def enter_initialization(self) -> None:
+        self.calls.append("enter")
+
+    def exit_initialization(self) -> None:
+        self.calls.append("exit")
+
+    def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
+        if self.feedthrough:
+            self.vals[("Real", 1)] = 2.0 * self.vals[("Real", 0)] + 1.0
+        return [self.vals[(typ, v)] for v in vrs]
+
+    def set(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None:
+        self.calls.append(f"set{typ}")
+        for v, x in zip(vrs, values, strict=True):
+            self.vals[(typ, v)] = x
+
+    def do_step(self, t: float, h: float) -> None:
+        self.steps.append((t, h))
+        self.vals[("Real", 1)] = self.step_fn(self.vals[("Real", 0)], self.vals[("Real", 1)], t, h)
+        self.vals[("Integer", 0)] += 1
+
+    def terminate(self) -> None:
+        self.calls.append("terminate")
+
+    def free(self) -> None:
+        self.calls.append("free")
+
+
+class Trivial:
+    """The cheapest slave: no variables, remembers only its last communication point."""
+
+    name = "trivial"
+    variables: dict[str, VariableInfo] = {}
+
+    def __init__(self) -> None:
+        self.last = (None, None)
+        self.count = 0
+
+    def setup(self, t0: float, t1: float | None) -> None: ...
+    def enter_initialization(self) -> None: ...
+    def exit_initialization(self) -> None: ...
+    def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]: return []
+    def set(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None: ...
+    def terminate(self) -> None: ...
+    def free(self) -> None: ...
+
+    def do_step(self, t: float, h: float) -> None:
+        self.last = (t, h)
+        self.count += 1
+
+
+def chain(schedule: str, h_ns: int = NS // 100, order: Sequence[str] | None = None,
+          feedthrough: bool = False) -> tuple[Execution, list[Mock], TimeSeriesObserver]:
+    ex = Execution(FixedStepAlgorithm(h_ns, schedule, order))
+    mocks = [Mock(n, feedthrough=feedthrough) for n in "ABC"]
+    for m in mocks:
+        ex.add_slave(m)
+    ex.connect("A", "y", "B", "u")
+    ex.connect("B", "y", "C", "u")
+    rec = TimeSeriesObserver({"A": ["y"], "B": ["y"], "C": ["y"]})
+    ex.observers.append(rec)
+    return ex, mocks, rec
+
+
+# ----------------------------------------------------------------------------- time
+def test_exact_step_spacing_in_integer_time() -> None:
+    h_ns = 3_000_000  # 0.003 s is not a binary fraction: float accumulation would drift
+    ex = Execution(FixedStepAlgorithm(h_ns), start_ns=7 * NS)
+    m = Mock("A")
+    ex.add_slave(m)
+    ex.initialize()
+    ex.simulate_until(7 * NS + 1000 * h_ns)
+    assert ex.time_ns == 7 * NS + 1000 * h_ns
+    for k, (t, h) in enumerate(m.steps):
+        assert t == (7 * NS + k * h_ns) / NS
+        assert h == h_ns / NS
+
+
+def test_no_drift_after_a_million_steps() -> None:
+    h_ns = 1_000_000  # 1 ms
+    steps = 1_000_000
+    ex = Execution(FixedStepAlgorithm(h_ns))
+    s = Trivial()
+    ex.add_slave(s)
+    ex.initialize()
+    ex.simulate_until(steps * h_ns)
+    assert s.count == steps
+    assert ex.time_ns == steps * h_ns
+    assert ex.time == 1000.0
+    assert s.last == ((steps - 1) * h_ns / NS, 0.001)
+    drifting = 0.0
+    for _ in range(steps):
+        drifting += 0.001
+    assert drifting != 1000.0  # what a float clock would have done
+
+
+def test_stop_time_must_be_whole_steps() -> None:
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    ex.add_slave(Mock("A"))
+    ex.initialize()
+    with pytest.raises(SimulationError, match="whole number of base steps"):
+        ex.simulate_until(NS // 100 * 3 + 1)
+
+
+# ----------------------------------------------------------------------------- multi-rate
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_step_multiples_are_honoured(schedule: str) -> None:
+    h_ns = NS // 100
+    ex = Execution(FixedStepAlgorithm(h_ns, schedule))
+    fast, slow, slower = Mock("fast"), Mock("slow"), Mock("slower")
+    ex.add_slave(fast, 1)
+    ex.add_slave(slow, 2)
+    ex.add_slave(slower, 5)
+    ex.initialize()
+    ex.simulate_until(20 * h_ns)
+    for m, d in ((fast, 1), (slow, 2), (slower, 5)):
+        assert len(m.steps) == 20 // d
+        assert m.steps == [(k * d * h_ns / NS, d * h_ns / NS) for k in range(20 // d)]
+
+
+def test_jacobi_publishes_a_slow_output_when_its_step_ends() -> None:
+    h_ns = NS // 10
+    ex = Execution(FixedStepAlgorithm(h_ns, "jacobi"))
+    slow = Mock("slow", step_fn=lambda u, y, t, h: y + 1.0)
+    fast = Mock("fast", step_fn=lambda u, y, t, h: u)
+    ex.add_slave(slow, 2)
+    ex.add_slave(fast, 1)
+    ex.connect("slow", "y", "fast", "u")
+    rec = TimeSeriesObserver({"fast": ["y"], "slow": ["y"]})
+    ex.observers.append(rec)
+    ex.initialize()
+    ex.simulate_until(6 * h_ns)
+    r = rec.result()
+    # slow steps over [0, 0.2], [0.2, 0.4], ...; its new value is visible from 0.2, 0.4, ...
+    assert list(r["slow.y"]) == [0.0, 0.0, 1.0, 1.0, 2.0, 2.0, 3.0]
+    assert list(r["fast.y"]) == [0.0, 0.0, 0.0, 1.0, 1.0, 2.0, 2.0]
+
+
+# ----------------------------------------------------------------------------- schedules
+def test_gauss_seidel_vs_jacobi_ordering_in_a_chain_of_three() -> None:
+    results = {}
+    for schedule in ("gauss-seidel", "jacobi"):
+        ex, _, rec = chain(schedule)
+        ex.initialize()
+        ex.simulate_until(4 * ex.algorithm.base_step_ns)
+        results[schedule] = rec.result()
+    gs, jc = results["gauss-seidel"], results["jacobi"]
+    # each slave: y <- u + 1 per step; A's input is 0
+    assert list(gs["A.y"]) == [0, 1, 1, 1, 1]
+    assert list(gs["B.y"]) == [0, 2, 2, 2, 2]  # sees A's new output in the same step
+    assert list(gs["C.y"]) == [0, 3, 3, 3, 3]
+    assert list(jc["A.y"]) == [0, 1, 1, 1, 1]
+    assert list(jc["B.y"]) == [0, 1, 2, 2, 2]  # one step of delay per connection
+    assert list(jc["C.y"]) == [0, 1, 2, 3, 3]
+
+
+def test_gauss_seidel_follows_the_given_order() -> None:
+    ex, _, rec = chain("gauss-seidel", order=("C", "B", "A"))
+    ex.initialize()
+    ex.simulate_until(3 * ex.algorithm.base_step_ns)
+    r = rec.result()
+    assert list(r["C.y"]) == [0, 1, 2, 3]  # reversed order: behaves like Jacobi along the chain
+
+
+# ----------------------------------------------------------------------------- initialisation
+@pytest.mark.parametrize("order", [("A", "B", "C"), ("C", "B", "A")])
+def test_initial_outputs_are_propagated_before_the_first_step(order: tuple[str, ...]) -> None:
+    ex, mocks, rec = chain("gauss-seidel", order=order, feedthrough=True)
+    ex.set_start_value("A", "k", 2.0)
+    ex.initialize()
+    r = rec.result()
+    # y = 2 u + 1 through the chain from A.u = 0: 1, 3, 7, whatever the order
+    assert (r["A.y"][0], r["B.y"][0], r["C.y"][0]) == (1.0, 3.0, 7.0)
+    assert all(not m.steps for m in mocks)
+    a = mocks[0].calls
+    assert a.index("setReal") < a.index("setup") < a.index("enter") < a.index("exit")  # start value first
+    assert mocks[0].vals[("Real", 2)] == 2.0
+
+
+def test_start_values_only_for_settable_variables() -> None:
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    ex.add_slave(Mock("A"))
+    with pytest.raises(SspError, match=r"A\.y .*cannot be set"):
+        ex.set_start_value("A", "y", 1.0)
+    with pytest.raises(SspError, match=r"A\.k: value 'x' does not fit .* Real"):
+        ex.set_start_value("A", "k", "x")
+
+
+# ----------------------------------------------------------------------------- errors
+def test_divergence_names_component_variable_and_time() -> None:
+    ex = Execution(FixedStepAlgorithm(NS // 10))
+    ex.add_slave(Mock("A", step_fn=lambda u, y, t, h: math.inf if t >= 0.25 else y + 1))
+    rec = TimeSeriesObserver()
+    ex.observers.append(rec)
+    ex.initialize()
+    with pytest.raises(SimulationError, match=r"Component 'A': variable 'y' is inf at t = 0\.4 s"):
+        ex.simulate_until(NS)
+    ex.terminate(None)
+    assert list(rec.result()["time"]) == [0.0, 0.1, 0.2, 0.3]  # recorded up to the failure
+
+
+def test_connection_checks() -> None:
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    ex.add_slave(Mock("A"))
+    ex.add_slave(Mock("B"))
+    with pytest.raises(SspError, match="type mismatch Integer -> Real"):
+        ex.connect("A", "n", "B", "u")
+    with pytest.raises(SspError, match="causality 'output', not input"):
+        ex.connect("A", "y", "B", "y")
+    ex.connect("A", "y", "B", "u")
+    with pytest.raises(SspError, match="already has a source"):
+        ex.connect("B", "y", "B", "u")
+    with pytest.raises(SspError, match="unknown algorithm"):
+        FixedStepAlgorithm(NS, "runge-kutta")
+
+
+def test_terminate_and_free_every_slave() -> None:
+    ex, mocks, _ = chain("jacobi")
+    ex.initialize()
+    ex.step()
+    ex.terminate(None)
+    assert all(m.calls[-2:] == ["terminate", "free"] for m in mocks)
