@@ -37,7 +37,9 @@ Robust reading at low speed (VEHICLE.md):
   The flight-path frame ``(gamma_k, chi_k)`` is the measured one above
   ``V_heading_hi`` and blends to ``(0, psi)`` (heading) below ``V_heading_lo``.
 * Loop 4 is Eq. 3-4 exactly: ``[l, m, n]_c = I pdot_des + w x (I w) - [l_A, m_A,
-  n_A]`` with the airframe moments of the shared aerodynamic model.
+  n_A]`` with the airframe moments of the shared aerodynamic model, and
+  ``pdot_des`` scaled per axis for the airframe rate damping that acts during
+  the zero-order hold (:func:`zoh_damping_factors`; ``rate.zoh_comp = 0`` turns it off).
 
 An optional acceleration disturbance observer (an addition to the paper; on by
 default, ``dob.enabled = 0`` gives the paper's plain Eq. 1) compares the achieved
@@ -150,6 +152,7 @@ class RateGains:
     K_p: float
     K_q: float
     K_r: float
+    zoh_comp: float
 
 
 @dataclass(frozen=True)
@@ -444,6 +447,31 @@ def moment_demand(pdot_des: Sequence[float], omega: Sequence[float], V: float, a
     return (Ia[0] + gyro[0] - lA, Ia[1] + gyro[1] - mA, Ia[2] + gyro[2] - nA)
 
 
+def zoh_damping_factors(omega: Sequence[float], V: float, alpha: float, beta: float, vp: VehicleParams,
+                        aero: AeroModel, dt: float) -> Vec3:
+    """Per-axis gain that makes a moment held over ``dt`` give the rate increment ``pdot_des dt``.
+
+    Within one control period the airframe damping keeps acting on the changing
+    rate, ``w_i' = u_i + lambda_i (w_i - w_i,k)`` with ``lambda_i = (dM_A,i / dw_i) /
+    I_ii`` (1/s, from central differences of the aero model), so a held demand
+    ``u_i`` only achieves ``u_i (exp(lambda_i dt) - 1) / lambda_i`` per period.  The
+    factor ``lambda_i dt / (exp(lambda_i dt) - 1)`` (1 for lambda_i = 0) undoes that:
+    at 20 m/s the roll damping is about -20 /s, faster than the rate loop, and
+    without it the roll-rate time constant would be about 30 % long.
+    """
+    inertia = (vp.mass.Ixx, vp.mass.Iyy, vp.mass.Izz)
+    eps = 1e-3
+    out = []
+    for i in range(3):
+        wp, wm = list(omega), list(omega)
+        wp[i] += eps
+        wm[i] -= eps
+        dM = (aero.airframe_moments(V, alpha, beta, *wp)[i] - aero.airframe_moments(V, alpha, beta, *wm)[i])
+        x = dM / (2.0 * eps) / inertia[i] * dt
+        out.append(1.0 if abs(x) < 1e-9 else x / math.expm1(x))
+    return (out[0], out[1], out[2])
+
+
 # --------------------------------------------------------------------------- stateful controller
 class NDIController:
     """The four cascaded NDI loops with their small state.
@@ -531,10 +559,20 @@ class NDIController:
         self._L_c_prev = L_c
         K = (att.K_x, att.K_y, att.K_z)
         omega_c = tuple(_sat(ff[i] + K[i] * e[i], att.omega_max) for i in range(3))
-        omega = (s.p, s.q, s.r)
-        pdot = rate_loop(omega_c, omega, cfg.rate)
-        l_c, m_c, n_c = moment_demand(pdot, omega, s.V, s.alpha, s.beta, self.params, self.aero)
+        pdot, (l_c, m_c, n_c) = self.rate_dynamics(s, omega_c)
         return InnerCommand(omega_c[0], omega_c[1], omega_c[2], l_c, m_c, n_c, e, pdot)
+
+    def rate_dynamics(self, s: FlightState, omega_c: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """Loop 4 alone: Eq. 3 (with the sampled-data damping correction) and Eq. 4.
+
+        Returns ``pdot_des`` (rad/s^2) and ``(l_c, m_c, n_c)`` (N m, body axes).
+        """
+        omega = (s.p, s.q, s.r)
+        pdot = rate_loop(omega_c, omega, self.config.rate)
+        if self.config.rate.zoh_comp > 0.5:
+            k = zoh_damping_factors(omega, s.V, s.alpha, s.beta, self.params, self.aero, self.dt)
+            pdot = (pdot[0] * k[0], pdot[1] * k[1], pdot[2] * k[2])
+        return pdot, moment_demand(pdot, omega, s.V, s.alpha, s.beta, self.params, self.aero)
 
     def step(self, ref: ReferenceState, s: FlightState, alpha_c: float, beta_c: float,
              mu_c: float) -> tuple[OuterCommand, InnerCommand]:
