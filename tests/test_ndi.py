@@ -53,7 +53,8 @@ def _rk4(f, x, h):
     k2 = f([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)])
     k3 = f([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)])
     k4 = f([a + h * b for a, b in zip(x, k3, strict=True)])
-    return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+    return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+            for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
 
 
 def _state(x: list[float]) -> FlightState:
