@@ -16,20 +16,3 @@ class InputError(MicroraptorError, ValueError):
 class AllocationError(MicroraptorError):
     """An allocation problem could not be set up (not raised for a failed solve)."""
 
-
-class OrchestrationError(MicroraptorError):
-    """Base class of the errors raised by the co-simulation orchestration."""
-
-
-class SspError(OrchestrationError, ValueError):
-    """An SSD, SSV, SSM or SSP archive is malformed, schema-invalid or inconsistent.
-
-    The message names the file and the element (with its line where known).
-    """
-
-
-class SimulationError(OrchestrationError, RuntimeError):
-    """A co-simulation failed: an FMI call returned an error, a value diverged, ...
-
-    The message names the component, the FMI function or variable and the time.
-    """

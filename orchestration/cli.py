@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
-from microraptor.errors import MicroraptorError
+from orchestration.errors import OrchestrationError
 
 from . import ssp
 from .master import SCHEDULES, check_against_fmus
@@ -72,7 +72,7 @@ def _record(specs: Sequence[str]) -> dict[str, list[str]] | None:
         for item in s.split(","):
             element, dot, name = item.strip().partition(".")
             if not dot or not name:
-                raise MicroraptorError(f"--record {item!r}: expected ELEMENT.NAME")
+                raise OrchestrationError(f"--record {item!r}: expected ELEMENT.NAME")
             out.setdefault(element, []).append(name)
     return out
 
@@ -116,7 +116,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         for c in structure.components:
             try:
                 structure.decimation(c.name, base)
-            except MicroraptorError as exc:
+            except OrchestrationError as exc:
                 problems.append(str(exc))
     for w in warnings:
         print(f"warning: {w}")
@@ -166,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info}
     try:
         return commands[args.command](args)
-    except MicroraptorError as exc:
+    except OrchestrationError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:

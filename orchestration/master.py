@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from microraptor.errors import SimulationError, SspError
+from orchestration.errors import SimulationError, SspError
 
 from .ssp import NS_PER_S, ParameterValue, SystemStructure, seconds_to_ns
 
@@ -156,7 +156,7 @@ class FmuSlave:
     """
 
     def __init__(self, name: str, fmu_path: str | Path, *, unzip_dir: str | Path | None = None,
-                 logging_on: bool = False) -> None:
+                 logging_on: bool = True) -> None:
         from fmpy import extract, read_model_description
 
         self.name = name

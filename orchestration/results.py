@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from microraptor.errors import OrchestrationError
+from orchestration.errors import OrchestrationError
 
 from .ssp import NS_PER_S
 
@@ -35,6 +35,9 @@ def output_format(path: str | Path) -> str:
 
 
 def _csv_literal(value: Any) -> str:
+    """``str()`` as fmpy writes, except Booleans as 1/0, so that ``fmpy.util.read_csv`` reads them back."""
+    if value is True or value is False:
+        return "1" if value else "0"
     return str(value)
 
 
@@ -126,7 +129,7 @@ class TimeSeriesObserver:
 
 
 def write_csv(path: str | Path, result: np.ndarray) -> None:
-    """Write a structured array as fmpy does: quoted header, ``str()`` of each value."""
+    """Write a structured array as fmpy does: quoted header, ``str()`` of each value (Booleans 1/0)."""
     with open(path, "w", encoding="utf-8") as f:
         f.write(",".join(f'"{n}"' for n in result.dtype.names) + "\n")
         cols = [result[n].tolist() for n in result.dtype.names]

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from microraptor.errors import MicroraptorError, SimulationError, SspError
+from orchestration.errors import OrchestrationError, SimulationError, SspError
 
 from .master import apply_start_values, build_execution
 from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_result
@@ -89,7 +89,7 @@ def simulate(
                        f"whole number of steps of {h_ns / NS_PER_S} s")
     try:
         apply_start_values(ex, start_values)
-    except MicroraptorError:
+    except OrchestrationError:
         for s in ex.slaves:
             s.free()
         raise
@@ -108,7 +108,7 @@ def simulate(
     finally:
         try:
             ex.terminate(error)
-        except MicroraptorError as exc:
+        except OrchestrationError as exc:
             error = error or exc
     wall = _time.perf_counter() - t_wall0
     summary = RunSummary(

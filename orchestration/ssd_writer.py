@@ -22,8 +22,7 @@ from typing import Any
 
 from lxml import etree
 
-from microraptor import signals
-from microraptor.errors import SspError
+from orchestration.errors import SspError
 
 from .ssp import MR_ANNOTATION, NS, OSP_ANNOTATION, parse_xml
 
@@ -175,13 +174,15 @@ def write_ssv(name: str, values: Mapping[str, Any], path: str | Path,
 CLOSED_LOOP_ORDER = ("Scenario", "Controller", "Allocator", "Plant")
 
 
-def _conns(table: Sequence[signals.Signal], kind: str) -> tuple[ConnectorSpec, ...]:
+def _conns(table: Sequence[Any], kind: str) -> tuple[ConnectorSpec, ...]:
     return tuple(ConnectorSpec(s.name, kind, s.type, s.unit if s.type == "Real" else None) for s in table)
 
 
 def closed_loop_components(sources: Mapping[str, str], parameter_sets: Mapping[str, str] | None = None,
                            ) -> tuple[ComponentSpec, ...]:
     """The four components with connectors from :mod:`microraptor.signals`."""
+    from microraptor import signals  # only here: the master's process must not import the core
+
     ps = parameter_sets or {}
     controller_out = signals.CONTROLLER_OUTPUTS
     tables = {

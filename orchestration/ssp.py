@@ -4,7 +4,7 @@ A :class:`SystemStructure` is built from an SSD directory, an ``.ssd`` file or
 an ``.ssp`` archive and checked without loading or running any FMU: unknown
 elements and connectors, type and unit mismatches, output-to-output
 connections, two sources into one input, duplicate names and bad step sizes
-are reported as :class:`~microraptor.errors.SspError` naming the file, the line
+are reported as :class:`~orchestration.errors.SspError` naming the file, the line
 and the element.
 
 Parameter bindings follow the standard (SSP 1.0, ``ParameterBinding``):
@@ -48,7 +48,7 @@ from urllib.parse import unquote, urlparse
 
 from lxml import etree
 
-from microraptor.errors import SspError
+from orchestration.errors import SspError
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",

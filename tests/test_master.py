@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from microraptor.errors import SimulationError, SspError
+from orchestration.errors import SimulationError, SspError
 from orchestration.master import Execution, FixedStepAlgorithm, VariableInfo
 from orchestration.results import TimeSeriesObserver
 

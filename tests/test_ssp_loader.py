@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from cfmu import build_filter_fmu, have_gcc
 
-from microraptor.errors import SspError
 from orchestration import ssp
+from orchestration.errors import SspError
 from orchestration.run import simulate
 
 SSD_NS = ('xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
