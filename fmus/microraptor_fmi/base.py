@@ -14,8 +14,34 @@ What it adds to pythonfmu 0.7.0 (which every FMU needs and none should repeat):
   ``fmi2Discard`` (the only non-fatal error status pythonfmu 0.7.0 lets Python
   code return from ``fmi2DoStep``);
 * non-finite inputs are refused with a message naming the variable;
-* a check, at instantiation, that the host's Python has the packages the FMU
-  needs and that no other build of the bundled core is loaded in the process.
+* a check, when the FMU's script is imported (the first thing pythonfmu does
+  in ``fmi2Instantiate``) and again at instantiation, that the host's Python
+  has the packages the FMU needs, and that no other build of the bundled core
+  is loaded in the process; the message names the missing package;
+* safe behaviour in native (C/C++/Java) hosts, where pythonfmu starts the
+  interpreter itself on a thread of its own (see "Native hosts" below).
+
+Native hosts
+------------
+pythonfmu 0.7.0 hands every log message to the host's ``fmi2CallbackLogger``
+as the *format* argument, and FMI 2.0 loggers (every native tool's) expand it
+with ``printf``: a ``%`` in a message (a traceback, a CasADi or IPOPT text,
+"100 %") then reads arguments that were never passed and crashes the host
+inside ``PySlaveInstance::clearLogBuffer``, on whichever FMI call comes next.
+:meth:`MicroraptorSlave.log` therefore escapes ``%`` as ``%%``.
+
+When pythonfmu has started the interpreter (a native host), it finalises it
+from its library destructor at process exit, on its own thread.  By then the
+C++ static objects of ``libcasadi`` have been destroyed (their ``__cxa_atexit``
+handlers run before the loader's destructors), so every CasADi object still
+alive (an FMU's solver or compiled step, or a module-level cache of the core)
+crashed the host at exit in its destructor.  The base class holds no
+reference cycle to the instance (getters and setters refer to it weakly), so
+``fmi2FreeInstance`` destroys the instance and its CasADi objects at once, while
+CasADi is intact; :meth:`terminate` calls the :meth:`release` hook; and an
+``atexit`` guard, installed only in an interpreter that a native host started,
+keeps whatever CasADi objects are still alive at teardown (shared caches)
+from being destroyed after their library.
 
 Subclasses implement :meth:`initialize` (called at the end of initialisation
 mode, parameters known) and :meth:`step` (one communication step).
@@ -23,10 +49,14 @@ mode, parameters known) and :meth:`step` (one communication step).
 
 from __future__ import annotations
 
+import atexit
+import ctypes
+import gc
 import importlib
 import math
 import sys
 import traceback
+import weakref
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 from xml.etree.ElementTree import Element, SubElement
@@ -58,20 +88,46 @@ class ParamSpec:
     max: float | None = None
 
 
-def check_environment(packages: Iterable[str], expected_build: str, fmu_name: str) -> None:
-    """Fail early, with a message naming the problem, if this process cannot run the FMU."""
+def _host_python() -> str:
+    """The interpreter the FMU runs on, as a user needs to know it (version and installation)."""
+    impl = f"{sys.implementation.name} {sys.version.split()[0]}"
+    embedded = not getattr(sys, "orig_argv", [""])
+    return f"{impl}, prefix {sys.prefix}" + (" (embedded in a native host)" if embedded else "")
+
+
+def missing_packages(packages: Iterable[str]) -> list[str]:
+    """The packages of ``packages`` that this interpreter cannot import, each with the reason."""
     missing = []
     for pkg in packages:
         try:
             importlib.import_module(pkg)
         except Exception as exc:  # ImportError, or a broken binary extension
             missing.append(f"{pkg} ({type(exc).__name__}: {exc})")
+    return missing
+
+
+def check_packages(packages: Iterable[str], fmu_name: str) -> None:
+    """Raise :class:`FmuSetupError` naming every package of ``packages`` that cannot be imported.
+
+    The message also goes to ``stderr``: pythonfmu passes it to the host's
+    logger only when the host instantiated with ``loggingOn``.
+    """
+    missing = missing_packages(packages)
     if missing:
-        raise FmuSetupError(
-            f"{fmu_name}: the host's Python ({sys.version.split()[0]}, {sys.executable or 'embedded'}) "
-            f"cannot import required package(s): {', '.join(missing)}. Install them into the Python "
-            f"that the FMU host uses, or set PYTHONPATH to a site-packages that has them."
-        )
+        msg = (f"{fmu_name}: the host's Python ({_host_python()}) cannot import required package(s): "
+               f"{', '.join(missing)}. Install them into the Python that the FMU host uses, or set "
+               f"PYTHONPATH to a site-packages that has them (see 'Using the FMUs in other tools' in "
+               f"the FMU's documentation).")
+        try:
+            print(msg, file=sys.stderr, flush=True)
+        except Exception:  # no usable stderr in some hosts
+            pass
+        raise FmuSetupError(msg)
+
+
+def check_environment(packages: Iterable[str], expected_build: str, fmu_name: str) -> None:
+    """Fail early, with a message naming the problem, if this process cannot run the FMU."""
+    check_packages(packages, fmu_name)
     import microraptor  # bundled in resources/
 
     loaded = {"microraptor": getattr(microraptor, "BUILD_ID", "?"), "microraptor_fmi": FMI_BUILD_ID}
@@ -83,6 +139,42 @@ def check_environment(packages: Iterable[str], expected_build: str, fmu_name: st
                 f"already has '{mod}' build '{got}' loaded (from {where}). FMUs of different builds "
                 f"cannot share one Python interpreter; rebuild all FMUs from one checkout."
             )
+
+
+_NATIVE_MODULES = ("casadi",)
+_KEPT_AT_TEARDOWN: list[Any] = []
+
+
+def _is_native_object(obj: Any) -> bool:
+    mod = getattr(type(obj), "__module__", None)
+    return isinstance(mod, str) and mod.split(".", 1)[0] in _NATIVE_MODULES
+
+
+def _keep_native_objects_at_teardown() -> None:
+    """``atexit`` (runs first in ``Py_FinalizeEx``): keep live CasADi objects from being destroyed.
+
+    In a native host this runs after ``libcasadi``'s static objects are gone,
+    so destroying a CasADi object now would crash; the process is ending and
+    the memory goes back with it.
+    """
+    keep = [obj for obj in gc.get_objects() if _is_native_object(obj)]
+    if keep:
+        _KEPT_AT_TEARDOWN.append(keep)
+        ctypes.pythonapi.Py_IncRef(ctypes.py_object(keep))
+
+
+def _install_teardown_guard() -> None:
+    # Only where a native host (through pythonfmu) started the interpreter: a Python host
+    # finalises it before any C++ static destructor runs, so nothing needs keeping there.
+    if not getattr(sys, "orig_argv", [""]):
+        atexit.register(_keep_native_objects_at_teardown)
+
+
+# The FMU script imports this module before any part of the core: a missing package is
+# reported here, inside fmi2Instantiate, with its name, instead of as an ImportError deep in
+# the core (or, for a lazily imported package, as a failure in the middle of a run).
+check_packages(REQUIRED_PACKAGES, "Microraptor FMU")
+_install_teardown_guard()
 
 
 class MicroraptorSlave(Fmi2Slave):
@@ -106,8 +198,11 @@ class MicroraptorSlave(Fmi2Slave):
 
     # ------------------------------------------------------------------ registration
     def _register(self, var: ScalarVariable, name: str, unit: str) -> None:
-        var.getter = lambda n=name: self._values[n]  # type: ignore[misc]
-        var.setter = lambda v, n=name: self._set_value(n, v)  # type: ignore[misc]
+        # No reference back to self: an instance without cycles is destroyed, with every CasADi
+        # object it owns, inside fmi2FreeInstance (see the module docstring).
+        me = weakref.ref(self)
+        var.getter = lambda n=name, vals=self._values: vals[n]  # type: ignore[misc]
+        var.setter = lambda v, n=name: me()._set_value(n, v)  # type: ignore[misc, union-attr]
         self._units[name] = unit
         self.register_variable(var, nested=False)
 
@@ -188,6 +283,16 @@ class MicroraptorSlave(Fmi2Slave):
             if p.max is not None and val > p.max:
                 raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is above its maximum {p.max}")
 
+    # ------------------------------------------------------------------ logging
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
+            debug: Any = None) -> None:
+        """Queue a message for the host's FMI logger, with ``%`` escaped.
+
+        pythonfmu 0.7.0 passes the text as the logger's printf *format*; an
+        unescaped ``%`` crashes a native host (see the module docstring).
+        """
+        super().log(str(msg).replace("%", "%%"), status, category)
+
     # ------------------------------------------------------------------ FMI calls
     def _guard(self, what: str, fn: Callable[[], Any]) -> Any:
         try:
@@ -224,7 +329,19 @@ class MicroraptorSlave(Fmi2Slave):
                      f"{exc}\n{traceback.format_exc()}", Fmi2Status.error)
             return False
 
+    def terminate(self) -> None:
+        """``fmi2Terminate``: drop native resources (CasADi functions, solvers) while CasADi is intact."""
+        try:
+            self.release()
+        except Exception as exc:
+            self.log(f"{self.fmu_name}: release at terminate failed: {exc}\n{traceback.format_exc()}",
+                     Fmi2Status.warning)
+        gc.collect()
+
     # ------------------------------------------------------------------ subclass API
+    def release(self) -> None:
+        """Called from :meth:`terminate`: drop compiled functions and solvers (default: nothing)."""
+
     def initialize(self) -> None:
         """Called once at the end of initialisation mode (parameters are set)."""
 
