@@ -1,0 +1,102 @@
+"""NDI controller with the ideal allocator on the rigid body: Examples 1 and 2, hover, alpha ~ 90 deg."""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import numpy as np
+import pytest
+
+from microraptor.ideal_allocation import (
+    ClosedLoopResult,
+    IdealAllocator,
+    default_ideal_config,
+    ideal_config_replace,
+    simulate_ideal,
+)
+from microraptor.ndi import NDIController, default_config
+from microraptor.scenario import EXAMPLE_1, EXAMPLE_2, HOVER_HOLD, Scenario
+
+RMS_LIMIT = 1.0        # m, issue 3
+MAX_LIMIT = 3.0        # m, issue 3
+DIST_RATIO = 3.0       # disturbed error within 3x the undisturbed one
+# Below this undisturbed error (m) a ratio says nothing about the controller: Example 2 is tracked
+# to about 1 cm without disturbance, so its ratio is taken against this floor.
+RATIO_FLOOR = 0.1
+HOVER_SPEED_TOL = 0.1  # m/s around the 1 m/s of the reference at 188.5 s
+SEED = 2024
+
+
+@cache
+def run(scenario: int, disturbance: bool, theta_low_deg: float = 0.0, dob: bool = True) -> ClosedLoopResult:
+    cfg = ideal_config_replace(default_ideal_config(),
+                               {"ideal_allocator.theta_low": math.radians(theta_low_deg)})
+    ctrl = NDIController(default_config().replace({"dob.enabled": 1.0 if dob else 0.0}))
+    return simulate_ideal(Scenario(scenario, disturbance_on=disturbance, seed=SEED), controller=ctrl,
+                          allocator=IdealAllocator(cfg))
+
+
+@pytest.mark.parametrize("scenario", [EXAMPLE_1, EXAMPLE_2])
+def test_tracks_without_disturbance(scenario):
+    r = run(scenario, False)
+    assert r.all_finite
+    assert r.t[-1] == pytest.approx(Scenario(scenario).duration)
+    assert r.rms_error < RMS_LIMIT
+    assert r.max_error < MAX_LIMIT
+
+
+@pytest.mark.parametrize("scenario", [EXAMPLE_1, EXAMPLE_2])
+def test_disturbance_bounded_and_within_ratio(scenario):
+    clean, dist = run(scenario, False), run(scenario, True)
+    assert dist.all_finite
+    assert np.any(dist["F_xd"] != 0.0)
+    assert dist.rms_error < RMS_LIMIT and dist.max_error < MAX_LIMIT
+    assert dist.rms_error <= DIST_RATIO * max(clean.rms_error, RATIO_FLOOR)
+    assert dist.max_error <= DIST_RATIO * max(clean.max_error, RATIO_FLOOR)
+    # bounded: no growth, the last third is no worse than the whole run
+    third = len(dist.t) // 3
+    assert np.max(dist.position_error[-third:]) <= dist.max_error
+    assert np.sqrt(np.mean(dist.position_error[-third:] ** 2)) <= 1.5 * dist.rms_error
+
+
+@pytest.mark.parametrize("disturbance", [False, True])
+def test_example1_hover_segment_is_finite(disturbance):
+    """V about 1 m/s at t = 188.5 s, where the path angles and the 1/V terms are at their worst."""
+    r = run(EXAMPLE_1, disturbance)
+    k = int(round(188.5 / (r.t[1] - r.t[0])))
+    assert r["V"][k] == pytest.approx(1.0, abs=HOVER_SPEED_TOL)
+    assert r.all_finite
+    assert np.all(np.abs(r["chidot_des"]) < 1e3) and np.all(np.abs(r["gammadot_des"]) < 1e3)
+
+
+def test_alpha_near_90_deg():
+    """Strategy-2-like low-speed attitude (pitch 85 deg): alpha reaches about 90 deg, finite, tracking."""
+    r = run(EXAMPLE_1, True, theta_low_deg=85.0)
+    assert r.all_finite
+    assert np.max(np.abs(r["alpha"])) > math.radians(85.0)
+    assert r.rms_error < RMS_LIMIT and r.max_error < MAX_LIMIT
+
+
+def test_hover_hold_with_disturbance():
+    """At V = 0 the path frame falls back to the heading; the hold stays within the tracking limits."""
+    r = run(HOVER_HOLD, True)
+    assert r.all_finite
+    assert r.rms_error < RMS_LIMIT and r.max_error < MAX_LIMIT
+    assert np.max(r["V"]) < 1.0
+
+
+def test_paper_eq1_without_observer_tracks_example2():
+    """The observer is an addition: the plain Eq. 1 loop alone meets the limits without disturbance."""
+    r = run(EXAMPLE_2, False, dob=False)
+    assert r.all_finite
+    assert r.rms_error < RMS_LIMIT and r.max_error < MAX_LIMIT
+
+
+def test_thrust_satisfies_eq2_at_the_start():
+    """Trimmed start: the first sample's attitude equals the ideal allocator's command (no transient)."""
+    for scenario in (EXAMPLE_1, EXAMPLE_2):
+        r = run(scenario, False)
+        assert r["alpha"][0] == pytest.approx(r["alpha_c"][0], abs=1e-9)
+        assert r["mu"][0] == pytest.approx(r["mu_c"][0], abs=1e-9)
+        assert r.position_error[0] == pytest.approx(0.0, abs=1e-12)
