@@ -108,6 +108,15 @@ CONTROLLER_OUTPUTS: tuple[Signal, ...] = (
     _s("n_c", "N.m", "commanded yawing moment, body (Eq. 4, to stage 2)"),
 )
 
+# Extra controller outputs: the stage-1 demand as NED kinematic acceleration (gravity
+# excluded).  L_kg(gamma, chi) applied to it is the exact left-hand side of Eq. 2 at every
+# speed, including V < V_min where chidot_des and gammadot_des are regularised.
+CONTROLLER_DIAGNOSTICS: tuple[Signal, ...] = (
+    _s("ax_des", "m/s2", "desired acceleration north, NED, gravity excluded (Eq. 2 left-hand side)"),
+    _s("ay_des", "m/s2", "desired acceleration east, NED, gravity excluded (Eq. 2 left-hand side)"),
+    _s("az_des", "m/s2", "desired acceleration down, NED, gravity excluded (Eq. 2 left-hand side)"),
+)
+
 STAGE1_OUTPUTS: tuple[Signal, ...] = (
     _s("alpha_c", "rad", "commanded angle of attack (stage 1)"),
     _s("beta_c", "rad", "commanded sideslip (stage 1)"),
