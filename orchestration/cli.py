@@ -20,6 +20,10 @@ from .master import SCHEDULES, check_against_fmus
 PROG = "microraptor"
 
 
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Run, validate and inspect SSP co-simulations.")
     p.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and warnings")
@@ -92,7 +96,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                        variables=_record(args.record), start_values=starts,
                        progress=False if args.no_progress else None)
     except RunFailed as exc:
-        print(f"{PROG}: error: {exc} (results up to t = "
+        print(f"{PROG}: error: {_one_line(exc)} (results up to t = "
               f"{exc.partial.summary.start_time + exc.partial.summary.simulated_time:g} s kept in {output})",
               file=sys.stderr)
         return 1
@@ -122,9 +126,9 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         print(f"warning: {w}")
     if problems:
         for e in problems[1:]:
-            print(f"error: {e}", file=sys.stderr)
-        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        print(f"{PROG}: error: {problems[0]}{more}", file=sys.stderr)
+            print(f"error: {_one_line(e)}")
+        more = f" (and {len(problems) - 1} more, listed above)" if len(problems) > 1 else ""
+        print(f"{PROG}: error: {_one_line(problems[0])}{more}", file=sys.stderr)
         return 1
     print(f"{structure.ssd_path.name}: valid ({len(structure.components)} components, "
           f"{len(structure.connections)} connections)")
@@ -166,11 +170,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info}
     try:
         return commands[args.command](args)
-    except OrchestrationError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+    except (OrchestrationError, OSError) as exc:
+        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

@@ -137,6 +137,32 @@ def write_csv(path: str | Path, result: np.ndarray) -> None:
             f.write(",".join(map(_csv_literal, row)) + "\n")
 
 
+def read_csv(path: str | Path) -> np.ndarray:
+    """Read a result CSV (ours or fmpy's) into a structured array; each column is int, float or str."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise OrchestrationError(f"{path}: empty result file")
+    names, body = rows[0], rows[1:]
+    cols: dict[str, Any] = {}
+    for k, name in enumerate(names):
+        raw = [r[k] for r in body]
+        for conv in (int, float):
+            try:
+                cols[name] = np.array([conv(x) for x in raw])
+                break
+            except ValueError:
+                continue
+        else:
+            cols[name] = np.array(raw, dtype=object)
+    out = np.empty(len(body), dtype=[(n, c.dtype if len(c) else np.float64) for n, c in cols.items()])
+    for n, c in cols.items():
+        out[n] = c
+    return out
+
+
 def write_parquet(path: str | Path, result: np.ndarray, metadata: Mapping[str, str] | None = None) -> None:
     """Write a structured array as one Parquet table (one column per field)."""
     import pyarrow as pa
