@@ -103,6 +103,7 @@ class Stage2Config:
     fan_on_threshold: float
     fan_off_threshold: float
     gain_eps: float
+    rescue_backend: str
     ranges: tuple[VariableRange, ...]
 
 
@@ -199,6 +200,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             fan_on_threshold=float(s2["fan_on_threshold"]),
             fan_off_threshold=float(s2["fan_off_threshold"]),
             gain_eps=float(s2["gain_eps"]),
+            rescue_backend=str(s2.get("rescue_backend", "")),
             ranges=_ranges(s2["ranges"]),
         )
         cfg = AllocationConfig(

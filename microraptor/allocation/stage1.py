@@ -150,7 +150,9 @@ class Stage1Allocator:
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g)
         ok = sol.success and finite_array(sol.x)
         if ok:
-            x = sol.x
+            x = sol.x.copy()
+            if not fan_active:
+                x[4] = 0.0  # the solver returns the fixed bound to round-off
             self._x, self._lam_x, self._lam_g = sol.x, sol.lam_x, sol.lam_g
         else:
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)

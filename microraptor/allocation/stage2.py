@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -32,13 +32,15 @@ from ..propulsion import effector_wrench
 from . import ahp
 from ._common import backend_for, finite_array
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
-from .backends import NLPSolution
+from .backends import NLPBackend, NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
 from .limits import Window, effector_windows, moment_range, surface_handoff
 from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench
 
 INF = math.inf
 SAT_TOL = 1e-9
+FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
+STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 _ON_IDX = (0, 1, 2, 3, 4, 5)  # effector index of each fan-on decision variable
 _OFF_IDX = (0, 1, 3, 4)
 
@@ -67,6 +69,10 @@ class Stage2Allocator:
         self._nlp_off = stage2_nlp_fan_off()
         self._solver_on = backend_for(self.backend, self._nlp_on, self.config)
         self._solver_off = backend_for(self.backend, self._nlp_off, self.config)
+        rescue = self.config.stage2.rescue_backend
+        use = rescue and rescue != self.backend
+        self._solver_on_rescue = backend_for(rescue, self._nlp_on, self.config) if use else None
+        self._solver_off_rescue = backend_for(rescue, self._nlp_off, self.config) if use else None
         c = self.config.stage2
         self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3), c.ranges, self.config.self_correction)
         self.set_params(self.params)
@@ -130,15 +136,9 @@ class Stage2Allocator:
         nslack = STAGE2_NSLACK_ON if fan_active else STAGE2_NSLACK_OFF
         lbx = np.array([wins[i].lo for i in idx] + [0.0] * nslack)
         ubx = np.array([wins[i].hi for i in idx] + [INF] * nslack)
-        warm = self._warm.get(fan_active)
-        if warm is not None:
-            x0, lx, lg = warm
-        else:
-            x0, lx, lg = np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None
-        x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
         solver = self._solver_on if fan_active else self._solver_off
-        sol: NLPSolution = solver.solve(x0, p, lbx, ubx, lx, lg)
-        ok = sol.success and finite_array(sol.x)
+        sol = self._solve_with_restarts(solver, fan_active, prev_t, idx, nslack, p, lbx, ubx)
+        ok = _acceptable(solver, sol, lbx, ubx)
         cand = list(prev_t)
         if ok:
             for j, i in enumerate(idx):
@@ -167,6 +167,80 @@ class Stage2Allocator:
         info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
         return Stage2Result(commands, Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c), achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
+
+
+    def _component_guess(self, p: np.ndarray, fan_active: bool, nslack: int) -> np.ndarray:
+        """Start point from Eq. 14/15 written in force components, where they are linear.
+
+        With ``X = T cos(delta)``, ``Z = T sin(delta)`` per engine and ``Y = T_F sin(delta_F)``,
+        ``W = T_F cos(delta_F)`` for the fan, the six (fan off: four) wrench equations are linear
+        and uniquely solvable for l_T, m_T picked inside their Eq. 17 range (surfaces at rest
+        where possible).
+        """
+        g = self.params.geometry
+        Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = (float(v) for v in p[:9])
+        ratio = self.params.aero.Cn_da / self.params.aero.Cl_da
+        l_T = min(max(l_c, l_lo), l_hi)
+        n_T = n_c - ratio * (l_c - l_T)
+        if fan_active:
+            m_T = min(max(0.5 * (m_lo + m_hi), m_lo), m_hi)
+            S = (m_T + g.d_xf * Tzd) / (g.d_xt + g.d_xf)  # Z_L + Z_R
+            W = S - Tzd
+            Y = Tyd
+            dX = (n_T - g.d_xf * Y) / g.d_yt  # X_L - X_R
+        else:
+            S, W, Y, dX = Tzd, 0.0, 0.0, n_T / g.d_yt
+        dZ = l_T / g.d_yt  # Z_R - Z_L
+        XL, XR = 0.5 * (Txd + dX), 0.5 * (Txd - dX)
+        ZL, ZR = 0.5 * (S - dZ), 0.5 * (S + dZ)
+        eng = [math.hypot(XL, ZL), math.hypot(XR, ZR), math.atan2(ZL, XL), math.atan2(ZR, XR)]
+        if not fan_active:
+            return np.array(eng + [0.0] * nslack)
+        return np.array([eng[0], eng[1], math.hypot(Y, W), eng[2], eng[3], math.atan2(Y, W)]
+                        + [0.0] * nslack)
+
+    def _solve_with_restarts(self, solver: NLPBackend, fan_active: bool, prev_t: tuple[float, ...],
+                             idx: tuple[int, ...], nslack: int, p: np.ndarray, lbx: np.ndarray,
+                             ubx: np.ndarray) -> NLPSolution:
+        """Warm start from the last solution; on failure, restart from the previous command and
+        then from the middle of the windows (restarts cost time only when a solve fails)."""
+        starts: list[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = []
+        warm = self._warm.get(fan_active)
+        if warm is not None:
+            starts.append(warm)
+        starts.append((self._component_guess(p, fan_active, nslack), None, None))
+        starts.append((np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None))
+        mid = 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx))
+        starts.append((mid, None, None))
+        total_time, total_iter = 0.0, 0
+        for x0, lx, lg in starts:
+            x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
+            sol = solver.solve(x0, p, lbx, ubx, lx, lg)
+            total_time += sol.solve_time
+            total_iter += max(sol.iterations, 0)
+            if _acceptable(solver, sol, lbx, ubx):
+                break
+        else:
+            # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
+            rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
+            if rescue is not None:
+                sol = rescue.solve(np.clip(starts[-3][0], lbx, ubx), p, lbx, ubx)
+                total_time += sol.solve_time
+                total_iter += max(sol.iterations, 0)
+        return replace(sol, solve_time=total_time, iterations=total_iter)
+
+
+def _acceptable(solver: NLPBackend, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> bool:
+    """Converged, or stalled (no further descent) at a point feasible to FEAS_TOL: a usable command.
+
+    The elastic problem keeps every stall point meaningful: it satisfies the
+    effector windows and the constraints with their slacks; the status is reported as is.
+    """
+    if not finite_array(sol.x):
+        return False
+    if sol.success:
+        return True
+    return sol.status in STALL_STATUSES and primal_violation(solver.definition, sol, lbx, ubx) <= FEAS_TOL
 
 
 def _saturated(x: float, w: Window) -> bool:

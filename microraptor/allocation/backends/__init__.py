@@ -52,9 +52,10 @@ class NLPDefinition:
 
 @dataclass(frozen=True)
 class NLPSolution:
-    """Result of one solve: primal/dual solution and solver diagnostics (time in s)."""
+    """Result of one solve: primal/dual solution, constraint values and diagnostics (time in s)."""
 
     x: np.ndarray
+    g: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
     f: float
@@ -78,6 +79,16 @@ class NLPBackend(Protocol):
 BACKENDS = ("casadi", "slsqp")
 
 
+def primal_violation(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> float:
+    """Largest violation of the constraints and box bounds at ``sol.x`` (inf if not finite)."""
+    if not (np.all(np.isfinite(sol.x)) and np.all(np.isfinite(sol.g))):
+        return float("inf")
+    lbg, ubg = np.asarray(nlp.lbg), np.asarray(nlp.ubg)
+    v = [np.max(np.maximum(lbg - sol.g, 0.0), initial=0.0), np.max(np.maximum(sol.g - ubg, 0.0), initial=0.0),
+         np.max(np.maximum(lbx - sol.x, 0.0), initial=0.0), np.max(np.maximum(sol.x - ubx, 0.0), initial=0.0)]
+    return float(max(v))
+
+
 def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> NLPBackend:
     """Build the back end ``kind`` (one of :data:`BACKENDS`) for ``nlp``."""
     if kind == "casadi":
@@ -91,4 +102,4 @@ def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> N
     raise ParameterError(f"unknown allocation solver back end '{kind}' (have {BACKENDS})")
 
 
-__all__ = ["NLPDefinition", "NLPSolution", "NLPBackend", "BACKENDS", "make_backend"]
+__all__ = ["NLPDefinition", "NLPSolution", "NLPBackend", "BACKENDS", "make_backend", "primal_violation"]

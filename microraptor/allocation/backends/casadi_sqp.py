@@ -33,8 +33,9 @@ class CasadiSQPBackend:
 
         self.definition = nlp
         opts: dict[str, Any] = {"qpsol": "qrqp", "hessian_approximation": "exact", **_QUIET}
-        opts["qpsol_options"] = dict(_QP_QUIET)
-        opts.update(options)
+        user = dict(options)
+        opts["qpsol_options"] = {**_QP_QUIET, **dict(user.pop("qpsol_options", {}))}
+        opts.update(user)
         self.solver = ca.nlpsol(f"{nlp.name}_sqp", "sqpmethod",
                                 {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
         s = self.solver
@@ -63,7 +64,8 @@ class CasadiSQPBackend:
         st = self._buf.stats()
         o = self._out
         return NLPSolution(
-            x=o["x"].copy(), lam_x=o["lam_x"].copy(), lam_g=o["lam_g"].copy(), f=float(o["f"][0]),
+            x=o["x"].copy(), g=o["g"].copy(), lam_x=o["lam_x"].copy(), lam_g=o["lam_g"].copy(),
+            f=float(o["f"][0]),
             success=bool(st.get("success", False)), status=str(st.get("return_status", "unknown")),
             iterations=int(st.get("iter_count", -1)), solve_time=elapsed,
         )

@@ -72,8 +72,9 @@ class SlsqpBackend:
                        bounds=bounds, constraints=cons, options=dict(self.options))
         elapsed = time.perf_counter() - t0
         nx, ng = self.definition.nx, self.definition.ng
+        x = np.asarray(res.x, float)
         return NLPSolution(
-            x=np.asarray(res.x, float), lam_x=np.zeros(nx), lam_g=np.zeros(ng), f=float(res.fun),
+            x=x, g=np.array(ev(x)["g"]), lam_x=np.zeros(nx), lam_g=np.zeros(ng), f=float(res.fun),
             success=bool(res.success), status=str(res.message), iterations=int(res.nit),
             solve_time=elapsed,
         )
