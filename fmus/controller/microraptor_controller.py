@@ -20,7 +20,10 @@ t + h (no direct feedthrough).  The ``alpha_c, beta_c, mu_c`` it uses are
 therefore the allocator's of the previous step under a Gauss-Seidel or Jacobi
 schedule.  With its default inputs (cruise at 20 m/s, 1 m below and 0.5 m/s
 behind the reference, alpha_c above alpha) the FMU answers with a climb and
-speed-up demand and a nose-up rate and moment command.
+speed-up demand and a nose-up rate and moment command.  Held constant, those
+inputs never respond, so the acceleration observer (``dob.*``) ramps its
+estimate to ``dob.a_max`` within about a second; ``dob.enabled = 0`` shows the
+plain Eq. 1 demand.
 """
 
 from __future__ import annotations
