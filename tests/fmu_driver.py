@@ -1,6 +1,13 @@
 """Drive a built FMU through ``fmpy.fmi2.FMU2Slave`` by variable name, capturing its log.
 
 Shared by the built-FMU tests of every component.
+
+A built FMU refuses to run in a process that has imported the source
+checkout's core or wrapper modules (a different build; see
+``microraptor_fmi.base.check_own_modules``), and a pytest process has.  So the
+built-FMU tests call :func:`isolated`, which runs one of this module's
+functions (for example :func:`run_sequence`) in a fresh interpreter whose
+import path holds only this folder, and returns its (picklable) result.
 """
 
 from __future__ import annotations
@@ -26,11 +33,11 @@ class FmuRunner:
     """One instance of a co-simulation FMU, driven by name; ``log`` holds (status, message)."""
 
     def __init__(self, fmu: Path, instance: str = "inst", start: dict[str, Any] | None = None,
-                 t0: float = 0.0) -> None:
+                 t0: float = 0.0, log: list[tuple[int, str]] | None = None) -> None:
         self.md = read_model_description(str(fmu))
         self.dir = extract(str(fmu), unzipdir=tempfile.mkdtemp(prefix="fmu_"))
         self.vars = {v.name: v for v in self.md.modelVariables}
-        self.log: list[tuple[int, str]] = []
+        self.log: list[tuple[int, str]] = [] if log is None else log
 
         def logger(env, name, status, category, message):
             self.log.append((int(status), message.decode("utf-8", "replace") if message else ""))
@@ -135,3 +142,73 @@ class SlaveRunner:
     @property
     def log(self) -> list[tuple[int, str]]:
         return [(int(m.status), m.msg) for m in self.slave.log_queue]
+
+
+def run_sequence(fmu: str | Path, inputs: list[dict[str, Any]], outputs: list[str], h: float = 0.01,
+                 start: dict[str, Any] | None = None, t0: float = 0.0) -> dict[str, Any]:
+    """Instantiate ``fmu``, apply ``inputs[k]`` before step k, record ``outputs`` at every point.
+
+    Returns ``{"outputs": array (len(inputs)+1, len(outputs)) of the rows recorded, "log": [(status,
+    message)], "error": None or the message of the exception that stopped it, "failed_at": step}``.
+    """
+    import numpy as np
+
+    log: list[tuple[int, str]] = []
+    rows: list[list[Any]] = []
+    error, failed_at = None, None
+    runner = None
+    try:
+        runner = FmuRunner(Path(fmu), start=start, t0=t0, log=log)
+        rows.append(runner.get(outputs))
+        for k, u in enumerate(inputs):
+            failed_at = k
+            runner.set(u)
+            runner.step(h)
+            rows.append(runner.get(outputs))
+        failed_at = None
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+    finally:
+        if runner is not None:
+            runner.close()
+    return {"outputs": np.array(rows, dtype=float) if rows else np.zeros((0, len(outputs))),
+            "log": log, "error": error, "failed_at": failed_at}
+
+
+def simulate_default(fmu: str | Path) -> dict[str, Any]:
+    """``fmpy.simulate_fmu`` on the FMU's DefaultExperiment, as {name: array}."""
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(fmu))
+    return {name: res[name] for name in res.dtype.names}
+
+
+_BOOT = """
+import pickle, sys
+sys.path.insert(0, sys.argv[1])
+import fmu_driver
+with open(sys.argv[2], "rb") as f:
+    name, args, kwargs = pickle.load(f)
+result = getattr(fmu_driver, name)(*args, **kwargs)
+with open(sys.argv[3], "wb") as f:
+    pickle.dump(result, f)
+"""
+
+
+def isolated(fn: Any, *args: Any, timeout: float = 600.0, **kwargs: Any) -> Any:
+    """Call ``fn`` (a function of this module) in a fresh interpreter; return its result."""
+    import os
+    import pickle
+    import subprocess
+    import sys
+
+    here = str(Path(__file__).resolve().parent)
+    with tempfile.TemporaryDirectory(prefix="fmu_iso_") as tmp:
+        req, res = Path(tmp) / "req.pkl", Path(tmp) / "res.pkl"
+        req.write_bytes(pickle.dumps((fn.__name__, args, kwargs)))
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        proc = subprocess.run([sys.executable, "-c", _BOOT, here, str(req), str(res)], cwd=tmp, env=env,
+                              capture_output=True, text=True, timeout=timeout)
+        if proc.returncode != 0 or not res.exists():
+            raise RuntimeError(f"isolated {fn.__name__} failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")
+        return pickle.loads(res.read_bytes())

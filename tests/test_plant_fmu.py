@@ -7,10 +7,8 @@ import zipfile
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
-from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from fmu_driver import FmuRunner, SlaveRunner
+from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.signals import PLANT_INPUTS, PLANT_OUTPUTS
 
@@ -71,38 +69,32 @@ def test_built_fmu_validates_clean(built_fmus):
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
     from microraptor_plant import Plant
 
-    fmu = FmuRunner(built_fmus["Plant"])
-    try:
-        a = _run(fmu, 300)
-    finally:
-        fmu.close()
-    b = _run(SlaveRunner(Plant), 300)
-    np.testing.assert_allclose(a, b, rtol=ROUND_OFF, atol=ROUND_OFF)
+    n = 300
+    res = isolated(run_sequence, str(built_fmus["Plant"]), [_inputs(k) for k in range(n)], OUT)
+    assert res["error"] is None, res["error"]
+    b = _run(SlaveRunner(Plant), n)
+    np.testing.assert_allclose(res["outputs"], b, rtol=ROUND_OFF, atol=ROUND_OFF)
 
 
 @pytest.mark.fmu
 def test_built_fmu_rejects_nan_input_naming_it(built_fmus):
-    fmu = FmuRunner(built_fmus["Plant"])
-    try:
-        fmu.step(0.01)
-        fmu.set({"delta_e_cmd": float("nan")})
-        with pytest.raises(FMICallException, match="discard|error"):
-            fmu.step(0.01)
-        assert any(status >= 3 and "delta_e_cmd" in msg for status, msg in fmu.log)
-        assert all(math.isfinite(v) for v in fmu.get(OUT))
-    finally:
-        fmu.close()
+    seq = [_inputs(0), {**_inputs(1), "delta_e_cmd": float("nan")}]
+    res = isolated(run_sequence, str(built_fmus["Plant"]), seq, OUT)
+    assert res["failed_at"] == 1 and "discard" in res["error"].lower()
+    assert any(status >= 3 and "delta_e_cmd" in msg for status, msg in res["log"])
+    assert np.all(np.isfinite(res["outputs"]))
 
 
 @pytest.mark.fmu
 def test_built_fmu_rejects_bad_parameter_at_initialisation(built_fmus):
-    with pytest.raises(Exception):
-        FmuRunner(built_fmus["Plant"], start={"h_max": -1.0})
+    res = isolated(run_sequence, str(built_fmus["Plant"]), [], OUT, start={"h_max": -1.0})
+    assert res["error"] is not None
+    assert any("h_max" in msg for _, msg in res["log"]), res["log"]
 
 
 @pytest.mark.fmu
 def test_default_experiment_flies_trimmed_open_loop(built_fmus):
-    res = simulate_fmu(str(built_fmus["Plant"]))
+    res = isolated(simulate_default, str(built_fmus["Plant"]))
     assert res["time"][-1] == pytest.approx(10.0)
     for name in OUT:
         assert np.all(np.isfinite(res[name])), name
@@ -123,3 +115,15 @@ def test_exception_in_step_is_logged_with_traceback_and_reported():
     assert r.step(0.01) is False  # -> fmi2Discard through pythonfmu
     msgs = [m for s, m in r.log if s == 3]
     assert msgs and "boom in the physics" in msgs[-1] and "Traceback" in msgs[-1]
+
+
+@pytest.mark.fmu
+def test_built_fmu_refuses_to_run_beside_the_checkout_core(built_fmus):
+    # This process has imported the source checkout's core and wrapper (a different build).
+    import microraptor_plant  # noqa: F401
+    from fmu_driver import FmuRunner
+
+    log: list[tuple[int, str]] = []
+    with pytest.raises(Exception, match="instantiate"):
+        FmuRunner(built_fmus["Plant"], log=log)
+    assert any("already loaded" in m or "build" in m for _, m in log), log

@@ -141,6 +141,37 @@ def check_environment(packages: Iterable[str], expected_build: str, fmu_name: st
             )
 
 
+def check_own_modules(cls: type, resources: str | None, fmu_name: str) -> None:
+    """Refuse to run code that is not this FMU's own.
+
+    pythonfmu imports the FMU's script by module name; if a module of that name
+    is already loaded (another FMU built from a different copy, or the source
+    checkout imported by the host), the FMU would silently run that code
+    instead of its own.  ``resources`` is the FMU's resources folder (None for
+    an in-process instance created without one, which is not checked).
+    """
+    if not resources:
+        return
+    from pathlib import Path
+
+    import inspect
+
+    codes = [f.__code__.co_filename for f in vars(cls).values() if inspect.isfunction(f)]
+    if not codes:
+        return
+    where = Path(codes[0]).resolve().parent
+    try:
+        mine = Path(resources).resolve()
+    except (OSError, ValueError):
+        return
+    if where != mine:
+        raise FmuSetupError(
+            f"{fmu_name}: module '{cls.__module__}' is already loaded in this process from {where}, not "
+            f"from this FMU's resources ({mine}); two copies of one FMU cannot share an interpreter. "
+            f"Run built FMUs in a process that has not imported the source checkout."
+        )
+
+
 _NATIVE_MODULES = ("casadi",)
 _KEPT_AT_TEARDOWN: list[Any] = []
 
@@ -187,6 +218,7 @@ class MicroraptorSlave(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         check_environment(self.required_packages, self.build_id, self.fmu_name)
+        check_own_modules(type(self), self.resources, self.fmu_name)
         self._values: dict[str, Any] = {}
         self._units: dict[str, str] = {}
         self._inputs: list[str] = []
