@@ -6,10 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
-from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from fmu_driver import FmuRunner, SlaveRunner
+from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.ndi import FlightState, NDIController, ReferenceState, outputs_dict
 from microraptor.signals import CONTROLLER_DIAGNOSTICS, CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
@@ -79,32 +77,25 @@ def test_built_fmu_validates_clean(built_fmus):
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
     from microraptor_controller import Controller
 
-    fmu = FmuRunner(built_fmus["Controller"])
-    try:
-        a = _run(fmu, 300)
-    finally:
-        fmu.close()
+    # a fresh interpreter: a built FMU refuses to share one with the checkout's modules
+    res = isolated(run_sequence, str(built_fmus["Controller"]), [_inputs(k) for k in range(300)], OUT, h=H)
+    assert res["error"] is None, res["error"]
     b = _run(SlaveRunner(Controller), 300)
-    np.testing.assert_allclose(a, b, rtol=ROUND_OFF, atol=ROUND_OFF)
+    np.testing.assert_allclose(res["outputs"][1:], b, rtol=ROUND_OFF, atol=ROUND_OFF)
 
 
 @pytest.mark.fmu
 def test_built_fmu_rejects_nan_input_naming_it(built_fmus):
-    fmu = FmuRunner(built_fmus["Controller"])
-    try:
-        fmu.step(H)
-        fmu.set({"alpha_c": float("nan")})
-        with pytest.raises(FMICallException, match="discard|error"):
-            fmu.step(H)
-        assert any(status >= 3 and "alpha_c" in msg for status, msg in fmu.log)
-    finally:
-        fmu.close()
+    res = isolated(run_sequence, str(built_fmus["Controller"]), [{}, {"alpha_c": float("nan")}], OUT, h=H)
+    assert res["error"] is not None and res["failed_at"] == 1
+    assert any(status >= 3 and "alpha_c" in msg for status, msg in res["log"])
+    assert np.all(np.isfinite(res["outputs"]))
 
 
 @pytest.mark.fmu
 def test_default_experiment_answers_default_inputs(built_fmus):
     """Default inputs: 1 m below and 0.5 m/s behind the reference, alpha_c above alpha."""
-    res = simulate_fmu(str(built_fmus["Controller"]))
+    res = isolated(simulate_default, str(built_fmus["Controller"]))
     assert res["time"][-1] == pytest.approx(10.0)
     for name in OUT:
         assert np.all(np.isfinite(res[name])), name

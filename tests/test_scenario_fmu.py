@@ -6,9 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
-from fmu_driver import FmuRunner, SlaveRunner
+from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.scenario import Scenario as Core
 from microraptor.signals import SCENARIO_OUTPUTS
@@ -60,11 +59,10 @@ def test_built_fmu_validates_clean(built_fmus):
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
     from microraptor_scenario import Scenario
 
-    fmu = FmuRunner(built_fmus["Scenario"], start=START, t0=55.0)
-    try:
-        a = _run(fmu, 1000)   # across the fan-off event at 60 s
-    finally:
-        fmu.close()
+    # a fresh interpreter: a built FMU refuses to share one with the checkout's modules
+    res = isolated(run_sequence, str(built_fmus["Scenario"]), [{}] * 1000, OUT, h=H, start=START, t0=55.0)
+    assert res["error"] is None, res["error"]
+    a = res["outputs"]   # across the fan-off event at 60 s
     b = _run(SlaveRunner(Scenario, start=START, t0=55.0), 1000)
     np.testing.assert_allclose(a, b, rtol=ROUND_OFF, atol=ROUND_OFF)
     assert a[0, OUT.index("fan_on")] == 1.0 and a[-1, OUT.index("fan_on")] == 0.0
@@ -72,10 +70,10 @@ def test_built_fmu_matches_in_process_wrapper(built_fmus):
 
 @pytest.mark.fmu
 def test_default_experiment_plays_example1(built_fmus):
-    res = simulate_fmu(str(built_fmus["Scenario"]), output_interval=1.0)
+    res = isolated(simulate_default, str(built_fmus["Scenario"]))
     assert res["time"][-1] == pytest.approx(280.0)
     for name in OUT:
-        assert np.all(np.isfinite(res[name].astype(float))), name
+        assert np.all(np.isfinite(np.asarray(res[name], dtype=float))), name
     t = res["time"]
     np.testing.assert_allclose(res["vx_c"], 15 * np.sin(t / 30 - 0.5 * math.pi) + 16, atol=1e-9)
     assert res["z_c"][-1] == pytest.approx(-80.0)
