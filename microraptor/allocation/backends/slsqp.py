@@ -68,13 +68,17 @@ class SlsqpBackend:
                   for a, b in zip(lbx, ubx, strict=False)]
         x_start = np.clip(np.asarray(x0, float), lbx, ubx)
         t0 = time.perf_counter()
-        res = minimize(lambda x: ev(x)["f"], x_start, jac=lambda x: ev(x)["gf"], method="SLSQP",
+        # SLSQP stalls when a few cost gradients (exact-penalty slacks) dwarf the rest: scale
+        # the cost so its largest gradient entry at the start is 1.
+        scale = 1.0 / max(float(np.max(np.abs(ev(x_start)["gf"]))), 1e-12)
+        res = minimize(lambda x: scale * ev(x)["f"], x_start, jac=lambda x: scale * ev(x)["gf"],
+                       method="SLSQP",
                        bounds=bounds, constraints=cons, options=dict(self.options))
         elapsed = time.perf_counter() - t0
         nx, ng = self.definition.nx, self.definition.ng
         x = np.asarray(res.x, float)
         return NLPSolution(
-            x=x, g=np.array(ev(x)["g"]), lam_x=np.zeros(nx), lam_g=np.zeros(ng), f=float(res.fun),
+            x=x, g=np.array(ev(x)["g"]), lam_x=np.zeros(nx), lam_g=np.zeros(ng), f=float(ev(x)["f"]),
             success=bool(res.success), status=str(res.message), iterations=int(res.nit),
             solve_time=elapsed,
         )
