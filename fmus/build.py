@@ -90,31 +90,68 @@ def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
     return script
 
 
-RUNTIME_CONTRACT = """\
+# The shell lines of the contract, one line each so that users can paste them (the tests run them).
+LINUX_EXPORTS = (
+    'export LD_PRELOAD="$(python3 -c \'import os, sysconfig as s; print(os.path.join('
+    's.get_config_var("LIBDIR"), s.get_config_var("INSTSONAME")))\')"',
+    'export PYTHONPATH="$(python3 -c \'import os, sys; print(os.pathsep.join('
+    'p for p in sys.path if p.endswith(("site-packages", "dist-packages"))))\')"',
+)
+ENVIRONMENT_CHECK = (
+    'python3 -c "import os, sys, sysconfig; so = os.environ.get(\'LD_PRELOAD\', \'\'); '
+    "assert os.path.isfile(so) and so.endswith(sysconfig.get_config_var('INSTSONAME')), "
+    "'LD_PRELOAD does not name this Python library'; import numpy, scipy, casadi; "
+    "print('FMU environment ok: Python', sys.version.split()[0], 'numpy', numpy.__version__, "
+    "'scipy', scipy.__version__, 'casadi', casadi.__version__)\""
+)
+
+RUNTIME_CONTRACT = f"""\
 This FMU is a pythonfmu FMU: its binary embeds no Python of its own. It runs the
-Python code in resources/ on the Python interpreter of the process that loads it.
+Python code in resources/ on a CPython interpreter of the process that loads it.
 
-Requirements of the host process
-- CPython 3.10 or newer (the same major.minor as the libpython it links), with
-  numpy, scipy and casadi importable.
-- Python hosts (fmpy, this project's master): nothing else.
-- Native hosts on Linux (C/C++/Java tools such as OMSimulator, libcosim's cosim,
-  a C test harness): preload libpython and point PYTHONPATH at a site-packages
-  that has the packages, for example
-      export LD_PRELOAD=$(python3 -c "import sysconfig,os;print(os.path.join(sysconfig.get_config_var('LIBDIR'),sysconfig.get_config_var('INSTSONAME')))")
-      export PYTHONPATH=$(python3 -c "import site;print(site.getsitepackages()[0])")
-  Without the preload, loading fails with "undefined symbol: _Py_NoneStruct".
-- Windows: no preload is needed, but the directory of python3X.dll must be on
-  PATH and PYTHONHOME/PYTHONPATH must name an installation with the packages.
-- One-line check of an environment:
-      python3 -c "import numpy, scipy, casadi; print('ok')"
-  An FMU instantiated where a package is missing fails in fmi2Instantiate with a
-  logged message naming the package.
+What the host needs
+- 64-bit CPython 3.10 or newer, built with a shared libpython (python.org,
+  distribution and conda Pythons are; pyenv needs
+  PYTHON_CONFIGURE_OPTS=--enable-shared), with numpy>=1.26, scipy>=1.11 and
+  casadi>=3.6.5 importable. A virtual environment made with that Python is fine.
+- Python hosts (fmpy, this project's master, any Python program): nothing else.
 
-Errors: a failed step is logged with its Python traceback at fmi2Error level and
-returned as fmi2Discard; a non-finite input is refused with a message naming it;
-a bad parameter fails initialisation (fmi2Fatal) with a message naming it.
-All FMUs of one process must come from one build (build id below).
+Native hosts on Linux (OMSimulator, libcosim's cosim, Simulink, Dymola, a C/C++
+or Java program): the tool has no Python of its own, so the libpython must be
+preloaded and the packages put on the path. Run these two lines with the
+python3 you chose (for a virtual environment: activate it first, or call its
+bin/python3), in the shell that then starts the tool:
+
+{LINUX_EXPORTS[0]}
+{LINUX_EXPORTS[1]}
+
+  Without the preload the FMU's library does not load ("undefined symbol:
+  _Py_NoneStruct"). Without PYTHONPATH the embedded interpreter sees only its
+  base installation's site-packages (never a virtual environment's); if a
+  package is missing there, fmi2Instantiate fails with a logged message naming
+  it. Do not mix Pythons: the preloaded libpython and the site-packages on
+  PYTHONPATH must be of the same Python version.
+
+Windows: no preload. The FMU's DLL loads python3.dll, so the folder that holds
+python3.dll and python3XY.dll of the chosen installation (the base installation,
+not a venv's Scripts folder) must be on the tool's PATH, and PYTHONPATH must
+name the site-packages with the packages (a venv's Lib\\site-packages), e.g.
+      set PATH=C:\\Python312;%PATH%
+      set PYTHONPATH=C:\\path\\to\\venv\\Lib\\site-packages
+Set PYTHONHOME only if Python cannot find its standard library.
+
+One-line check, run in the same environment as the tool (after the exports):
+{ENVIRONMENT_CHECK}
+  (on Windows, the same without the LD_PRELOAD part:
+   python -c "import numpy, scipy, casadi; print('FMU environment ok')")
+
+Errors: a missing package fails fmi2Instantiate with a message naming it (to
+the FMI logger when logging is on, and to stderr); a failed step is logged with
+its Python traceback at fmi2Error level and returned as fmi2Discard; a
+non-finite input is refused with a message naming it; a bad parameter fails
+initialisation (fmi2Fatal) with a message naming it. All FMUs of one process
+must come from one build (build id below): pythonfmu FMUs in one process share
+one interpreter and one set of imported modules.
 """
 
 
