@@ -108,8 +108,10 @@ def test_rate_limit_and_saturation_reweighting() -> None:
 
 def test_failed_solve_falls_back_and_is_flagged() -> None:
     s2 = Stage2Allocator()
-    opts = dict(s2.config.casadi_options, max_iter=1)
-    s2 = Stage2Allocator(config=replace(s2.config, casadi_options=opts))
+    cfg = s2.config
+    cfg = replace(cfg, casadi_options=dict(cfg.casadi_options, max_iter=1),
+                  stage2=replace(cfg.stage2, rescue_backend=""))
+    s2 = Stage2Allocator(config=cfg)
     prev = EffectorState(3.0, 20.0, 30.0, D(-80), D(10), D(10), 0.0, 0.0)
     r = s2.solve((20.0, -5.0, -30.0), MomentDemand(1.0, -1.0, 0.5), 12.0, True, prev, dt=0.01)
     assert r.info.fallback and not r.info.success
