@@ -12,6 +12,7 @@ import path holds only this folder, and returns its (picklable) result.
 
 from __future__ import annotations
 
+import atexit
 import shutil
 import tempfile
 from ctypes import byref
@@ -111,7 +112,9 @@ class FmuRunner:
             self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
-            shutil.rmtree(self.dir, ignore_errors=True)
+            # The interpreter keeps importing the FMU's modules from this folder (sys.modules
+            # and sys.path point there), so it is removed only when the process ends.
+            atexit.register(shutil.rmtree, self.dir, True)
 
 
 class SlaveRunner:
