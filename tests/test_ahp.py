@@ -136,3 +136,20 @@ def test_config_rejects_non_reciprocal() -> None:
     with pytest.raises(ParameterError):
         CFG.strategy("no_such_strategy")
     assert replace(CFG.self_correction, factor=2.0).factor == 2.0
+
+
+@pytest.mark.parametrize("stage", [1, 2])
+@pytest.mark.parametrize("strategy", ["strategy1", "strategy2"])
+def test_fast_schedule_matches_matrix_path(stage: int, strategy: str) -> None:
+    s = CFG.strategy(strategy)
+    c = CFG.stage1 if stage == 1 else CFG.stage2
+    sizes = (3, 3, 3) if stage == 1 else (3, 3)
+    sc = ahp.SelfCorrectingAHP(c.correction, sizes, c.ranges, CFG.self_correction)
+    fast = ahp.TaskSchedule(s, stage)
+    rng = np.random.default_rng(3)
+    for k in range(20):
+        mem = rng.dirichlet(np.ones(5))
+        if k % 3 == 0:
+            sc.update({r.name: r.hi + 1.0 for r in c.ranges[:2]}, 0.01)
+        want = sc.weights(*ahp.scheduled_matrices(s, mem, stage))
+        assert fast.weights(mem, sc) == pytest.approx(want, rel=1e-12)

@@ -211,6 +211,44 @@ class SelfCorrectingAHP:
         return hierarchy_weights(g, s, self.correction)
 
 
+class TaskSchedule:
+    """Fast path of :func:`scheduled_matrices` + :meth:`SelfCorrectingAHP.weights`.
+
+    The row geometric mean is log-linear in the judgements, so the priorities of a
+    blended matrix are ``exp(sum_k mu_k log gm_k)``, normalised: the log row means of
+    every task matrix are computed once, and each cycle costs two small
+    matrix-vector products (the tests check it against the matrix path).
+    """
+
+    def __init__(self, strategy: Strategy, stage: int) -> None:
+        mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
+        self.group = np.array([np.log(row_geometric_means(m[0])) for m in mats])
+        self.subs = [np.array([np.log(row_geometric_means(m[1][k])) for m in mats])
+                     for k in range(len(mats[0][1]))]
+
+        self._last: tuple[tuple[float, ...], np.ndarray] | None = None
+
+    def weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
+        key = tuple(memberships)
+        if not sc.corrected and self._last is not None and self._last[0] == key:
+            return self._last[1]
+        w = self._weights(key, sc)
+        if not sc.corrected:
+            self._last = (key, w)
+        return w
+
+    def _weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
+        mu = np.asarray(memberships, dtype=float)
+        mu = mu / mu.sum()
+        g = np.exp(mu @ self.group + sc.group_log)
+        A = np.asarray(sc.correction) * g / g.sum()
+        out = []
+        for k, sub in enumerate(self.subs):
+            b = np.exp(mu @ sub + sc.sub_log[k])
+            out.append(A[k] * b / b.sum())
+        return np.concatenate(out)
+
+
 def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: int
                        ) -> tuple[np.ndarray, list[np.ndarray]]:
     """Blend a strategy's task matrices of stage 1 or 2 by the task memberships."""
@@ -224,5 +262,5 @@ def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: 
 __all__ = [
     "RANDOM_INDEX", "row_geometric_means", "priority_vector", "consistency_ratio", "consistent_matrix",
     "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships",
-    "SelfCorrectingAHP", "scheduled_matrices",
+    "SelfCorrectingAHP", "scheduled_matrices", "TaskSchedule",
 ]

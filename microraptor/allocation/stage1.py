@@ -71,11 +71,13 @@ class Stage1Allocator:
         c = self.config.stage1
         self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3, 3), c.ranges, self.config.self_correction)
         self._balance = self.alpha_balance or c.alpha_balance
-        self._pvec = np.array(list(self.params.to_flat().values()))
+        self._schedule = ahp.TaskSchedule(self._strategy, 1)
+        self.set_params(self.params)
         self.reset()
 
     def set_params(self, params: VehicleParams) -> None:
         self.params = params
+        self._aero = self.aero_factory(params)
         self._pvec = np.array(list(params.to_flat().values()))
 
     def reset(self) -> None:
@@ -88,8 +90,7 @@ class Stage1Allocator:
 
     def weights(self, memberships: Sequence[float]) -> np.ndarray:
         """Current Eq. 7 weights (9) from the scheduled and self-corrected judgement matrices."""
-        group, subs = ahp.scheduled_matrices(self._strategy, memberships, 1)
-        return self.sc.weights(group, subs)
+        return self._schedule.weights(memberships, self.sc)
 
     def memberships(self, demand: TranslationalDemand, state: FlightState) -> np.ndarray:
         a_lat = state.V * demand.chidot_des * math.cos(state.gamma)
@@ -163,10 +164,13 @@ class Stage1Allocator:
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
-        demand_p = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des, demand.gammadot_des)
-        res = eq2_residual(tuple(float(v) for v in x), demand_p, self.params,
-                           self.aero_factory(self.params), MATH)
-        resid = max(abs(float(v)) for v in res)
+        if ok:
+            resid = float(np.max(np.abs(sol.g)))  # Eq. 2 rows at the solution (N)
+        else:
+            demand_p = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des,
+                        demand.gammadot_des)
+            res = eq2_residual(tuple(float(v) for v in x), demand_p, self.params, self._aero, MATH)
+            resid = max(abs(float(v)) for v in res)
         info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
         out = Stage1Result(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]),
                            tuple(float(v) for v in w), tuple(float(v) for v in mem), tuple(bad),

@@ -20,7 +20,7 @@ saturated; the paper's n_s = 0 is the case Cn_da = 0.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -75,6 +75,7 @@ class Stage2Allocator:
         self._solver_off_rescue = backend_for(rescue, self._nlp_off, self.config) if use else None
         c = self.config.stage2
         self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3), c.ranges, self.config.self_correction)
+        self._schedule = ahp.TaskSchedule(self._strategy, 2)
         self.set_params(self.params)
         self.reset()
 
@@ -88,18 +89,10 @@ class Stage2Allocator:
         self.previous: EffectorState | None = None
         self._warm: dict[bool, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.sc.reset()
-        self._w_cache: tuple[tuple[float, ...], np.ndarray] | None = None
 
     def weights(self, memberships: Sequence[float]) -> np.ndarray:
         """Eq. 18 weights (w_TL, w_TR, w_TF, w_dL, w_dR, w_dF) from the two-group SC-AHP."""
-        key = tuple(memberships)
-        if self._w_cache is not None and self._w_cache[0] == key and not self.sc.corrected:
-            return self._w_cache[1]
-        group, subs = ahp.scheduled_matrices(self._strategy, memberships, 2)
-        w = self.sc.weights(group, subs)
-        if not self.sc.corrected:
-            self._w_cache = (key, w)
-        return w
+        return self._schedule.weights(memberships, self.sc)
 
     def solve(self, forces: tuple[float, float, float], moments: MomentDemand, V: float,
               fan_active: bool, measured: EffectorState | None = None, dt: float = 0.01,
@@ -204,16 +197,20 @@ class Stage2Allocator:
                              ubx: np.ndarray) -> NLPSolution:
         """Warm start from the last solution; on failure, restart from the previous command and
         then from the middle of the windows (restarts cost time only when a solve fails)."""
-        starts: list[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]] = []
         warm = self._warm.get(fan_active)
-        if warm is not None:
-            starts.append(warm)
-        starts.append((self._component_guess(p, fan_active, nslack), None, None))
-        starts.append((np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None))
-        mid = 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx))
-        starts.append((mid, None, None))
+        guess = self._component_guess(p, fan_active, nslack) if warm is None else None
+
+        def starts() -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]]:
+            nonlocal guess
+            if warm is not None:
+                yield warm
+                guess = self._component_guess(p, fan_active, nslack)
+            yield guess, None, None
+            yield np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None
+            yield 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx)), None, None
+
         total_time, total_iter = 0.0, 0
-        for x0, lx, lg in starts:
+        for x0, lx, lg in starts():
             x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
             total_time += sol.solve_time
@@ -224,7 +221,7 @@ class Stage2Allocator:
             # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
-                sol = rescue.solve(np.clip(starts[-3][0], lbx, ubx), p, lbx, ubx)
+                sol = rescue.solve(np.clip(guess, lbx, ubx), p, lbx, ubx)
                 total_time += sol.solve_time
                 total_iter += max(sol.iterations, 0)
         return replace(sol, solve_time=total_time, iterations=total_iter)
