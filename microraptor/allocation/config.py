@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -219,6 +219,16 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
         raise ParameterError(f"allocation data: entry {exc} missing") from exc
     if len(stage1.correction) != 3 or len(stage2.correction) != 2:
         raise ParameterError("allocation data: correction factors need 3 (stage 1) and 2 (stage 2) values")
+    _validate(cfg)
+    return cfg
+
+
+def _validate(cfg: AllocationConfig) -> None:
+    stage1, stage2 = cfg.stage1, cfg.stage2
+    if any(not (math.isfinite(c) and c > 0) for c in stage1.correction + stage2.correction):
+        raise ParameterError("allocation data: correction factors must be positive")
+    if not (math.isfinite(stage2.w_slack) and stage2.w_slack > 0 and stage2.gain_eps > 0):
+        raise ParameterError("stage2: w_slack and gain_eps must be positive")
     if stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
@@ -229,7 +239,6 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
     if cfg.expert.V_hover[1] > cfg.expert.V_cruise[0]:
         raise ParameterError("expert: V_hover must end before V_cruise begins")
     cfg.strategy(None)
-    return cfg
 
 
 @lru_cache(maxsize=1)
@@ -242,4 +251,132 @@ def default_config() -> AllocationConfig:
 __all__ = [
     "TASKS", "VariableRange", "TaskMatrices", "Strategy", "ExpertRules", "SelfCorrection",
     "Stage1Config", "Stage2Config", "AllocationConfig", "config_from_dict", "default_config",
+    "FlatParam", "flat_table", "config_with_flat",
 ]
+
+
+# ---------------------------------------------------------------------------
+# Flat parameter names (FMU parameters, SSV files)
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FlatParam:
+    """One tunable allocation value under a flat name (SI value and unit)."""
+
+    name: str
+    value: float
+    unit: str
+    description: str
+
+
+def _upper(m: Matrix) -> list[tuple[int, int, float]]:
+    n = len(m)
+    return [(i, j, m[i][j]) for i in range(n) for j in range(i + 1, n)]
+
+
+def _range_unit(name: str) -> str:
+    return "N" if name.startswith("T") else "rad"
+
+
+def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[FlatParam, ...]:
+    """Every tunable value of ``cfg`` (with the judgement matrices of ``strategy``) under a flat name.
+
+    Judgement matrices are reciprocal, so only their upper triangle is listed:
+    ``strategy.<task>.<matrix>.a<i><j>`` (1-based) sets a_ij and 1 / a_ij.
+    """
+    s = cfg.strategy(strategy)
+    out: list[FlatParam] = []
+    for task, tm in zip(TASKS, s.tasks, strict=True):
+        for key in STAGE1_MATRICES + STAGE2_MATRICES:
+            for i, j, v in _upper(getattr(tm, key)):
+                out.append(FlatParam(f"strategy.{task}.{key}.a{i + 1}{j + 1}", v, "1",
+                                     f"judgement a{i + 1}{j + 1} of {key}, task {task} (inverted AHP scale)"))
+    for k, v in enumerate(cfg.stage1.correction):
+        out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
+                             f"Eq. 11 correction factor of group S{k + 1}"))
+    for k, (g, v) in enumerate(zip(("thrusts", "deflections"), cfg.stage2.correction, strict=True)):
+        out.append(FlatParam(f"stage2.correction.{g}", v, "1", f"stage-2 correction factor of group {k + 1}"))
+    for stage, ranges in (("stage1", cfg.stage1.ranges), ("stage2", cfg.stage2.ranges)):
+        for r in ranges:
+            u = _range_unit(r.name)
+            for end, v in (("lo", r.lo), ("hi", r.hi)):
+                out.append(FlatParam(f"{stage}.range.{r.name}.{end}", v, u,
+                                     f"self-correction range of {r.name} ({end})"))
+    sc = cfg.self_correction
+    out += [FlatParam("self_correction.factor", sc.factor, "1", "judgement step when out of range"),
+            FlatParam("self_correction.cap", sc.cap, "1", "largest correction against the nominal"),
+            FlatParam("self_correction.tau", sc.tau, "s", "relaxation time constant")]
+    ex = cfg.expert
+    for key, unit in (("V_hover", "m/s"), ("V_cruise", "m/s"), ("gamma_climb", "rad"), ("a_lateral", "m/s2")):
+        lo, hi = getattr(ex, key)
+        out += [FlatParam(f"expert.{key}.lo", lo, unit, f"expert-system ramp {key}, start"),
+                FlatParam(f"expert.{key}.hi", hi, unit, f"expert-system ramp {key}, end")]
+    c2 = cfg.stage2
+    out += [FlatParam("stage2.w_slack", c2.w_slack, "1", "exact-penalty weight of the elastic slacks"),
+            FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
+            FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
+            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m/rad", "Eq. 20 regularisation near V = 0")]
+    return tuple(out)
+
+
+def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strategy: str | None = None,
+                     name: str = "custom") -> AllocationConfig:
+    """``cfg`` with the flat values applied; the judgement matrices start from ``strategy``.
+
+    The result's default strategy is the new one, called ``name``.
+    """
+    known = {p.name for p in flat_table(cfg, strategy)}
+    for k in values:
+        if k not in known:
+            raise ParameterError(f"unknown allocation parameter '{k}'")
+
+    def get(key: str, default: float) -> float:
+        v = float(values.get(key, default))
+        if not math.isfinite(v):
+            raise ParameterError(f"allocation parameter '{key}' = {v} is not finite")
+        return v
+
+    def matrix(task: str, key: str, m: Matrix) -> Matrix:
+        a = [list(r) for r in m]
+        for i, j, v in _upper(m):
+            x = get(f"strategy.{task}.{key}.a{i + 1}{j + 1}", v)
+            if x <= 0.0:
+                raise ParameterError(f"judgement strategy.{task}.{key}.a{i + 1}{j + 1} must be positive")
+            a[i][j], a[j][i] = x, 1.0 / x
+        return tuple(tuple(r) for r in a)
+
+    base = cfg.strategy(strategy)
+    tasks = tuple(TaskMatrices(**{k: matrix(t, k, getattr(tm, k)) for k in STAGE1_MATRICES + STAGE2_MATRICES})
+                  for t, tm in zip(TASKS, base.tasks, strict=True))
+
+    def ranges(stage: str, rs: tuple[VariableRange, ...]) -> tuple[VariableRange, ...]:
+        out = []
+        for r in rs:
+            lo, hi = get(f"{stage}.range.{r.name}.lo", r.lo), get(f"{stage}.range.{r.name}.hi", r.hi)
+            if not lo < hi:
+                raise ParameterError(f"{stage}.range.{r.name}: lo must be below hi")
+            out.append(VariableRange(r.name, lo, hi, r.group, r.index))
+        return tuple(out)
+
+    s1, s2, sc, ex = cfg.stage1, cfg.stage2, cfg.self_correction, cfg.expert
+    stage1 = Stage1Config(
+        correction=tuple(get(f"stage1.correction.S{k + 1}", v) for k, v in enumerate(s1.correction)),  # type: ignore[arg-type]
+        alpha_balance=s1.alpha_balance, alpha_bounds=s1.alpha_bounds, beta_bounds=s1.beta_bounds,
+        mu_bounds=s1.mu_bounds, ranges=ranges("stage1", s1.ranges))
+    stage2 = Stage2Config(
+        correction=(get("stage2.correction.thrusts", s2.correction[0]),
+                    get("stage2.correction.deflections", s2.correction[1])),
+        w_slack=get("stage2.w_slack", s2.w_slack), fan_on_threshold=get("stage2.fan_on_threshold",
+                                                                           s2.fan_on_threshold),
+        fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
+        gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,
+        ranges=ranges("stage2", s2.ranges))
+    pair = {k: (get(f"expert.{k}.lo", getattr(ex, k)[0]), get(f"expert.{k}.hi", getattr(ex, k)[1]))
+            for k in ("V_hover", "V_cruise", "gamma_climb", "a_lateral")}
+    new = replace(cfg, default_strategy=name, stage1=stage1, stage2=stage2,
+                  self_correction=SelfCorrection(get("self_correction.factor", sc.factor),
+                                                 get("self_correction.cap", sc.cap),
+                                                 get("self_correction.tau", sc.tau)),
+                  expert=ExpertRules(**pair), strategies={**cfg.strategies, name: Strategy(name, tasks)})
+    _validate(new)
+    return new
