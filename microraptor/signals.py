@@ -136,6 +136,26 @@ ALLOCATOR_INPUTS: tuple[Signal, ...] = (
 
 ALLOCATOR_COMMANDS: tuple[Signal, ...] = PLANT_INPUTS[:8]
 
+# Per-stage solver diagnostics and what the commands achieve (allocator outputs).
+ALLOCATOR_DIAGNOSTICS: tuple[Signal, ...] = (
+    _s("stage1_success", "1", "stage-1 solver converged", "Boolean"),
+    _s("stage1_fallback", "1", "stage-1 output is the last feasible one (solve failed)", "Boolean"),
+    _s("stage1_iterations", "1", "stage-1 SQP iterations", "Integer"),
+    _s("stage1_solve_time", "s", "stage-1 solve wall time"),
+    _s("stage2_success", "1", "stage-2 solver converged", "Boolean"),
+    _s("stage2_fallback", "1", "stage-2 commands are the last feasible ones (solve failed)", "Boolean"),
+    _s("stage2_iterations", "1", "stage-2 SQP iterations (all restarts)", "Integer"),
+    _s("stage2_solve_time", "s", "stage-2 solve wall time"),
+    _s("fan_model_on", "1", "stage 2 uses Eq. 14 (fan on) rather than Eq. 15", "Boolean"),
+    _s("saturation_mask", "1", "bit i set: command i of T_L..delta_e on its position/rate limit", "Integer"),
+    _s("Tx_ach", "N", "thrust force along x body achieved by the commands"),
+    _s("Ty_ach", "N", "thrust force along y body achieved by the commands"),
+    _s("Tz_ach", "N", "thrust force along z body achieved by the commands"),
+    _s("l_ach", "N.m", "rolling moment achieved by the commands (thrust vector + surfaces), body"),
+    _s("m_ach", "N.m", "pitching moment achieved by the commands (thrust vector + surfaces), body"),
+    _s("n_ach", "N.m", "yawing moment achieved by the commands (thrust vector + surfaces), body"),
+)
+
 
 def by_name(table: tuple[Signal, ...]) -> dict[str, Signal]:
     return {s.name: s for s in table}
