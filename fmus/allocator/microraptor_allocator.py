@@ -24,7 +24,8 @@ With its default inputs (level flight at 20 m/s and alpha = 1.7 deg, a small
 speed-up demand, a nose-up moment) stage 1 keeps alpha_c near alpha (its
 wind-angle change term) and asks for about 14 N of upward thrust; stage 2 runs
 the lift fan up, swings the nozzles down at their rate limit and puts the
-elevator against the fan's pitching moment.
+elevator against the fan's pitching moment.  Over the 2 s of the default
+experiment alpha_c rises and lift takes over part of the thrust.
 """
 
 from __future__ import annotations

@@ -315,7 +315,7 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     out += [FlatParam("stage2.w_slack", c2.w_slack, "1", "exact-penalty weight of the elastic slacks"),
             FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
             FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
-            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m/rad", "Eq. 20 regularisation near V = 0")]
+            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)")]
     return tuple(out)
 
 
