@@ -1,4 +1,5 @@
-"""The ``microraptor`` command line: ``run``, ``validate``, ``info`` on an SSD folder, ``.ssd`` or ``.ssp``.
+"""The ``microraptor`` command line: ``run``, ``validate``, ``info`` on an SSD folder, ``.ssd`` or ``.ssp``,
+and ``campaign run | replay | report`` (Monte Carlo campaigns on Dask, :mod:`orchestration.campaign`).
 
 Exit status: 0 on success, 1 when the input is bad or the run fails (one line
 on stderr, partial results kept), 2 for a wrong command line (argparse).
@@ -44,15 +45,23 @@ def _parser() -> argparse.ArgumentParser:
                         "with ELEMENT=); repeatable")
     r.add_argument("--record", action="append", default=[], metavar="ELEMENT.NAME",
                    help="record only these variables (repeatable; default: every output of every component)")
+    r.add_argument("--lenient-parameters", action="store_true",
+                   help="ignore parameter bindings that match no variable (default: an error)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--quiet", action="store_true", help="no run summary")
 
     v = sub.add_parser("validate", help="check an SSD (schema, structure) and its FMUs")
     v.add_argument("path")
     v.add_argument("--no-fmus", action="store_true", help="check the SSD only, not the FMUs")
+    v.add_argument("--lenient-parameters", action="store_true",
+                   help="parameter bindings that match no variable are warnings, not errors")
 
     i = sub.add_parser("info", help="list components, connectors, connections and parameters")
     i.add_argument("path")
+
+    from .campaign import add_parser as add_campaign_parser
+
+    add_campaign_parser(sub)
     return p
 
 
@@ -94,7 +103,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         run = simulate(structure, stop_time=args.stop_time, step_size=args.step_size,
                        start_time=args.start_time, algorithm=args.algorithm, output_file=output,
                        variables=_record(args.record), start_values=starts,
-                       progress=False if args.no_progress else None)
+                       progress=False if args.no_progress else None,
+                       lenient_parameters=args.lenient_parameters)
     except RunFailed as exc:
         print(f"{PROG}: error: {_one_line(exc)} (results up to t = "
               f"{exc.partial.summary.start_time + exc.partial.summary.simulated_time:g} s kept in {output})",
@@ -111,7 +121,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     problems: list[str] = []
     warnings: list[str] = [f"{u}: matches no element; ignored" for u in structure.unbound]
     if not args.no_fmus:
-        check = check_against_fmus(structure)
+        check = check_against_fmus(structure, lenient_parameters=args.lenient_parameters)
         problems += check.errors
         warnings = list(check.warnings)
     de = structure.default_experiment
@@ -162,12 +172,18 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaign import main as campaign_main
+
+    return campaign_main(args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``microraptor`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.ERROR,
                         format=f"{PROG}: %(levelname)s: %(message)s")
-    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info}
+    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "campaign": _cmd_campaign}
     try:
         return commands[args.command](args)
     except (OrchestrationError, OSError) as exc:
@@ -176,6 +192,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug of ours: still one line, the traceback only with --verbose
+        logging.getLogger(PROG).info("internal error", exc_info=True)
+        print(f"{PROG}: internal error: {type(exc).__name__}: {_one_line(exc)} (run with -v for the "
+              "traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,955 @@
+"""Campaigns: many co-simulations of one system, each a Dask task, gathered into one results table.
+
+A *campaign* names a system (SSD folder, ``.ssd`` file or ``.ssp`` archive),
+the parameter *dispersions* (random or swept values of ``Element.parameter``
+names), the *variants* to compare (parameter sets such as the two weight
+strategies), the number of runs per variant and the metrics to compute.  Every
+variant runs the same dispersion samples (common random numbers), so the
+variants are compared pairwise, sample by sample.
+
+Reproducibility
+---------------
+Sample ``k`` of a campaign with master seed ``S`` has the run seed
+``seed_k = SeedSequence(S, spawn_key=(k,)).generate_state(1)[0]``; dispersion
+``d`` draws from ``default_rng(SeedSequence(seed_k, spawn_key=(crc32(d.name),)))``,
+so adding, removing or reordering dispersions leaves the draws of the others
+unchanged.  Every row of the results table holds the run's seed, each
+parameter value it set, and the complete run specification as JSON
+(``spec``): :func:`replay` runs that row alone, anywhere, and reproduces its
+metrics exactly.
+
+Execution
+---------
+Each run is :func:`execute_run` on a :class:`RunSpec`, executed as one Dask
+task on a ``dask.distributed`` cluster: by default a local cluster of worker
+*processes* with one thread each (FMUs are not thread-safe, and the project's
+Python FMUs must not share an interpreter with the source checkout), or an
+existing cluster given its scheduler address.  A worker process runs its tasks
+one after another; it extracts each FMU once and reuses the extraction, because
+a pythonfmu FMU refuses to load its modules from a second location in the same
+interpreter.  A run that fails (an FMU error, a diverging state, a bad
+parameter value, a worker that dies) becomes a row with ``status = "failed"``
+and its error; the campaign goes on.
+
+Nothing here imports the pure core ``microraptor``: the metrics are computed
+from the recorded columns with NumPy.
+
+The campaign file (TOML)
+------------------------
+::
+
+    [campaign]
+    name = "example1_strategies"
+    system = "../ssp/example1"     # relative to this file
+    runs = 50                      # per variant
+    seed = 20240601
+    stop_time = 280.0              # optional: default the SSD's DefaultExperiment
+    step_size = 0.01               # optional
+    algorithm = "gauss-seidel"     # optional
+
+    [parameters]                   # bound in every run
+    "Scenario.disturbance_on" = true
+
+    [[variant]]
+    name = "strategy1"
+    parameters = { "Allocator.strategy" = 1 }
+
+    [[dispersion]]
+    name = "mass"                  # one draw per run, applied to every target
+    targets = ["Plant.mass.m"]
+    uniform = [-0.10, 0.10]        # or normal = [mean, sigma], integers = [lo, hi],
+    mode = "relative"              # choice = [...], sweep = [...] (value k % n of run k)
+                                   # mode: absolute | relative (x0 (1 + d)) | offset (x0 + d)
+    [metrics]
+    tracking_actual = ["Plant.x", "Plant.y", "Plant.z"]
+    tracking_reference = ["Scenario.x_c", "Scenario.y_c", "Scenario.z_c"]
+    tracking_start = 0.0           # s
+    peaks = { alpha = "Plant.alpha" }                # peak |value| -> column peak_alpha
+    solver_status = ["Allocator.stage2_status"]      # failure: a value not in solver_ok
+    solver_ok = [0]
+    saturation_tolerance = 1e-6    # relative to the range
+    [metrics.saturation]           # time at a limit -> column sat_T_L (s)
+    T_L = { signal = "Plant.T_L", low = "Plant.engines.T_min", high = "Plant.engines.T_max" }
+
+Limits are numbers or parameter names (resolved per run, so a dispersed limit
+counts too).  ``side = "high"`` or ``"low"`` counts one limit only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import dataclasses
+import json
+import math
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import time as _time
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from orchestration.errors import OrchestrationError
+
+from . import ssp
+from .master import SCHEDULES
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+TABLE_VERSION = "1"
+DISTRIBUTIONS = ("uniform", "normal", "integers", "choice", "sweep")
+MODES = ("absolute", "relative", "offset")
+SIDES = ("both", "low", "high")
+STATUS_OK = "ok"
+STATUS_FAILED = "failed"
+Value = float | int | bool | str
+
+
+class CampaignError(OrchestrationError, ValueError):
+    """A campaign file or campaign specification is malformed or does not fit its system."""
+
+
+# --------------------------------------------------------------------------- records
+@dataclass(frozen=True)
+class Dispersion:
+    """One draw per run from ``distribution(args)``, applied to every parameter in ``targets``.
+
+    ``mode``: ``"absolute"`` sets the drawn value, ``"relative"`` sets ``x0 (1 + d)`` and
+    ``"offset"`` sets ``x0 + d``, with ``x0`` the nominal value of each target (the variant's,
+    the campaign's fixed value, the SSD's binding, or the FMU's start value, in that order).
+    """
+
+    name: str
+    targets: tuple[str, ...]
+    distribution: str
+    args: tuple[Value, ...]
+    mode: str = "absolute"
+    clip: tuple[float, float] | None = None
+
+    def draw(self, run_seed: int, sample: int) -> Value:
+        """The draw of run ``sample`` whose run seed is ``run_seed``."""
+        if self.distribution == "sweep":
+            return self.args[sample % len(self.args)]
+        key = (zlib.crc32(self.name.encode()),)
+        rng = np.random.default_rng(np.random.SeedSequence(run_seed, spawn_key=key))
+        if self.distribution == "uniform":
+            d: Value = float(rng.uniform(float(self.args[0]), float(self.args[1])))
+        elif self.distribution == "normal":
+            d = float(rng.normal(float(self.args[0]), float(self.args[1])))
+        elif self.distribution == "integers":
+            d = int(rng.integers(int(self.args[0]), int(self.args[1]), endpoint=True))
+        else:  # choice
+            d = self.args[int(rng.integers(len(self.args)))]
+        if self.clip is not None and isinstance(d, float):
+            d = min(max(d, self.clip[0]), self.clip[1])
+        return d
+
+    def apply(self, d: Value, nominal: Value | None) -> Value:
+        """The parameter value for draw ``d`` and nominal value ``nominal``."""
+        if self.mode == "absolute":
+            return d
+        if not isinstance(nominal, int | float) or isinstance(nominal, bool):
+            raise CampaignError(f"dispersion {self.name!r}: mode {self.mode!r} needs a Real nominal value, "
+                                f"got {nominal!r}")
+        return float(nominal) * (1.0 + float(d)) if self.mode == "relative" else float(nominal) + float(d)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named parameter set to compare (for example one weight strategy)."""
+
+    name: str
+    parameters: tuple[tuple[str, Value], ...] = ()
+
+
+@dataclass(frozen=True)
+class Saturation:
+    """Time (s) that ``signal`` spends at a limit; limits are numbers or ``Element.parameter`` names."""
+
+    name: str
+    signal: str
+    low: float | str | None = None
+    high: float | str | None = None
+    side: str = "both"
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Which recorded columns the per-run metrics are computed from (see the module docstring)."""
+
+    tracking_actual: tuple[str, ...] = ()
+    tracking_reference: tuple[str, ...] = ()
+    tracking_start: float = 0.0
+    peaks: tuple[tuple[str, str], ...] = ()
+    saturation: tuple[Saturation, ...] = ()
+    saturation_tolerance: float = 1e-6
+    solver_status: tuple[str, ...] = ()
+    solver_ok: tuple[int, ...] = (0,)
+
+    def signals(self) -> tuple[str, ...]:
+        """Every ``Element.variable`` the metrics read, in a fixed order, without repeats."""
+        names = [*self.tracking_actual, *self.tracking_reference, *(s for _, s in self.peaks),
+                 *(s.signal for s in self.saturation), *self.solver_status]
+        return tuple(dict.fromkeys(names))
+
+    def columns(self) -> tuple[str, ...]:
+        """The metric columns of the results table."""
+        return ("track_rms", "track_max", *(f"peak_{n}" for n, _ in self.peaks),
+                *(f"sat_{s.name}" for s in self.saturation), "solver_failures")
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A campaign: system, runs per variant, master seed, fixed values, variants, dispersions, metrics."""
+
+    name: str
+    system: str
+    runs: int
+    seed: int
+    variants: tuple[Variant, ...] = (Variant("nominal"),)
+    parameters: tuple[tuple[str, Value], ...] = ()
+    dispersions: tuple[Dispersion, ...] = ()
+    metrics: Metrics = field(default_factory=Metrics)
+    stop_time: float | None = None
+    step_size: float | None = None
+    algorithm: str = "gauss-seidel"
+
+    @property
+    def total_runs(self) -> int:
+        return self.runs * len(self.variants)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs, and all it needs to be replayed alone.
+
+    ``parameters`` are the values bound after the SSD's own, in order (fixed,
+    variant, dispersed; a later value of one name wins); ``saturation_limits``
+    are the resolved ``(name, low, high)`` of each saturation metric.
+    """
+
+    campaign: str
+    run_id: int
+    variant: str
+    sample: int
+    seed: int
+    system: str
+    parameters: tuple[tuple[str, Value], ...]
+    metrics: Metrics
+    saturation_limits: tuple[tuple[str, float | None, float | None], ...] = ()
+    stop_time: float | None = None
+    step_size: float | None = None
+    algorithm: str = "gauss-seidel"
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @staticmethod
+    def from_json(text: str) -> RunSpec:
+        d = json.loads(text)
+        m = d.pop("metrics")
+        m["saturation"] = tuple(Saturation(**s) for s in m["saturation"])
+        m["peaks"] = tuple(tuple(p) for p in m["peaks"])
+        for k in ("tracking_actual", "tracking_reference", "solver_status", "solver_ok"):
+            m[k] = tuple(m[k])
+        d["parameters"] = tuple((n, v) for n, v in d["parameters"])
+        d["saturation_limits"] = tuple(tuple(x) for x in d["saturation_limits"])
+        return RunSpec(metrics=Metrics(**m), **d)
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """A finished campaign: its table (``rows`` by run id, and the Parquet file) and its cost."""
+
+    campaign: Campaign
+    rows: tuple[dict[str, Any], ...]
+    table: Path | None
+    report: Path | None
+    wall_time: float
+    workers: int
+
+    @property
+    def failed(self) -> tuple[dict[str, Any], ...]:
+        return tuple(r for r in self.rows if r["status"] != STATUS_OK)
+
+    @property
+    def runs_per_minute(self) -> float:
+        return 60.0 * len(self.rows) / self.wall_time if self.wall_time > 0 else math.inf
+
+
+# --------------------------------------------------------------------------- campaign file
+def _pairs(table: Any, where: str) -> tuple[tuple[str, Value], ...]:
+    if table is None:
+        return ()
+    if not isinstance(table, Mapping):
+        raise CampaignError(f"{where}: expected a table of Element.parameter = value")
+    out = []
+    for k, v in table.items():
+        if "." not in k:
+            raise CampaignError(f"{where}: {k!r} is not of the form Element.parameter")
+        if not isinstance(v, bool | int | float | str):
+            raise CampaignError(f"{where}: {k} = {v!r}: only Real, Integer, Boolean and String values")
+        out.append((k, v))
+    return tuple(out)
+
+
+def _seq(value: Any, where: str) -> tuple[Any, ...]:
+    if isinstance(value, str):
+        return (value,)
+    if not isinstance(value, Sequence):
+        raise CampaignError(f"{where}: expected a list")
+    return tuple(value)
+
+
+def _dispersion(d: Mapping[str, Any], where: str) -> Dispersion:
+    d = dict(d)
+    name = d.pop("name", None)
+    if not isinstance(name, str) or not name:
+        raise CampaignError(f"{where}: a dispersion needs a name")
+    where = f"{where} {name!r}"
+    targets = _seq(d.pop("targets", None) or (), f"{where}: targets")
+    if not targets or any(not isinstance(t, str) or "." not in t for t in targets):
+        raise CampaignError(f"{where}: targets must be a non-empty list of Element.parameter names")
+    mode = d.pop("mode", "absolute")
+    if mode not in MODES:
+        raise CampaignError(f"{where}: mode {mode!r} is not one of {', '.join(MODES)}")
+    clip = d.pop("clip", None)
+    kinds = [k for k in DISTRIBUTIONS if k in d]
+    if len(kinds) != 1:
+        raise CampaignError(f"{where}: give exactly one of {', '.join(DISTRIBUTIONS)}")
+    kind = kinds[0]
+    args = _seq(d.pop(kind), f"{where}: {kind}")
+    if d:
+        raise CampaignError(f"{where}: unknown key(s) {', '.join(sorted(d))}")
+    if kind in ("uniform", "normal", "integers"):
+        if len(args) != 2 or not all(isinstance(a, int | float) and not isinstance(a, bool) for a in args):
+            raise CampaignError(f"{where}: {kind} takes two numbers")
+        if kind == "uniform" and not args[0] <= args[1]:
+            raise CampaignError(f"{where}: uniform bounds must be ordered")
+        if kind == "normal" and not args[1] >= 0:
+            raise CampaignError(f"{where}: normal sigma must be >= 0")
+        if kind == "integers" and (not all(isinstance(a, int) for a in args) or args[0] > args[1]):
+            raise CampaignError(f"{where}: integers takes two ordered integers")
+    elif not args:
+        raise CampaignError(f"{where}: {kind} needs at least one value")
+    if clip is not None:
+        clip = tuple(float(c) for c in _seq(clip, f"{where}: clip"))
+        if len(clip) != 2 or clip[0] > clip[1]:
+            raise CampaignError(f"{where}: clip takes two ordered numbers")
+    return Dispersion(name, tuple(targets), kind, tuple(args), mode, clip)
+
+
+def _limit(x: Any, where: str) -> float | str | None:
+    if x is None or isinstance(x, str):
+        return x
+    if isinstance(x, int | float) and not isinstance(x, bool):
+        return float(x)
+    raise CampaignError(f"{where}: a limit is a number or an Element.parameter name")
+
+
+def _metrics(m: Mapping[str, Any], where: str) -> Metrics:
+    m = dict(m)
+    sat = []
+    for name, s in dict(m.pop("saturation", {})).items():
+        w = f"{where}.saturation.{name}"
+        if not isinstance(s, Mapping) or "signal" not in s:
+            raise CampaignError(f"{w}: expected {{signal = ..., low = ..., high = ...}}")
+        side = s.get("side", "both")
+        if side not in SIDES:
+            raise CampaignError(f"{w}: side {side!r} is not one of {', '.join(SIDES)}")
+        extra = set(s) - {"signal", "low", "high", "side"}
+        if extra:
+            raise CampaignError(f"{w}: unknown key(s) {', '.join(sorted(extra))}")
+        sat.append(Saturation(name, s["signal"], _limit(s.get("low"), w), _limit(s.get("high"), w), side))
+    peaks = m.pop("peaks", {})
+    if not isinstance(peaks, Mapping):
+        raise CampaignError(f"{where}.peaks: expected a table name = \"Element.variable\"")
+    out = Metrics(
+        tracking_actual=_seq(m.pop("tracking_actual", ()), f"{where}.tracking_actual"),
+        tracking_reference=_seq(m.pop("tracking_reference", ()), f"{where}.tracking_reference"),
+        tracking_start=float(m.pop("tracking_start", 0.0)),
+        peaks=tuple((str(k), str(v)) for k, v in peaks.items()),
+        saturation=tuple(sat),
+        saturation_tolerance=float(m.pop("saturation_tolerance", 1e-6)),
+        solver_status=_seq(m.pop("solver_status", ()), f"{where}.solver_status"),
+        solver_ok=tuple(int(x) for x in _seq(m.pop("solver_ok", (0,)), f"{where}.solver_ok")),
+    )
+    if m:
+        raise CampaignError(f"{where}: unknown key(s) {', '.join(sorted(m))}")
+    if len(out.tracking_actual) != len(out.tracking_reference):
+        raise CampaignError(f"{where}: tracking_actual and tracking_reference must pair up one to one")
+    return out
+
+
+def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
+                       where: str = "campaign") -> Campaign:
+    """Build a :class:`Campaign` from the parsed campaign file; relative paths are taken from ``base_dir``."""
+    data = dict(data)
+    head = dict(data.pop("campaign", {}))
+    try:
+        name = str(head.pop("name"))
+        system = str(head.pop("system"))
+        runs = int(head.pop("runs"))
+        seed = int(head.pop("seed"))
+    except KeyError as exc:
+        raise CampaignError(f"{where}: [campaign] needs {exc.args[0]!r}") from None
+    if runs < 1:
+        raise CampaignError(f"{where}: runs must be >= 1")
+    stop = head.pop("stop_time", None)
+    step = head.pop("step_size", None)
+    algorithm = head.pop("algorithm", "gauss-seidel")
+    if algorithm not in SCHEDULES:
+        raise CampaignError(f"{where}: algorithm {algorithm!r} is not one of {', '.join(SCHEDULES)}")
+    if head:
+        raise CampaignError(f"{where}: [campaign]: unknown key(s) {', '.join(sorted(head))}")
+    variants = []
+    for i, v in enumerate(data.pop("variant", [{"name": "nominal"}])):
+        if "name" not in v:
+            raise CampaignError(f"{where}: [[variant]] {i + 1} needs a name")
+        pairs = _pairs(v.get("parameters"), f"{where}: variant {v['name']!r}")
+        variants.append(Variant(str(v["name"]), pairs))
+    if len({v.name for v in variants}) != len(variants):
+        raise CampaignError(f"{where}: variant names must be unique")
+    dispersions = tuple(_dispersion(d, f"{where}: dispersion") for d in data.pop("dispersion", []))
+    if len({d.name for d in dispersions}) != len(dispersions):
+        raise CampaignError(f"{where}: dispersion names must be unique")
+    fixed = _pairs(data.pop("parameters", None), f"{where}: [parameters]")
+    metrics = _metrics(data.pop("metrics", {}), f"{where}: [metrics]")
+    if data:
+        raise CampaignError(f"{where}: unknown section(s) {', '.join(sorted(data))}")
+    sys_path = Path(system)
+    if not sys_path.is_absolute():
+        sys_path = Path(base_dir) / sys_path
+    return Campaign(name, str(sys_path.resolve()), runs, seed, tuple(variants), fixed, dispersions, metrics,
+                    None if stop is None else float(stop), None if step is None else float(step), algorithm)
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read a campaign file (TOML)."""
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CampaignError(f"{p}: {exc}") from exc
+    return campaign_from_dict(data, p.parent, str(p))
+
+
+# --------------------------------------------------------------------------- planning
+def run_seed(master_seed: int, sample: int) -> int:
+    """The seed of dispersion sample ``sample`` (a 32-bit integer)."""
+    return int(np.random.SeedSequence(master_seed, spawn_key=(sample,)).generate_state(1)[0])
+
+
+def _model_variables(path: Path) -> dict[str, Any]:
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain exceptions
+        raise CampaignError(f"cannot read the FMU {path}: {exc}") from exc
+    return {v.name: v for v in md.modelVariables}
+
+
+def _split(name: str, components: Mapping[str, Any], what: str) -> tuple[str, str]:
+    for cname in sorted(components, key=len, reverse=True):
+        if name.startswith(cname + ".") and len(name) > len(cname) + 1:
+            return cname, name[len(cname) + 1:]
+    raise CampaignError(f"{what} {name!r}: names no element of the system (use Element.variable)")
+
+
+def _start(v: Any) -> Value | None:
+    if v.start is None:
+        return None
+    text = str(v.start)
+    if v.type == "Real":
+        return float(text)
+    if v.type in ("Integer", "Enumeration"):
+        return int(text)
+    if v.type == "Boolean":
+        return text.lower() in ("true", "1")
+    return text
+
+
+def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
+    """Check ``campaign`` against its system and FMUs (no FMU code runs) and list its runs.
+
+    Run ``i`` is sample ``i % runs`` of variant ``i // runs``.
+
+    Raises
+    ------
+    CampaignError
+        A parameter or signal that the system does not have, a non-settable
+        target, a relative dispersion of a non-Real parameter.
+    SspError
+        The system cannot be loaded.
+    """
+    n = campaign.runs if runs is None else int(runs)
+    structure = ssp.load(campaign.system)
+    comps = {c.name: c for c in structure.components}
+    variables = {c.name: _model_variables(c.path) for c in structure.components}
+
+    def var(name: str, what: str) -> Any:
+        cname, local = _split(name, comps, what)
+        v = variables[cname].get(local)
+        if v is None:
+            raise CampaignError(f"{what} {name!r}: element {cname!r} ({comps[cname].source}) has no variable "
+                                f"{local!r}")
+        return v
+
+    def settable(name: str, what: str) -> Any:
+        v = var(name, what)
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            raise CampaignError(f"{what} {name!r}: a {v.causality} variable cannot be set")
+        return v
+
+    for name, _ in campaign.parameters:
+        settable(name, "parameter")
+    for vt in campaign.variants:
+        for name, _ in vt.parameters:
+            settable(name, f"variant {vt.name!r}: parameter")
+    for d in campaign.dispersions:
+        for t in d.targets:
+            v = settable(t, f"dispersion {d.name!r}: target")
+            if d.mode != "absolute" and v.type != "Real":
+                raise CampaignError(f"dispersion {d.name!r}: mode {d.mode!r} on the {v.type} {t!r}")
+    for s in campaign.metrics.signals():
+        var(s, "metric signal")
+    for s in campaign.metrics.saturation:
+        for lim in (s.low, s.high):
+            if isinstance(lim, str):
+                var(lim, f"saturation {s.name!r}: limit")
+
+    def nominal(name: str, bound: Mapping[str, Value]) -> Value | None:
+        if name in bound:
+            return bound[name]
+        cname, local = _split(name, comps, "parameter")
+        pv = comps[cname].parameters.get(local)
+        return pv.value if pv is not None else _start(variables[cname][local])
+
+    specs = []
+    for iv, vt in enumerate(campaign.variants):
+        bound = dict(campaign.parameters) | dict(vt.parameters)
+        for k in range(n):
+            seed = run_seed(campaign.seed, k)
+            values = dict(bound)
+            for d in campaign.dispersions:
+                draw = d.draw(seed, k)
+                for t in d.targets:
+                    values[t] = d.apply(draw, nominal(t, bound))
+            limits = tuple(
+                (s.name, *(None if lim is None else float(nominal(lim, values)) if isinstance(lim, str)
+                           else float(lim) for lim in (s.low, s.high)))
+                for s in campaign.metrics.saturation
+            )
+            specs.append(RunSpec(campaign.name, iv * n + k, vt.name, k, seed, campaign.system,
+                                 tuple(values.items()), campaign.metrics, limits, campaign.stop_time,
+                                 campaign.step_size, campaign.algorithm))
+    return tuple(specs)
+
+
+# --------------------------------------------------------------------------- metrics
+def compute_metrics(result: np.ndarray, metrics: Metrics,
+                    limits: Sequence[tuple[str, float | None, float | None]] = ()) -> dict[str, float]:
+    """The metric columns of one run from its recorded series (structured array, first field ``time``).
+
+    - ``track_rms``, ``track_max``: RMS and maximum over ``t >= tracking_start`` of the
+      Euclidean distance between the ``tracking_actual`` and ``tracking_reference`` columns
+      (their unit; m for positions);
+    - ``peak_<name>``: maximum of ``|signal|``;
+    - ``sat_<name>``: time (s) with the signal within ``saturation_tolerance * (high - low)``
+      (absolute, if only one limit is given) of a limit, each sample counted for the interval
+      to the next one;
+    - ``solver_failures``: number of recorded samples with a ``solver_status`` not in ``solver_ok``.
+    """
+    t = np.asarray(result["time"], dtype=float)
+    out: dict[str, float] = {c: math.nan for c in metrics.columns()}
+    if len(t) == 0:
+        return out
+    if metrics.tracking_actual:
+        sel = t >= metrics.tracking_start - 1e-12
+        e2 = np.zeros(int(sel.sum()))
+        for a, r in zip(metrics.tracking_actual, metrics.tracking_reference, strict=True):
+            e2 += (np.asarray(result[a], float)[sel] - np.asarray(result[r], float)[sel]) ** 2
+        if len(e2):
+            out["track_rms"] = float(np.sqrt(np.mean(e2)))
+            out["track_max"] = float(np.sqrt(np.max(e2)))
+    for name, signal in metrics.peaks:
+        out[f"peak_{name}"] = float(np.max(np.abs(np.asarray(result[signal], float))))
+    dt = np.append(np.diff(t), 0.0)
+    lim = {name: (lo, hi) for name, lo, hi in limits}
+    for s in metrics.saturation:
+        lo, hi = lim.get(s.name, (s.low, s.high))
+        x = np.asarray(result[s.signal], float)
+        span = (hi - lo) if lo is not None and hi is not None else 1.0
+        tol = metrics.saturation_tolerance * abs(span)
+        at = np.zeros(len(x), dtype=bool)
+        if lo is not None and s.side in ("both", "low"):
+            at |= x <= lo + tol
+        if hi is not None and s.side in ("both", "high"):
+            at |= x >= hi - tol
+        out[f"sat_{s.name}"] = float(np.sum(dt[at]))
+    failures = 0
+    for col in metrics.solver_status:
+        failures += int(np.sum(~np.isin(np.asarray(result[col]).astype(np.int64), metrics.solver_ok)))
+    out["solver_failures"] = float(failures)
+    return out
+
+
+# --------------------------------------------------------------------------- one run (worker side)
+_STRUCTURES: dict[tuple[str, int], Any] = {}
+_EXTRACTED: dict[tuple[str, str, int, int], str] = {}
+_CACHE_DIR: list[str] = []
+
+
+def _cache_dir() -> str:
+    if not _CACHE_DIR:
+        d = tempfile.mkdtemp(prefix="mr_campaign_fmus_")
+        _CACHE_DIR.append(d)
+        atexit.register(shutil.rmtree, d, True)
+    return _CACHE_DIR[0]
+
+
+def _structure(system: str) -> Any:
+    p = Path(system)
+    key = (str(p), p.stat().st_mtime_ns if p.exists() else 0)
+    if key not in _STRUCTURES:
+        _STRUCTURES[key] = ssp.load(system)
+    return _STRUCTURES[key]
+
+
+def _extracted(element: str, path: Path) -> str:
+    """The FMU of ``element`` extracted once per process.
+
+    A pythonfmu FMU loads its modules from one place only, so every run in a
+    process must use one extraction; and each element keeps its own copy, as the
+    master's default does (one shared library per element: an FMU's logger
+    proxy is per loaded library).
+    """
+    from fmpy import extract
+
+    st = path.stat()
+    key = (element, str(path.resolve()), st.st_mtime_ns, st.st_size)
+    if key not in _EXTRACTED:
+        _EXTRACTED[key] = str(Path(extract(str(path), unzipdir=tempfile.mkdtemp(dir=_cache_dir()))).resolve())
+    return _EXTRACTED[key]
+
+
+def _slave(comp: Any) -> Any:
+    from .master import FmuSlave
+
+    return FmuSlave(comp.name, comp.path if comp.path.is_dir() else _extracted(comp.name, comp.path))
+
+
+def _base_row(spec: RunSpec) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": spec.run_id, "variant": spec.variant, "sample": spec.sample,
+                           "seed": spec.seed, "status": STATUS_FAILED, "error": ""}
+    row.update({c: math.nan for c in spec.metrics.columns()})
+    row.update({"sim_time": 0.0, "steps": 0, "wall_time": math.nan, "worker": ""})
+    row.update(dict(spec.parameters))
+    row["spec"] = spec.to_json()
+    return row
+
+
+def execute_run(spec: RunSpec) -> dict[str, Any]:
+    """Run one co-simulation of a campaign and return its row; never raises for a failed run.
+
+    The row holds the run's identity and seed, ``status`` (``"ok"`` or ``"failed"``),
+    ``error`` (empty on success), the metric columns (computed from what was recorded,
+    also for a run that failed midway), the simulated time (s), the steps, the wall time
+    (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON).
+    """
+    from .run import RunFailed, simulate
+
+    t0 = _time.perf_counter()
+    row = _base_row(spec)
+    row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    result = None
+    try:
+        structure = _structure(spec.system)
+        origin = f"campaign {spec.campaign!r} run {spec.run_id}"
+        values = [ssp.ParameterValue(n, "auto", v, None, origin) for n, v in spec.parameters]
+        structure = structure.with_parameters(values)
+        variables: dict[str, list[str]] = {}
+        for s in spec.metrics.signals():
+            element, _, local = s.partition(".")
+            variables.setdefault(element, []).append(local)
+        try:
+            run = simulate(structure, stop_time=spec.stop_time, step_size=spec.step_size,
+                           algorithm=spec.algorithm, variables=variables or None, progress=False,
+                           slave_factory=_slave)
+            result, summary = run.result, run.summary
+            row["status"] = STATUS_OK
+        except RunFailed as exc:
+            result, summary = exc.partial.result, exc.partial.summary
+            row["error"] = " ".join(str(exc).split())
+        row["sim_time"], row["steps"] = summary.simulated_time, summary.steps
+    except Exception as exc:  # a failed run is a row, not a crashed campaign
+        row["status"] = STATUS_FAILED
+        row["error"] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+    if result is not None and len(result):
+        try:
+            row.update(compute_metrics(result, spec.metrics, spec.saturation_limits))
+        except Exception as exc:
+            row["status"] = STATUS_FAILED
+            prefix = row["error"] + "; " if row["error"] else ""
+            row["error"] = f"{prefix}metrics: {type(exc).__name__}: {exc}"
+    row["wall_time"] = _time.perf_counter() - t0
+    return row
+
+
+def failed_row(spec: RunSpec, error: BaseException | str) -> dict[str, Any]:
+    """The row of a run that produced no row of its own (its worker died, the task was lost)."""
+    row = _base_row(spec)
+    if not isinstance(error, str):
+        error = f"{type(error).__name__}: {' '.join(str(error).split())}"
+    row["error"] = error
+    return row
+
+
+# --------------------------------------------------------------------------- the results table
+def write_table(rows: Sequence[Mapping[str, Any]], path: str | Path,
+                campaign: Campaign | None = None) -> Path:
+    """Write the rows (one per run) as one Parquet table; campaign identity in the schema metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols: dict[str, list[Any]] = {}
+    for r in rows:
+        for k in r:
+            cols.setdefault(k, [])
+    for r in rows:
+        for k, lst in cols.items():
+            lst.append(r.get(k))
+    arrays = {}
+    for k, vals in cols.items():
+        try:
+            arrays[k] = pa.array(vals)
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            arrays[k] = pa.array([None if v is None else str(v) for v in vals])
+    table = pa.table(arrays)
+    meta = {"microraptor.campaign_table": TABLE_VERSION}
+    if campaign is not None:
+        meta["microraptor.campaign"] = json.dumps(dataclasses.asdict(campaign), sort_keys=True)
+    table = table.replace_schema_metadata(meta)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(table, str(p))
+    return p
+
+
+def read_table(path: str | Path) -> list[dict[str, Any]]:
+    """Read a results table back as rows (dicts), in run-id order."""
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(str(path)).to_pylist()
+    return sorted(rows, key=lambda r: r["run_id"])
+
+
+def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = None) -> dict[str, Any]:
+    """Run one recorded run again, alone and in this process; return its new row.
+
+    ``row_or_table`` is a row of a results table, or the table's path with ``run_id``.
+    This process must be allowed to load the system's FMUs (for the project's Python
+    FMUs: a process that has not imported the source checkout's ``microraptor``).
+    """
+    if isinstance(row_or_table, str | Path):
+        rows = [r for r in read_table(row_or_table) if r["run_id"] == run_id]
+        if not rows:
+            raise CampaignError(f"{row_or_table}: no run with run_id {run_id}")
+        row: Mapping[str, Any] = rows[0]
+    else:
+        row = row_or_table
+    return execute_run(RunSpec.from_json(row["spec"]))
+
+
+def same_metrics(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """Names of the metric and status columns in which two rows of one run differ (NaN equals NaN)."""
+    metrics = RunSpec.from_json(a["spec"]).metrics
+    diff = []
+    for c in ("status", "error", "steps", "sim_time", *metrics.columns()):
+        x, y = a.get(c), b.get(c)
+        if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
+            continue
+        if x != y:
+            diff.append(c)
+    return diff
+
+
+# --------------------------------------------------------------------------- the campaign (client side)
+def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
+    """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one thread each."""
+    from distributed import LocalCluster
+
+    n = workers or os.cpu_count() or 1
+    opts: dict[str, Any] = {"n_workers": n, "threads_per_worker": 1, "processes": True,
+                            "dashboard_address": ":0", "silence_logs": 40}
+    opts.update(kwargs)
+    return LocalCluster(**opts)
+
+
+def _worker_count(client: Any) -> int:
+    try:
+        info = client.scheduler_info(n_workers=-1)
+    except TypeError:  # older distributed lists every worker
+        info = client.scheduler_info()
+    return len(info["workers"])
+
+
+def run_campaign(
+    campaign: Campaign,
+    *,
+    output: str | Path | None = None,
+    client: Any = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    runs: int | None = None,
+    progress: bool | None = None,
+    report: bool = True,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> CampaignResult:
+    """Run every run of ``campaign`` as a Dask task and gather one results table.
+
+    Parameters
+    ----------
+    output
+        Folder for ``<name>.parquet`` (and the report); ``None`` writes nothing.
+    client, scheduler, workers
+        An existing ``distributed.Client``; else a scheduler address (``tcp://host:8786``)
+        to connect to; else a new local cluster of ``workers`` processes, closed at the end.
+        Workers of an existing cluster must see the system's files under the same path.
+    runs
+        Runs per variant (default: the campaign's).
+    progress
+        A progress bar over the runs (``None``: on a terminal).
+    report
+        Write the summary report and plots next to the table.
+    """
+    from distributed import Client, as_completed
+
+    specs = plan(campaign, runs)
+    own_cluster = own_client = None
+    if client is None:
+        if scheduler is not None:
+            client = own_client = Client(scheduler)
+        else:
+            own_cluster = local_cluster(workers)
+            client = own_client = Client(own_cluster)
+    n_workers = _worker_count(client)
+    t0 = _time.perf_counter()
+    rows: dict[int, dict[str, Any]] = {}
+    try:
+        futures = client.map(execute_run, specs, pure=False,
+                             key=[f"{campaign.name}-run-{s.run_id}-{os.getpid()}-{t0}" for s in specs])
+        by_key = {f.key: s for f, s in zip(futures, specs, strict=True)}
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(specs), unit="run", desc=campaign.name, leave=True,
+                   disable=None if progress is None else not progress, file=sys.stderr)
+        failed = 0
+        try:
+            for fut in as_completed(futures):
+                spec = by_key[fut.key]
+                try:
+                    row = fut.result()
+                except Exception as exc:  # the task itself was lost (worker died)
+                    row = failed_row(spec, exc)
+                rows[spec.run_id] = row
+                failed += row["status"] != STATUS_OK
+                bar.set_postfix(failed=failed, refresh=False)
+                bar.update(1)
+                if on_row is not None:
+                    on_row(row)
+                fut.release()
+        finally:
+            bar.close()
+    finally:
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+    wall = _time.perf_counter() - t0
+    ordered = tuple(rows[s.run_id] for s in specs)
+    table = report_path = None
+    if output is not None:
+        table = write_table(ordered, Path(output) / f"{campaign.name}.parquet", campaign)
+        if report:
+            from .campaign_report import write_report
+
+            report_path = write_report(table, Path(output))
+    return CampaignResult(campaign, ordered, table, report_path, wall, n_workers)
+
+
+# --------------------------------------------------------------------------- command line
+def add_parser(sub: Any) -> None:
+    """Add ``campaign run | replay | report`` to the ``microraptor`` command line."""
+    c = sub.add_parser("campaign", help="Monte Carlo campaigns on Dask: run, replay one run, report")
+    csub = c.add_subparsers(dest="campaign_command", required=True)
+    r = csub.add_parser("run", help="run a campaign file (TOML)")
+    r.add_argument("file", help="campaign file (TOML)")
+    r.add_argument("--output-dir", help="folder of the table and report (default: <campaign name>/)")
+    r.add_argument("--runs", type=int, help="runs per variant (default: the file's)")
+    r.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
+    r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--no-report", action="store_true", help="table only, no report")
+    p = csub.add_parser("replay", help="run one row of a results table again and compare its metrics")
+    p.add_argument("table", help="results table (.parquet)")
+    p.add_argument("run_id", type=int)
+    q = csub.add_parser("report", help="summary report and plots of a results table")
+    q.add_argument("table")
+    q.add_argument("--output-dir", help="default: the table's folder")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run a ``campaign`` subcommand; return the exit status."""
+    if args.campaign_command == "run":
+        camp = load_campaign(args.file)
+        out = Path(args.output_dir or camp.name)
+        res = run_campaign(camp, output=out, scheduler=args.scheduler, workers=args.workers, runs=args.runs,
+                           progress=False if args.no_progress else None, report=not args.no_report)
+        n_failed = len(res.failed)
+        print(f"{camp.name}: {len(res.rows)} runs ({n_failed} failed) in {res.wall_time:.1f} s on "
+              f"{res.workers} worker(s), {res.runs_per_minute:.1f} runs/min")
+        for r in res.failed:
+            print(f"  run {r['run_id']} ({r['variant']}, sample {r['sample']}): {r['error']}")
+        print(f"table: {res.table}")
+        if res.report is not None:
+            print(f"report: {res.report}")
+        return 0
+    if args.campaign_command == "replay":
+        rows = [r for r in read_table(args.table) if r["run_id"] == args.run_id]
+        if not rows:
+            raise CampaignError(f"{args.table}: no run with run_id {args.run_id}")
+        new = replay(rows[0])
+        diff = same_metrics(rows[0], new)
+        metrics = RunSpec.from_json(rows[0]["spec"]).metrics.columns()
+        for c in ("status", *metrics):
+            print(f"{c:<20s} {rows[0][c]!s:>24s} {new[c]!s:>24s}")
+        if diff:
+            print(f"replay of run {args.run_id} differs in: {', '.join(diff)}", file=sys.stderr)
+            return 1
+        print(f"replay of run {args.run_id}: identical metrics")
+        return 0
+    from .campaign_report import write_report
+
+    path = write_report(args.table, args.output_dir or Path(args.table).parent)
+    print(f"report: {path}")
+    return 0
+
+
+__all__ = [
+    "Campaign", "CampaignError", "CampaignResult", "Dispersion", "Metrics", "RunSpec", "Saturation",
+    "Variant",
+    "campaign_from_dict", "compute_metrics", "execute_run", "failed_row", "load_campaign", "local_cluster",
+    "plan", "read_table", "replay", "run_campaign", "run_seed", "same_metrics", "write_table",
+]
