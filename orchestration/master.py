@@ -61,7 +61,15 @@ from typing import Any, Protocol
 
 from orchestration.errors import SimulationError, SspError
 
-from .ssp import NS_PER_S, ParameterValue, SystemStructure, seconds_to_ns
+from .ssp import (
+    NS_PER_S,
+    Bound,
+    ParameterValue,
+    SystemStructure,
+    refuse_doctype,
+    seconds_to_ns,
+    secure_parser,
+)
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +144,71 @@ def coerce(value: Any, typ: str, where: str) -> Any:
     raise SspError(f"{where}: value {value!r} does not fit the variable's type {typ}")
 
 
+MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024**2
+"""Largest ``modelDescription.xml`` read from an FMU (bytes)."""
+
+
+def inspect_fmu_archive(path: Path, where: str) -> None:
+    """Refuse an FMU file that is not a zip, has no ``modelDescription.xml`` or a hostile one.
+
+    The model description is parsed with the secure parser of :mod:`orchestration.ssp`
+    (no DTD, no entities, no network) before fmpy reads it, so an XML external
+    entity or an entity-expansion bomb is never expanded.  ``where`` prefixes the message.
+
+    Raises
+    ------
+    SspError
+        Naming ``where`` and the file.
+    """
+    import zipfile
+
+    from lxml import etree
+
+    if path.is_dir():
+        md_path = path / "modelDescription.xml"
+        if not md_path.is_file():
+            raise SspError(f"{where}: {path} has no modelDescription.xml")
+        data = md_path.read_bytes()
+    else:
+        try:
+            zf = zipfile.ZipFile(path)
+        except (OSError, zipfile.BadZipFile) as exc:
+            raise SspError(f"{where}: {path} is not an FMU (not a zip archive: {exc})") from None
+        with zf:
+            try:
+                info = zf.getinfo("modelDescription.xml")
+            except KeyError:
+                raise SspError(f"{where}: {path} is not an FMU (no modelDescription.xml at its root)"
+                               ) from None
+            if info.file_size > MAX_MODEL_DESCRIPTION_BYTES:
+                raise SspError(f"{where}: {path}: modelDescription.xml is larger than "
+                               f"{MAX_MODEL_DESCRIPTION_BYTES} bytes")
+            data = zf.read(info)
+    refuse_doctype(data, f"{where}: {path}: modelDescription.xml")
+    try:
+        doc = etree.fromstring(data, secure_parser()).getroottree()
+    except etree.XMLSyntaxError as exc:
+        raise SspError(f"{where}: {path}: modelDescription.xml:{exc.lineno}: not well-formed XML: "
+                       f"{exc.msg}") from None
+    if doc.docinfo.doctype:
+        raise SspError(f"{where}: {path}: modelDescription.xml: a DOCTYPE declaration is not allowed")
+
+
+def feedthrough_of(md: Any) -> dict[str, tuple[str, ...] | None]:
+    """Output name -> the inputs it depends on directly (``None``: all inputs, FMI 2.0 default)."""
+    out: dict[str, tuple[str, ...] | None] = {}
+    for u in md.outputs or ():
+        if u.variable is None:
+            continue
+        deps = u.dependencies
+        out[u.variable.name] = None if deps is None else tuple(
+            d.name for d in deps if d.causality == "input")
+    for v in md.modelVariables:
+        if v.causality == "output" and v.name not in out:
+            out[v.name] = None
+    return out
+
+
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
           "String": ctypes.c_char_p}
 
@@ -163,6 +236,9 @@ class FmuSlave:
         self.path = Path(fmu_path)
         self.time = 0.0
         self.log_tail: collections.deque[str] = collections.deque(maxlen=20)
+        self.failed_status: int | None = None
+        """FMI status of the call that failed (2 Discard, 3 Error, 4 Fatal), None while healthy."""
+        inspect_fmu_archive(self.path, f"Component {name!r}")
         try:
             md = read_model_description(str(self.path), validate=False)
         except Exception as exc:  # fmpy raises plain exceptions for bad archives/XML
@@ -175,14 +251,21 @@ class FmuSlave:
                                  v.causality, v.variability, v.initial, v.start)
             for v in md.modelVariables
         }
+        self.feedthrough = feedthrough_of(md)
         self._tmp: str | None = None
+        self._fmu: Any = None
+        self._state = "loaded"
         if self.path.is_dir():
             unzip = str(self.path)
         else:
             if unzip_dir is None:
                 self._tmp = tempfile.mkdtemp(prefix=f"fmu_{name}_")
                 unzip_dir = self._tmp
-            unzip = extract(str(self.path), unzipdir=str(unzip_dir))
+            try:
+                unzip = extract(str(self.path), unzipdir=str(unzip_dir))
+            except Exception as exc:  # a corrupt member (bad CRC, truncated archive)
+                self.free()
+                raise SspError(f"Component {name!r}: cannot extract the FMU {self.path}: {exc}") from None
         self._unzip = unzip
         self._logging_on = logging_on
         self._fmu: Any = None
@@ -198,6 +281,7 @@ class FmuSlave:
         (log.warning if status >= 1 else log.debug)("%s: [%s] %s", self.name, label, text)
 
     def _fail(self, function: str, status: int, detail: str = "") -> None:
+        self.failed_status = status
         label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else f"illegal status {status}"
         tail = f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
         raise SimulationError(
@@ -323,7 +407,16 @@ class FmuSlave:
         self.time = t + h
 
     def terminate(self) -> None:
-        if self._state in ("instantiated", "stepping"):
+        """``fmi2Terminate``, where FMI 2.0 allows it: once initialised, and not after Error or Fatal.
+
+        After ``fmi2Error`` or ``fmi2Fatal`` FMI 2.0 allows no call but
+        ``fmi2FreeInstance`` (Error: also ``fmi2Reset``); after ``fmi2Discard``
+        of a step, ``fmi2Terminate`` is allowed.  Before initialisation ends,
+        only ``fmi2FreeInstance`` is.
+        """
+        if self.failed_status in (3, 4):
+            return
+        if self._state == "stepping":
             status = self._fns["fmi2Terminate"](self._c)
             self._state = "terminated"
             self._check("fmi2Terminate", status)
@@ -348,6 +441,7 @@ class _Link:
     dst: int
     dst_var: VariableInfo
     transform: Callable[[Any], Any] | None
+    delayed: bool = False
 
 
 class Observer(Protocol):
@@ -388,6 +482,8 @@ class Execution:
     initialized: bool = False
 
     def __post_init__(self) -> None:
+        self.bounds: list[tuple[int, int, Bound]] = []  # (slave, position among its Real outputs, bound)
+        self._bound_specs: list[tuple[int, str, Bound]] = []
         self._exposed: list[dict[str, list[int]]] = []
         self.values: list[dict[str, list[Any]]] = []
         self._out_pos: list[dict[tuple[str, int], int]] = []
@@ -422,8 +518,12 @@ class Execution:
             raise SspError(f"Component {self.slaves[i].name!r} has no variable {var!r}") from None
 
     def connect(self, src: str, src_var: str, dst: str, dst_var: str,
-                transform: Callable[[Any], Any] | None = None) -> None:
-        """Connect output ``src.src_var`` to input ``dst.dst_var`` (types must agree)."""
+                transform: Callable[[Any], Any] | None = None, delayed: bool = False) -> None:
+        """Connect output ``src.src_var`` to input ``dst.dst_var`` (types must agree).
+
+        ``delayed`` (an ``mr:Delay`` connection) breaks an algebraic loop: the
+        initial propagation leaves the input at its start value.
+        """
         si, di = self.index(src), self.index(dst)
         sv, dv = self.variable(si, src_var), self.variable(di, dst_var)
         label = f"{src}.{src_var} -> {dst}.{dst_var}"
@@ -433,8 +533,22 @@ class Execution:
             raise SspError(f"connection {label}: {dst}.{dst_var} has causality {dv.causality!r}, not input")
         if any(lk.dst == di and lk.dst_var.vr == dv.vr and lk.dst_var.type == dv.type for lk in self.links):
             raise SspError(f"connection {label}: {dst}.{dst_var} already has a source")
-        self.links.append(_Link(si, sv, di, dv, transform))
+        self.links.append(_Link(si, sv, di, dv, transform, delayed))
         self.expose(si, [src_var])
+
+    def add_bound(self, bound: Bound) -> None:
+        """Stop the run (diverged) when ``bound.element.bound.variable`` leaves its bound."""
+        i = self.index(bound.element)
+        try:
+            v = self.variable(i, bound.variable)
+        except SspError as exc:
+            raise SspError(f"{bound.location}: mr:Bound: {exc}") from None
+        if v.type != "Real":
+            raise SspError(f"{bound.location}: mr:Bound {bound.element}.{bound.variable}: only Real "
+                           "variables "
+                           f"can be bounded (it is {v.type})")
+        self.expose(i, [bound.variable])
+        self._bound_specs.append((i, bound.variable, bound))
 
     def set_start_value(self, slave: str, var: str, value: Any, where: str = "start value") -> None:
         """Set a variable before initialisation (a parameter binding or a start value)."""
@@ -480,6 +594,9 @@ class Execution:
         self._out_vrs = [{t: tuple(self._exposed[i][t]) for t in VAR_TYPES if self._exposed[i][t]}
                          for i in range(len(self.slaves))]
         self.values = [{t: [None] * len(v) for t, v in o.items()} for o in self._out_vrs]
+        self.bounds = [(i, self._out_vrs[i]["Real"].index(self.variable(i, name).vr), b)
+                       for i, name, b in self._bound_specs]
+        self._bounds_of = [[(p, b) for j, p, b in self.bounds if j == i] for i in range(len(self.slaves))]
         self.algorithm.setup(self)
         self.algorithm.initialize(self, stop_ns)
         self.initialized = True
@@ -498,6 +615,17 @@ class Execution:
                 t = (self.time_ns if at_ns is None else at_ns) / NS_PER_S
                 raise SimulationError(f"Component {slave.name!r}: variable {name!r} is {got[bad]} at "
                                       f"t = {t:.9g} s (diverged)")
+        if self.bounds:
+            for pos, b in self._bounds_of[i]:
+                x = vals["Real"][pos]
+                side = b.violated_by(x)
+                if side is not None:
+                    t = (self.time_ns if at_ns is None else at_ns) / NS_PER_S
+                    limit = b.min if side == "min" else b.max
+                    raise SimulationError(
+                        f"Component {slave.name!r}: variable {b.variable!r} = {x:.6g} is "
+                        f"{'below' if side == 'min' else 'above'} its bound {side} = {limit:g} at "
+                        f"t = {t:.9g} s (diverged; envelope declared at {b.location})")
 
     def step(self) -> None:
         """Advance one base step."""
@@ -526,11 +654,11 @@ class Execution:
                 log.exception("observer failed while finishing")
         for slave in self.slaves:
             try:
-                if error is None:
-                    slave.terminate()
-            except SimulationError:
+                slave.terminate()  # each slave knows whether FMI still allows fmi2Terminate
+            except Exception:
                 if error is None:
                     raise
+                log.warning("terminating %s after the run failed also failed", slave.name, exc_info=True)
             finally:
                 try:
                     slave.free()
@@ -568,18 +696,24 @@ class FixedStepAlgorithm:
         if sorted(self._order) != list(range(n)):
             raise SspError("the execution order must name every component exactly once")
         # per destination slave and type: vrs tuple and (src slave, type, position, transform)
-        plans: list[dict[str, tuple[list[int], list[tuple[int, str, int, Any]]]]] = [{} for _ in range(n)]
-        for lk in ex.links:
+        self._plans = self._make_plans(ex, ex.links)
+        self._init_plans = self._make_plans(ex, [lk for lk in ex.links if not lk.delayed])
+
+    @staticmethod
+    def _make_plans(ex: Execution, links: Sequence[_Link]) -> list[Any]:
+        """Per destination slave and type: input vrs and their sources (slave, type, position, transform)."""
+        plans: list[dict[str, tuple[list[int], list[tuple[int, str, int, Any]]]]] = [{} for _ in ex.slaves]
+        for lk in links:
             pos = ex._out_vrs[lk.src][lk.src_var.type].index(lk.src_var.vr)
             vrs, srcs = plans[lk.dst].setdefault(lk.dst_var.type, ([], []))
             vrs.append(lk.dst_var.vr)
             srcs.append((lk.src, lk.src_var.type, pos, lk.transform))
-        self._plans = [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
+        return [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
 
-    def _set_inputs(self, ex: Execution, i: int) -> None:
+    def _set_inputs(self, ex: Execution, i: int, plans: Any = None) -> None:
         values = ex.values
         slave = ex.slaves[i]
-        for typ, (vrs, srcs) in self._plans[i].items():
+        for typ, (vrs, srcs) in (plans or self._plans)[i].items():
             vals = [values[s][t][p] if tf is None else tf(values[s][t][p]) for s, t, p, tf in srcs]
             slave.set(typ, vrs, vals)
 
@@ -604,7 +738,7 @@ class FixedStepAlgorithm:
             ex.read_outputs(i)
         for _ in range(len(self._order)):
             for i in self._order:
-                self._set_inputs(ex, i)
+                self._set_inputs(ex, i, self._init_plans)
                 ex.read_outputs(i)
         for i in self._order:
             ex.slaves[i].exit_initialization()
@@ -682,7 +816,7 @@ def _check_component(comp: Any, variables: Mapping[str, VariableInfo]) -> tuple[
         v = variables.get(name)
         if v is None:
             warnings.append(f"{pv.origin}: parameter {name!r} matches no variable of Component "
-                            f"{comp.name!r}; ignored")
+                            f"{comp.name!r}")
             continue
         if not settable_before_init(v):
             errors.append(f"{pv.origin}: {comp.name}.{name} (causality {v.causality}, variability "
@@ -695,13 +829,75 @@ def _check_component(comp: Any, variables: Mapping[str, VariableInfo]) -> tuple[
     return errors, warnings
 
 
-def check_against_fmus(structure: SystemStructure) -> FmuCheck:
-    """Check connectors and parameter bindings against each FMU's modelDescription.xml."""
+def algebraic_loop(structure: SystemStructure,
+                   feedthrough: Mapping[str, Mapping[str, tuple[str, ...] | None]]) -> list[Any] | None:
+    """The first cycle of connections through direct feed-through that no ``mr:Delay`` breaks.
+
+    ``feedthrough[element][output]`` lists the inputs the output depends on
+    directly (``None``: every input); an element missing from the mapping has
+    no feed-through.  Returns the connections of the cycle, in order, or None.
+    """
+    live = [c for c in structure.connections if not c.delayed]
+    succ: dict[int, list[int]] = {k: [] for k in range(len(live))}
+    for a, ca in enumerate(live):
+        ft = feedthrough.get(ca.end_element, {})
+        for b, cb in enumerate(live):
+            if cb.start_element != ca.end_element or cb.start_connector not in ft:
+                continue
+            deps = ft[cb.start_connector]
+            if deps is None or ca.end_connector in deps:
+                succ[a].append(b)
+    color = [0] * len(live)  # 0 new, 1 on the path, 2 done
+    path: list[int] = []
+
+    def visit(a: int) -> list[int] | None:
+        color[a] = 1
+        path.append(a)
+        for b in succ[a]:
+            if color[b] == 1:
+                return path[path.index(b):]
+            if color[b] == 0:
+                found = visit(b)
+                if found:
+                    return found
+        path.pop()
+        color[a] = 2
+        return None
+
+    for a in range(len(live)):
+        if color[a] == 0:
+            cycle = visit(a)
+            if cycle:
+                return [live[k] for k in cycle]
+    return None
+
+
+def loop_message(cycle: Sequence[Any]) -> str:
+    """One line naming the file, the line and every connection of an unbroken algebraic loop."""
+    first = cycle[0]
+    chain = " -> ".join(f"{c.start_element}.{c.start_connector}" for c in cycle)
+    return (f"{first.location}: algebraic loop {chain} -> {first.start_element}.{first.start_connector}: "
+            "every FMU on it declares direct feed-through (ModelStructure), and no connection of it "
+            "declares how to break it (annotate one with mr:Delay)")
+
+
+def check_against_fmus(structure: SystemStructure, *, lenient_parameters: bool = False) -> FmuCheck:
+    """Check connectors, parameter bindings and algebraic loops against each FMU's modelDescription.xml.
+
+    Parameters that match no variable are errors, or warnings with ``lenient_parameters``.
+    """
     from fmpy import read_model_description
 
     errors: list[str] = []
-    warnings = list(f"{u}: matches no element; ignored" for u in structure.unbound)
+    unbound = [f"{u}: matches no element" for u in structure.unbound]
+    warnings: list[str] = []
+    feedthrough: dict[str, Any] = {}
     for comp in structure.components:
+        try:
+            inspect_fmu_archive(comp.path, f"{comp.location}: Component {comp.name!r}")
+        except SspError as exc:
+            errors.append(str(exc))
+            continue
         try:
             md = read_model_description(str(comp.path), validate=True)
         except Exception as exc:
@@ -715,9 +911,18 @@ def check_against_fmus(structure: SystemStructure) -> FmuCheck:
                                           "Integer" if v.type == "Enumeration" else v.type,
                                           v.causality, v.variability, v.initial, v.start)
                      for v in md.modelVariables}
+        feedthrough[comp.name] = feedthrough_of(md)
         e, w = _check_component(comp, variables)
         errors += e
-        warnings += w
+        unbound += w
+    if lenient_parameters:
+        warnings += [f"{u}; ignored" for u in unbound]
+    else:
+        errors += [f"{u} (a misspelt name? --lenient-parameters ignores it)" for u in unbound]
+    if not errors:
+        cycle = algebraic_loop(structure, feedthrough)
+        if cycle:
+            errors.append(loop_message(cycle))
     return FmuCheck(tuple(errors), tuple(warnings))
 
 
@@ -729,6 +934,7 @@ def build_execution(
     start_time: float | None = None,
     slave_factory: Callable[[Any], Any] | None = None,
     check_finite: bool = True,
+    lenient_parameters: bool = False,
 ) -> Execution:
     """Load every component's FMU, apply the parameter bindings and connect them.
 
@@ -744,11 +950,18 @@ def build_execution(
         Start time (s); default the SSD's DefaultExperiment start time.
     slave_factory
         ``component -> slave``; default :class:`FmuSlave` on the component's source.
+    check_finite
+        Stop at the first non-finite Real output (see :class:`Execution`).
+    lenient_parameters
+        Ignore (with a warning) parameter bindings that match no variable, as
+        the SSP standard permits; by default they are errors, since a
+        misspelt name would otherwise silently leave the default in place.
 
     Raises
     ------
     SspError
-        No step size, connectors or bindings that do not fit the FMUs.
+        No step size, a bad FMU file, connectors or bindings that do not fit the
+        FMUs, an algebraic loop that no ``mr:Delay`` breaks, a bad ``mr:Bound``.
     """
     de = structure.default_experiment
     h = step_size if step_size is not None else de.base_step_size
@@ -762,25 +975,36 @@ def build_execution(
     ex = Execution(FixedStepAlgorithm(base_ns, algorithm, structure.order), seconds_to_ns(t0),
                    check_finite=check_finite)
     factory = slave_factory or (lambda comp: FmuSlave(comp.name, comp.path))
+    unbound = [f"{u}: matches no element" for u in structure.unbound]
     try:
         for comp in structure.components:
-            slave = factory(comp)
+            try:
+                slave = factory(comp)
+            except SspError as exc:
+                raise SspError(f"{comp.location}: {exc}") from None
             ex.add_slave(slave, structure.decimation(comp.name, base_ns))
             errors, warnings = _check_component(comp, slave.variables)
             if errors:
                 raise SspError(errors[0])
-            for w in warnings:
-                log.warning("%s", w)
+            unbound += warnings
             for name, pv in comp.parameters.items():
                 if name in slave.variables:
                     ex.set_start_value(comp.name, name, pv.value, pv.origin)
-        for u in structure.unbound:
-            log.warning("%s: matches no element; ignored", u)
+        if unbound and not lenient_parameters:
+            raise SspError(f"{unbound[0]} (a misspelt name? lenient_parameters ignores it)")
+        for u in unbound:
+            log.warning("%s; ignored", u)
         for c in structure.connections:
             try:
-                ex.connect(c.start_element, c.start_connector, c.end_element, c.end_connector, c.transform)
+                ex.connect(c.start_element, c.start_connector, c.end_element, c.end_connector, c.transform,
+                           c.delayed)
             except SspError as exc:
                 raise SspError(f"{c.location}: {exc}") from exc
+        cycle = algebraic_loop(structure, {s.name: getattr(s, "feedthrough", {}) for s in ex.slaves})
+        if cycle:
+            raise SspError(loop_message(cycle))
+        for b in structure.bounds:
+            ex.add_bound(b)
     except BaseException:
         for s in ex.slaves:
             s.free()

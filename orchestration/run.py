@@ -46,6 +46,7 @@ def simulate(
     start_values: Iterable[ParameterValue] = (),
     progress: bool | None = None,
     slave_factory: Any = None,
+    lenient_parameters: bool = False,
 ) -> RunResult:
     """Run ``structure`` from its (or the given) start time to ``stop_time``.
 
@@ -64,6 +65,8 @@ def simulate(
         ``Element.variable`` values set before initialisation (command line); unknown names are errors.
     progress
         Progress bar: ``None`` shows one on a terminal for runs over a few seconds.
+    lenient_parameters
+        Ignore parameter bindings that match no variable (default: an error).
 
     Raises
     ------
@@ -79,7 +82,7 @@ def simulate(
     fmt = output_format(output_file) if output_file is not None else None
     t_wall0 = _time.perf_counter()
     ex = build_execution(structure, algorithm=algorithm, step_size=step_size, start_time=start_time,
-                         slave_factory=slave_factory)
+                         slave_factory=slave_factory, lenient_parameters=lenient_parameters)
     stop_ns = seconds_to_ns(t_stop)
     h_ns = ex.algorithm.base_step_ns
     if stop_ns <= ex.start_ns or (stop_ns - ex.start_ns) % h_ns:

@@ -25,6 +25,16 @@ Connections may carry ``ssc:LinearTransformation`` (``target = factor * source
 and unit conversion between connector units defined in ``ssd:Units`` unless
 ``suppressUnitConversion`` is set.
 
+Two annotations of our own (type ``org.microraptor.cosim``, prefix ``mr:``),
+which other tools ignore:
+
+- ``mr:Envelope`` on the system, a list of ``mr:Bound element= variable= min=
+  max=``: physical bounds of a healthy run; the master stops a run that leaves
+  them (diverged), naming the variable, its value, the bound and the time;
+- ``mr:Delay`` on a connection: the declared break of an algebraic loop (a
+  cycle of direct feed-through); the initial propagation leaves its input at
+  its start value.  A loop with no such connection is refused.
+
 XML is parsed with entity resolution, DTD loading and network access off, and
 documents with a DOCTYPE are refused.  Archives are extracted with every member
 path checked: no absolute paths, no ``..``, no links, bounded total size.
@@ -171,10 +181,34 @@ class Connection:
     suppress_unit_conversion: bool
     location: Location
     transform: Any = None
+    delayed: bool = False
 
     @property
     def label(self) -> str:
         return f"{self.start_element}.{self.start_connector} -> {self.end_element}.{self.end_connector}"
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A physical bound on one variable (``mr:Bound`` of an ``mr:Envelope`` annotation).
+
+    A run whose ``element.variable`` leaves ``[min, max]`` (in the variable's
+    own unit; ``None`` = unbounded on that side) has diverged and is stopped.
+    """
+
+    element: str
+    variable: str
+    min: float | None
+    max: float | None
+    location: Location
+
+    def violated_by(self, value: float) -> str | None:
+        """``None`` if ``value`` is inside the bound, else which side it crosses (``"min"``/``"max"``)."""
+        if self.min is not None and not value >= self.min:
+            return "min"
+        if self.max is not None and not value <= self.max:
+            return "max"
+        return None
 
 
 @dataclass(frozen=True)
@@ -240,6 +274,7 @@ class SystemStructure:
     order: tuple[str, ...]
     units: Mapping[str, Unit]
     unbound: tuple[str, ...] = ()
+    bounds: tuple[Bound, ...] = ()
     _keepalive: Any = field(default=None, repr=False, compare=False)
 
     def component(self, name: str) -> Component:
@@ -337,6 +372,22 @@ def _qname(el: etree._Element) -> str:
     return f"{prefix}:{q.localname}" if prefix else q.localname
 
 
+def refuse_doctype(data: bytes, where: str) -> None:
+    """Raise :class:`SspError` if ``data`` holds a DOCTYPE declaration, before any parser sees it.
+
+    Entity declarations (external entities, expansion bombs) can only come with a
+    DOCTYPE; refusing it on the raw bytes means no entity is ever expanded, not
+    even up to a parser's amplification limit.  UTF-16 text is decoded first.
+    """
+    text = data
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        text = data.decode("utf-16", "replace").encode("utf-8")
+    k = text.find(b"<!DOCTYPE")
+    if k >= 0:
+        line = text.count(b"\n", 0, k) + 1
+        raise SspError(f"{where}:{line}: a DOCTYPE declaration is not allowed (no DTDs or entities)")
+
+
 def parse_xml(path: Path, kind: str, *, data: bytes | None = None) -> etree._Element:
     """Parse and schema-validate one SSP file; ``kind`` is ``"ssd"``, ``"ssv"`` or ``"ssm"``.
 
@@ -351,6 +402,7 @@ def parse_xml(path: Path, kind: str, *, data: bytes | None = None) -> etree._Ele
             data = path.read_bytes()
         except OSError as exc:
             raise SspError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    refuse_doctype(data, str(path))
     try:
         doc = etree.fromstring(data, secure_parser(), base_url=None).getroottree()
     except etree.XMLSyntaxError as exc:
@@ -489,7 +541,12 @@ def _parse_parameter_set(root: etree._Element, path: Path) -> list[ParameterValu
         typ = etree.QName(typed).localname
         if typ not in ("Real", "Integer", "Boolean", "String", "Enumeration"):
             raise SspError(f"{_loc(path, typed)}: ssv:Parameter {name!r}: type {typ} is not supported")
-        value = _typed_value(typ, typed.get("value", ""))
+        raw = typed.get("value", "")
+        try:
+            value = _typed_value(typ, raw)
+        except ValueError:
+            raise SspError(f"{_loc(path, typed)}: ssv:Parameter {name!r}: {raw!r} is not a valid {typ} "
+                           "value") from None
         out.append(ParameterValue(name, typ, value, typed.get("unit"), str(_loc(path, par))))
     return out
 
@@ -712,7 +769,14 @@ def load(
         for ann in _annotations(el, OSP_ANNOTATION):
             h = ann.find("osp:StepSizeHint", NS)
             if h is not None:
-                hint = float(h.get("value"))
+                try:
+                    hint = float(h.get("value"))
+                except (TypeError, ValueError):
+                    raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint needs a "
+                                   "numeric value (s)") from None
+                if not (hint > 0.0 and math.isfinite(hint)):
+                    raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint value {hint} "
+                                   "must be a positive number of seconds")
         params: dict[str, ParameterValue] = {}
         for pv in _parse_bindings(el, ssd_path, root_dir, base_dir):
             params[pv.name] = pv
@@ -726,6 +790,7 @@ def load(
 
     connections = _parse_connections(system, ssd_path, by_name, {c.name for c in sys_connectors}, units)
     order = _parse_order(system, ssd_path, by_name)
+    bounds = _parse_envelope(system, ssd_path, by_name)
     st = SystemStructure(
         name=root.get("name"),
         system_name=system.get("name"),
@@ -735,6 +800,7 @@ def load(
         default_experiment=_parse_default_experiment(root, ssd_path),
         order=order,
         units=units,
+        bounds=bounds,
         _keepalive=keep,
     )
     st = st.with_parameters(sys_values)
@@ -759,6 +825,50 @@ def _parse_order(system: etree._Element, path: Path, by_name: Mapping[str, Compo
             raise SspError(f"{where}: mr:ExecutionOrder must list every element exactly once")
         order = names
     return order
+
+
+def _parse_envelope(system: etree._Element, path: Path,
+                    by_name: Mapping[str, Component]) -> tuple[Bound, ...]:
+    """``mr:Envelope`` annotations of the system: physical bounds that a healthy run stays inside."""
+    out: list[Bound] = []
+    for ann in _annotations(system, MR_ANNOTATION):
+        env = ann.find("mr:Envelope", NS)
+        if env is None:
+            continue
+        for b in env.iterfind("mr:Bound", NS):
+            where = _loc(path, b)
+            elem, var = b.get("element"), b.get("variable")
+            comp = by_name.get(elem or "")
+            if comp is None:
+                raise SspError(f"{where}: mr:Bound names unknown element {elem!r}")
+            if not var:
+                raise SspError(f"{where}: mr:Bound on {elem!r} has no variable")
+            lims: list[float | None] = []
+            for side in ("min", "max"):
+                text = b.get(side)
+                if text is None:
+                    lims.append(None)
+                    continue
+                try:
+                    x = float(text)
+                except ValueError:
+                    raise SspError(f"{where}: mr:Bound {elem}.{var}: {side}={text!r} is not a number"
+                                   ) from None
+                if math.isnan(x):
+                    raise SspError(f"{where}: mr:Bound {elem}.{var}: {side} is NaN")
+                lims.append(x)
+            lo, hi = lims
+            if lo is None and hi is None:
+                raise SspError(f"{where}: mr:Bound {elem}.{var} has neither min nor max")
+            if lo is not None and hi is not None and not lo < hi:
+                raise SspError(f"{where}: mr:Bound {elem}.{var}: min {lo} must be below max {hi}")
+            out.append(Bound(elem, var, lo, hi, where))
+    return tuple(out)
+
+
+def _is_delayed(connection: etree._Element) -> bool:
+    """``mr:Delay`` annotation on a connection: the declared break of an algebraic loop."""
+    return any(a.find("mr:Delay", NS) is not None for a in _annotations(connection, MR_ANNOTATION))
 
 
 def _unit_transform(src: Connector, dst: Connector, units: Mapping[str, Unit], where: Location,
@@ -827,7 +937,7 @@ def _parse_connections(system: etree._Element, path: Path, by_name: Mapping[str,
             transform: Any = ComposedTransformation(unit_tf, transformation)
         else:
             transform = unit_tf or transformation
-        conn = Connection(se, sc, ee, ec, transformation, suppress, where, transform)
+        conn = Connection(se, sc, ee, ec, transformation, suppress, where, transform, _is_delayed(ce))
         sinks[(ee, ec)] = conn
         out.append(conn)
     return out
