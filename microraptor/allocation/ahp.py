@@ -227,6 +227,10 @@ class TaskSchedule:
                      for k in range(len(mats[0][1]))]
 
         self._last: tuple[tuple[float, ...], np.ndarray] | None = None
+        self._table = np.hstack([self.group, *self.subs])
+        self._ng = self.group.shape[1]
+        edges = np.cumsum([0] + [s.shape[1] for s in self.subs])
+        self._blocks = list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
 
     def weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
         key = tuple(memberships)
@@ -239,14 +243,14 @@ class TaskSchedule:
 
     def _weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
         mu = np.asarray(memberships, dtype=float)
-        mu = mu / mu.sum()
-        g = np.exp(mu @ self.group + sc.group_log)
-        A = np.asarray(sc.correction) * g / g.sum()
-        out = []
-        for k, sub in enumerate(self.subs):
-            b = np.exp(mu @ sub + sc.sub_log[k])
-            out.append(A[k] * b / b.sum())
-        return np.concatenate(out)
+        logs = (mu @ self._table) / mu.sum() + np.concatenate((sc.group_log, *sc.sub_log))
+        e = np.exp(logs - logs.max())
+        ng = self._ng
+        A = np.asarray(sc.correction) * e[:ng] / e[:ng].sum()
+        out = e[ng:].copy()
+        for k, (a, b) in enumerate(self._blocks):
+            out[a:b] *= A[k] / out[a:b].sum()
+        return out
 
 
 def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: int
