@@ -21,8 +21,13 @@ import time
 import numpy as np
 
 from microraptor.aero import FullEnvelopeAero
-from microraptor.allocation import (EffectorState, FlightState, MomentDemand, TranslationalDemand,
-                                    TwoStageAllocator)
+from microraptor.allocation import (
+    EffectorState,
+    FlightState,
+    MomentDemand,
+    TranslationalDemand,
+    TwoStageAllocator,
+)
 from microraptor.params import default_params
 
 
