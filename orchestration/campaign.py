@@ -51,8 +51,9 @@ The campaign file (TOML)
     "Scenario.disturbance_on" = true
 
     [[variant]]
-    name = "strategy1"
-    parameters = { "Allocator.strategy" = 1 }
+    name = "strategy2"
+    ssv = ["Allocator=../ssp/allocator_strategy2.ssv"]   # relative to this file
+    parameters = { "Scenario.fan_schedule" = true }
 
     [[dispersion]]
     name = "mass"                  # one draw per run, applied to every target
@@ -72,7 +73,9 @@ The campaign file (TOML)
     T_L = { signal = "Plant.T_L", low = "Plant.engines.T_min", high = "Plant.engines.T_max" }
 
 Limits are numbers or parameter names (resolved per run, so a dispersed limit
-counts too).  ``side = "high"`` or ``"low"`` counts one limit only.
+counts too).  ``side = "high"`` or ``"low"`` counts one limit only.  Instead of
+limits, ``bit = i`` counts the time with bit ``i`` of an Integer signal set
+(for example ``Allocator.saturation_mask``).
 """
 
 from __future__ import annotations
@@ -166,21 +169,30 @@ class Dispersion:
 
 @dataclass(frozen=True)
 class Variant:
-    """A named parameter set to compare (for example one weight strategy)."""
+    """A named parameter set to compare (for example one weight strategy).
+
+    ``ssv`` lists SSV files as ``"Element=path"`` (bare names in the file, bound to
+    ``Element``) or ``"path"`` (hierarchical names); ``parameters`` win over them.
+    """
 
     name: str
     parameters: tuple[tuple[str, Value], ...] = ()
+    ssv: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
 class Saturation:
-    """Time (s) that ``signal`` spends at a limit; limits are numbers or ``Element.parameter`` names."""
+    """Time (s) that ``signal`` spends at a limit, or with bit ``bit`` set (an Integer saturation mask).
+
+    Limits are numbers or ``Element.parameter`` names.
+    """
 
     name: str
     signal: str
     low: float | str | None = None
     high: float | str | None = None
     side: str = "both"
+    bit: int | None = None
 
 
 @dataclass(frozen=True)
@@ -233,9 +245,12 @@ class Campaign:
 class RunSpec:
     """Everything one run needs, and all it needs to be replayed alone.
 
-    ``parameters`` are the values bound after the SSD's own, in order (fixed,
-    variant, dispersed; a later value of one name wins); ``saturation_limits``
-    are the resolved ``(name, low, high)`` of each saturation metric.
+    ``ssv_parameters`` (the values of the variant's SSV files) and then
+    ``parameters`` (the campaign's fixed values, the variant's own, the dispersed
+    ones; each name once, with the value that wins) are bound after the SSD's
+    own; the results table has a column for each of ``parameters``.
+    ``saturation_limits`` are the resolved ``(name, low, high)`` of each
+    saturation metric.
     """
 
     campaign: str
@@ -250,6 +265,12 @@ class RunSpec:
     stop_time: float | None = None
     step_size: float | None = None
     algorithm: str = "gauss-seidel"
+    ssv_parameters: tuple[tuple[str, Value], ...] = ()
+
+    @property
+    def bindings(self) -> tuple[tuple[str, Value], ...]:
+        """Every value bound after the SSD's own: the variant's SSV files, then ``parameters``."""
+        return self.ssv_parameters + self.parameters
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -263,6 +284,7 @@ class RunSpec:
         for k in ("tracking_actual", "tracking_reference", "solver_status", "solver_ok"):
             m[k] = tuple(m[k])
         d["parameters"] = tuple((n, v) for n, v in d["parameters"])
+        d["ssv_parameters"] = tuple((n, v) for n, v in d["ssv_parameters"])
         d["saturation_limits"] = tuple(tuple(x) for x in d["saturation_limits"])
         return RunSpec(metrics=Metrics(**m), **d)
 
@@ -367,10 +389,17 @@ def _metrics(m: Mapping[str, Any], where: str) -> Metrics:
         side = s.get("side", "both")
         if side not in SIDES:
             raise CampaignError(f"{w}: side {side!r} is not one of {', '.join(SIDES)}")
-        extra = set(s) - {"signal", "low", "high", "side"}
+        extra = set(s) - {"signal", "low", "high", "side", "bit"}
         if extra:
             raise CampaignError(f"{w}: unknown key(s) {', '.join(sorted(extra))}")
-        sat.append(Saturation(name, s["signal"], _limit(s.get("low"), w), _limit(s.get("high"), w), side))
+        bit = s.get("bit")
+        if bit is not None and (not isinstance(bit, int) or isinstance(bit, bool) or not 0 <= bit < 63
+                                or "low" in s or "high" in s):
+            raise CampaignError(f"{w}: bit is an integer 0..62, and excludes low and high")
+        if bit is None and "low" not in s and "high" not in s:
+            raise CampaignError(f"{w}: give low and/or high, or bit")
+        low, high = _limit(s.get("low"), w), _limit(s.get("high"), w)
+        sat.append(Saturation(name, s["signal"], low, high, side, bit))
     peaks = m.pop("peaks", {})
     if not isinstance(peaks, Mapping):
         raise CampaignError(f"{where}.peaks: expected a table name = \"Element.variable\"")
@@ -417,7 +446,16 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
         if "name" not in v:
             raise CampaignError(f"{where}: [[variant]] {i + 1} needs a name")
         pairs = _pairs(v.get("parameters"), f"{where}: variant {v['name']!r}")
-        variants.append(Variant(str(v["name"]), pairs))
+        files = []
+        for spec in _seq(v.get("ssv", ()), f"{where}: variant {v['name']!r}: ssv"):
+            element, sep, file = str(spec).rpartition("=")
+            fp = Path(file)
+            fp = fp if fp.is_absolute() else Path(base_dir) / fp
+            files.append(f"{element}={fp.resolve()}" if sep else str(fp.resolve()))
+        extra = set(v) - {"name", "parameters", "ssv"}
+        if extra:
+            raise CampaignError(f"{where}: variant {v['name']!r}: unknown key(s) {', '.join(sorted(extra))}")
+        variants.append(Variant(str(v["name"]), pairs, tuple(files)))
     if len({v.name for v in variants}) != len(variants):
         raise CampaignError(f"{where}: variant names must be unique")
     dispersions = tuple(_dispersion(d, f"{where}: dispersion") for d in data.pop("dispersion", []))
@@ -514,9 +552,19 @@ def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
 
     for name, _ in campaign.parameters:
         settable(name, "parameter")
+    ssv_values: dict[str, dict[str, Value]] = {}
     for vt in campaign.variants:
         for name, _ in vt.parameters:
             settable(name, f"variant {vt.name!r}: parameter")
+        ssv_values[vt.name] = {}
+        for spec in vt.ssv:
+            element, sep, file = spec.rpartition("=")
+            if sep and element not in comps:
+                raise CampaignError(f"variant {vt.name!r}: ssv {spec!r}: no element {element!r}")
+            for pv in ssp.load_ssv(file):
+                name = f"{element}.{pv.name}" if sep else pv.name
+                settable(name, f"variant {vt.name!r}: {Path(file).name}:")
+                ssv_values[vt.name][name] = pv.value
     for d in campaign.dispersions:
         for t in d.targets:
             v = settable(t, f"dispersion {d.name!r}: target")
@@ -536,9 +584,12 @@ def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
         pv = comps[cname].parameters.get(local)
         return pv.value if pv is not None else _start(variables[cname][local])
 
+    dispersed = {t for d in campaign.dispersions for t in d.targets}
     specs = []
     for iv, vt in enumerate(campaign.variants):
-        bound = dict(campaign.parameters) | dict(vt.parameters)
+        from_ssv = {k: v for k, v in ssv_values[vt.name].items()
+                    if k not in dict(vt.parameters) and k not in dict(campaign.parameters)}
+        bound = from_ssv | dict(campaign.parameters) | dict(vt.parameters)
         for k in range(n):
             seed = run_seed(campaign.seed, k)
             values = dict(bound)
@@ -551,9 +602,11 @@ def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
                            else float(lim) for lim in (s.low, s.high)))
                 for s in campaign.metrics.saturation
             )
-            specs.append(RunSpec(campaign.name, iv * n + k, vt.name, k, seed, campaign.system,
-                                 tuple(values.items()), campaign.metrics, limits, campaign.stop_time,
-                                 campaign.step_size, campaign.algorithm))
+            own = tuple((k2, v) for k2, v in values.items() if k2 not in from_ssv or k2 in dispersed)
+            rest = tuple((k2, v) for k2, v in values.items() if k2 in from_ssv and k2 not in dispersed)
+            specs.append(RunSpec(campaign.name, iv * n + k, vt.name, k, seed, campaign.system, own,
+                                 campaign.metrics, limits, campaign.stop_time, campaign.step_size,
+                                 campaign.algorithm, rest))
     return tuple(specs)
 
 
@@ -567,8 +620,8 @@ def compute_metrics(result: np.ndarray, metrics: Metrics,
       (their unit; m for positions);
     - ``peak_<name>``: maximum of ``|signal|``;
     - ``sat_<name>``: time (s) with the signal within ``saturation_tolerance * (high - low)``
-      (absolute, if only one limit is given) of a limit, each sample counted for the interval
-      to the next one;
+      (absolute, if only one limit is given) of a limit, or with bit ``bit`` of the signal set,
+      each sample counted for the interval to the next one;
     - ``solver_failures``: number of recorded samples with a ``solver_status`` not in ``solver_ok``.
     """
     t = np.asarray(result["time"], dtype=float)
@@ -588,6 +641,10 @@ def compute_metrics(result: np.ndarray, metrics: Metrics,
     dt = np.append(np.diff(t), 0.0)
     lim = {name: (lo, hi) for name, lo, hi in limits}
     for s in metrics.saturation:
+        if s.bit is not None:
+            mask = np.asarray(result[s.signal]).astype(np.int64)
+            out[f"sat_{s.name}"] = float(np.sum(dt[(mask >> s.bit) & 1 == 1]))
+            continue
         lo, hi = lim.get(s.name, (s.low, s.high))
         x = np.asarray(result[s.signal], float)
         span = (hi - lo) if lo is not None and hi is not None else 1.0
@@ -677,7 +734,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     try:
         structure = _structure(spec.system)
         origin = f"campaign {spec.campaign!r} run {spec.run_id}"
-        values = [ssp.ParameterValue(n, "auto", v, None, origin) for n, v in spec.parameters]
+        values = [ssp.ParameterValue(n, "auto", v, None, origin) for n, v in spec.bindings]
         structure = structure.with_parameters(values)
         variables: dict[str, list[str]] = {}
         for s in spec.metrics.signals():

@@ -54,6 +54,7 @@ import math
 import shutil
 import tempfile
 import time as _time
+import weakref
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,6 +210,38 @@ def feedthrough_of(md: Any) -> dict[str, tuple[str, ...] | None]:
     return out
 
 
+_ABANDONED: list[Any] = []
+"""Instances that returned fmi2Fatal: never called again, never unloaded (see :meth:`FmuSlave.free`)."""
+_LIVE_SLAVES: weakref.WeakValueDictionary[str, Any] = weakref.WeakValueDictionary()
+_SHARED_LOGGER: Any = None
+
+
+def _dispatch_message(component: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+    name = instance.decode("utf-8", "replace") if instance else ""
+    slave = _LIVE_SLAVES.get(name)
+    text = message.decode("utf-8", "replace") if message else ""
+    if slave is not None:
+        slave._on_message(status, text)
+    else:
+        log.warning("%s (no live instance of that name): [%s] %s", name, status, text)
+
+
+def _shared_logger() -> Any:
+    """The one FMI logger callback of this process, routing each message by its instance name.
+
+    fmpy's ``addLoggerProxy`` (which formats the printf-style arguments that
+    ctypes cannot pass) keeps one target for the whole process, so a callback
+    per instance would send every instance's messages to the last one
+    registered, and would crash once that instance's callback was freed.
+    """
+    global _SHARED_LOGGER
+    if _SHARED_LOGGER is None:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE
+
+        _SHARED_LOGGER = fmi2CallbackLoggerTYPE(_dispatch_message)
+    return _SHARED_LOGGER
+
+
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
           "String": ctypes.c_char_p}
 
@@ -274,8 +307,7 @@ class FmuSlave:
         self._state = "loaded"
 
     # -- FMI plumbing ---------------------------------------------------------
-    def _logger(self, component: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-        text = message.decode("utf-8", "replace") if message else ""
+    def _on_message(self, status: int, text: str) -> None:
         label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
         self.log_tail.append(f"[{label}] {text}")
         (log.warning if status >= 1 else log.debug)("%s: [%s] %s", self.name, label, text)
@@ -310,7 +342,6 @@ class FmuSlave:
             fmi2CallbackAllocateMemoryTYPE,
             fmi2CallbackFreeMemoryTYPE,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
 
         md = self.model_description
@@ -320,7 +351,8 @@ class FmuSlave:
         except Exception as exc:
             raise SimulationError(f"Component {self.name!r}: cannot load the FMU binary: {exc}") from exc
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
+        cb.logger = _shared_logger()
+        _LIVE_SLAVES[self.name] = self
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
@@ -422,6 +454,20 @@ class FmuSlave:
             self._check("fmi2Terminate", status)
 
     def free(self) -> None:
+        """``fmi2FreeInstance`` and unload the library; after ``fmi2Fatal``, neither.
+
+        FMI 2.0 allows no call at all on an instance that returned ``fmi2Fatal``
+        (pythonfmu, for one, has already destroyed it, and freeing it again
+        crashes the host at exit), so that instance and its library are kept
+        loaded, untouched, until the process ends.  Each instance has its own
+        extracted copy of the library, so the other instances are unaffected.
+        """
+        if self.failed_status == 4 and self._fmu is not None:
+            _ABANDONED.append(self._fmu)
+            self._fmu = None
+            self._state = "abandoned"
+            log.warning("%s: returned fmi2Fatal; the instance is abandoned, not freed (FMI 2.0)", self.name)
+            return
         if self._fmu is not None and self._state != "freed":
             try:
                 self._fmu.freeInstance()
