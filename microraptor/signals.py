@@ -22,6 +22,29 @@ class Signal:
     start: float = 0.0
 
 
+# Largest magnitude an input of each unit can plausibly carry (SI).  An FMU refuses an
+# input beyond it as it refuses NaN or infinity: such a value (1e300 N of thrust, 1e4 rad
+# of nozzle angle) is a broken upstream signal, not a command to saturate.  The bounds are
+# orders of magnitude beyond anything the vehicle or its references reach (31 m/s, 25.5 N,
+# a 1-hour flight stays within 1e6 m), so they never touch a sane run.
+PLAUSIBLE_MAGNITUDE: dict[str, float] = {
+    "m": 1.0e8,
+    "m/s": 1.0e4,
+    "m/s2": 1.0e5,
+    "rad": 1.0e3,
+    "rad/s": 1.0e4,
+    "N": 1.0e6,
+    "N.m": 1.0e6,
+    "s": 1.0e9,
+    "1": 1.0e9,
+}
+
+
+def plausible_magnitude(signal: Signal) -> float | None:
+    """The largest ``|value|`` an input ``signal`` may carry (None: no bound for its unit)."""
+    return PLAUSIBLE_MAGNITUDE.get(signal.unit)
+
+
 def _s(name: str, unit: str, desc: str, type: SigType = "Real", start: float = 0.0) -> Signal:
     return Signal(name, unit, desc, type, start)
 
