@@ -13,7 +13,9 @@ What it adds to pythonfmu 0.7.0 (which every FMU needs and none should repeat):
   step is logged with its traceback at ``fmi2Error`` level and reported as
   ``fmi2Discard`` (the only non-fatal error status pythonfmu 0.7.0 lets Python
   code return from ``fmi2DoStep``);
-* non-finite inputs are refused with a message naming the variable;
+* non-finite inputs, and inputs beyond their unit's plausible magnitude, are
+  refused with a message naming the variable; the step is refused (``fmi2Discard``)
+  until the host sets a valid value again;
 * a check, when the FMU's script is imported (the first thing pythonfmu does
   in ``fmi2Instantiate``) and again at instantiation, that the host's Python
   has the packages the FMU needs, and that no other build of the bundled core
@@ -224,7 +226,8 @@ class MicroraptorSlave(Fmi2Slave):
         self._inputs: list[str] = []
         self._outputs: list[str] = []
         self._params: dict[str, ParamSpec] = {}
-        self._input_fault: str | None = None
+        self._input_faults: dict[str, str] = {}
+        self._limits: dict[str, float] = {}
         self._initialized = False
         self.time = 0.0
 
@@ -239,11 +242,17 @@ class MicroraptorSlave(Fmi2Slave):
         self.register_variable(var, nested=False)
 
     def _set_value(self, name: str, value: Any) -> None:
-        if isinstance(value, float) and not math.isfinite(value):
-            msg = f"{self.fmu_name}: input '{name}' = {value} is not finite at t = {self.time:.6g} s"
-            self._input_fault = msg
-            self.log(msg, Fmi2Status.error)
-            return
+        if isinstance(value, float):
+            limit = self._limits.get(name)
+            why = ("is not finite" if not math.isfinite(value) else
+                   f"exceeds the plausible magnitude {limit:g}" if limit is not None and abs(value) > limit
+                   else None)
+            if why is not None:
+                msg = f"{self.fmu_name}: input '{name}' = {value} {why} at t = {self.time:.6g} s"
+                self._input_faults[name] = msg
+                self.log(msg, Fmi2Status.error)
+                return
+            self._input_faults.pop(name, None)  # a valid value again: the fault is over
         self._values[name] = value
 
     @staticmethod
@@ -251,7 +260,13 @@ class MicroraptorSlave(Fmi2Slave):
         return f"{desc} [{unit}]" if unit and unit != "1" else desc
 
     def register_signals(self, signals: Sequence[Any], causality: str) -> None:
-        """Register inputs or outputs from a signal table (``microraptor.signals``)."""
+        """Register inputs or outputs from a signal table (``microraptor.signals``).
+
+        A Real input beyond its unit's plausible magnitude (``signals.PLAUSIBLE_MAGNITUDE``)
+        is refused like a non-finite one.
+        """
+        from microraptor.signals import plausible_magnitude  # the bundled core, checked by now
+
         caus = Fmi2Causality.input if causality == "input" else Fmi2Causality.output
         for s in signals:
             desc = self._describe(s.description, s.unit)
@@ -272,6 +287,9 @@ class MicroraptorSlave(Fmi2Slave):
                 self._values[s.name] = int(s.start)
             self._register(var, s.name, s.unit)
             (self._inputs if caus == Fmi2Causality.input else self._outputs).append(s.name)
+            limit = plausible_magnitude(s) if caus == Fmi2Causality.input else None
+            if limit is not None and s.type == "Real":
+                self._limits[s.name] = limit
 
     def register_parameters(self, specs: Iterable[ParamSpec]) -> None:
         """Register fixed parameters (set before initialisation, e.g. from an SSV file)."""
@@ -334,6 +352,12 @@ class MicroraptorSlave(Fmi2Slave):
             self.log(f"{self.fmu_name}: {what} failed at t = {self.time:.6g} s: {exc}\n{tb}", Fmi2Status.error)
             raise FmuSetupError(f"{self.fmu_name}: {what} failed: {exc}") from exc
 
+    def enter_initialization_mode(self) -> None:
+        # Parameters are set by now (the host sets them before or in initialisation mode);
+        # outputs that depend on parameters only are published here, so a master that
+        # propagates initial values sees the real initial outputs, not the build-time defaults.
+        self._guard("entering initialisation", self.prepare)
+
     def exit_initialization_mode(self) -> None:
         def run() -> None:
             self.check_parameters()
@@ -348,8 +372,9 @@ class MicroraptorSlave(Fmi2Slave):
         self.time = float(start_time)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._input_fault is not None:
-            self.log(self._input_fault + "; step refused", Fmi2Status.error)
+        if self._input_faults:
+            for msg in self._input_faults.values():
+                self.log(msg + "; step refused", Fmi2Status.error)
             return False
         try:
             self.time = float(current_time)
@@ -373,6 +398,9 @@ class MicroraptorSlave(Fmi2Slave):
     # ------------------------------------------------------------------ subclass API
     def release(self) -> None:
         """Called from :meth:`terminate`: drop compiled functions and solvers (default: nothing)."""
+
+    def prepare(self) -> None:
+        """Called on entering initialisation mode: publish parameter-only initial outputs."""
 
     def initialize(self) -> None:
         """Called once at the end of initialisation mode (parameters are set)."""
