@@ -59,7 +59,8 @@ def campaign_dict(system: Path, runs: int = 3, **extra: object) -> dict:
         "metrics": {
             "tracking_actual": ["B.y"], "tracking_reference": ["A.y"],
             "peaks": {"y": "B.y"},
-            "saturation": {"thr": {"signal": "A.y", "high": "A.thr", "side": "high"}},
+            "saturation": {"thr": {"signal": "A.y", "high": "A.thr", "side": "high"},
+                           "odd": {"signal": "A.n", "bit": 0}},
             "solver_status": ["A.above"], "solver_ok": [0],
         },
     }
@@ -106,6 +107,22 @@ def test_plan_records_seeded_reproducible_draws_shared_by_variants(system: Path)
     assert all(cp.RunSpec.from_json(s.to_json()) == s for s in specs)
 
 
+def test_variant_ssv_files_give_nominal_values_and_are_bound_first(system: Path, tmp_path: Path) -> None:
+    w.write_ssv("v", {"tau": 0.3, "thr": 0.7}, tmp_path / "v.ssv")
+    data = campaign_dict(system, runs=2)
+    data["variant"] = [{"name": "file", "ssv": [f"A={tmp_path / 'v.ssv'}"], "parameters": {"A.thr": 0.8}}]
+    camp = cp.campaign_from_dict(data)
+    for s in cp.plan(camp):
+        own, ssv = dict(s.parameters), dict(s.ssv_parameters)
+        ratio = cp.plan(cp.campaign_from_dict(campaign_dict(system, runs=2)))[s.sample].parameters
+        assert own["A.tau"] / 0.3 == pytest.approx(dict(ratio)["A.tau"] / 0.5, rel=ROUNDOFF)  # SSV nominal
+        assert own["A.thr"] == 0.8 and "A.thr" not in ssv and "A.tau" not in ssv  # each name bound once
+        assert cp.RunSpec.from_json(s.to_json()) == s
+    data["variant"][0]["ssv"] = [f"C={tmp_path / 'v.ssv'}"]
+    with pytest.raises(cp.CampaignError, match="no element 'C'"):
+        cp.plan(cp.campaign_from_dict(data))
+
+
 def test_plan_refuses_what_the_system_does_not_have(system: Path) -> None:
     bad = campaign_dict(system)
     bad["parameters"] = {"A.mass": 1.0}
@@ -150,6 +167,7 @@ def test_six_run_campaign_on_a_local_cluster_and_replay(system: Path, client, tm
     thr = r["A.thr"] if "A.thr" in r else 0.5  # the FMU's start value
     above = res_direct["A.y"] >= thr - 1e-6 * 1.0
     assert r["sat_thr"] == pytest.approx(H * np.sum(above[:-1]), rel=ROUNDOFF, abs=ROUNDOFF)
+    assert r["sat_odd"] == pytest.approx(H * np.sum(res_direct["A.n"][:-1] % 2), rel=ROUNDOFF)
     assert r["solver_failures"] == np.sum(res_direct["A.above"])
     # the fast variant's B lags its (faster) input more: pairwise, every sample
     for k in range(3):
