@@ -203,6 +203,13 @@ def test_a_failing_run_is_a_row_with_its_error(system: Path, client, tmp_path: P
     assert lost["status"] == "failed" and lost["error"] == "RuntimeError: worker died"
 
 
+def test_campaign_on_an_existing_cluster_by_scheduler_address(system: Path, client) -> None:
+    camp = cp.campaign_from_dict(campaign_dict(system, runs=1))
+    res = cp.run_campaign(camp, scheduler=client.scheduler.address, progress=False)
+    assert [r["status"] for r in res.rows] == ["ok", "ok"] and res.table is None and res.workers == 2
+    assert client.submit(sum, [1, 2]).result() == 3  # the cluster is not ours to close: still up
+
+
 def test_command_line_run_and_replay(system: Path, tmp_path: Path,
                                      capsys: pytest.CaptureFixture[str]) -> None:
     text = [f'[campaign]\nname = "pair"\nsystem = "{system.as_posix()}"\nruns = 1\nseed = 7\n',
