@@ -236,7 +236,10 @@ class Plant:
     def _compiled(self, n: int) -> "_StepBuffer":
         buf = self._fns.get(n)
         if buf is None:
-            buf = _StepBuffer(build_step_function(n, self.aero_factory))
+            key = (n, self.aero_factory)
+            buf = _STEP_CACHE.get(key)
+            if buf is None:
+                buf = _STEP_CACHE[key] = _StepBuffer(build_step_function(n, self.aero_factory))
             self._fns[n] = buf
         return buf
 
@@ -265,6 +268,11 @@ class Plant:
 
     def output_dict(self) -> dict[str, float]:
         return dict(zip(OUTPUT_NAMES, self.outputs()))
+
+
+# Compiled steps shared by every Plant of the process, per (substeps, aero model factory):
+# building one takes about 0.4 s, and a buffer holds no state between calls.
+_STEP_CACHE: dict[tuple[int, Any], "_StepBuffer"] = {}
 
 
 class _StepBuffer:

@@ -83,6 +83,10 @@ class Plant(Fmi2Slave):
         flat = {p.name: self.value(p.name) for p in param_table()}
         return default_params().replace(flat)
 
+    def prepare(self) -> None:
+        self.check_parameters()
+        self.initialize()
+
     def initialize(self) -> None:
         vp = self.vehicle_params()
         pos = tuple(self.values(("x0", "y0", "z0")))

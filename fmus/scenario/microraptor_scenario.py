@@ -62,6 +62,9 @@ class Scenario(Fmi2Slave):
         out["fan_on"] = bool(out["fan_on"])
         self.set_outputs(_OUT_NAMES, [out[n] for n in _OUT_NAMES])
 
+    def prepare(self) -> None:
+        self.initialize()
+
     def initialize(self) -> None:
         data = ScenarioData.from_flat({p.name: self.value(p.name) for p in scenario_param_table()})
         self.model = ScenarioModel(int(self.value("scenario")), bool(self.value("disturbance_on")),
