@@ -248,7 +248,8 @@ class MicroraptorSlave(Fmi2Slave):
                    f"exceeds the plausible magnitude {limit:g}" if limit is not None and abs(value) > limit
                    else None)
             if why is not None:
-                msg = f"{self.fmu_name}: input '{name}' = {value} {why} at t = {self.time:.6g} s"
+                kind = "parameter" if name in self._params else "input"
+                msg = f"{self.fmu_name}: {kind} '{name}' = {value} {why} at t = {self.time:.6g} s"
                 self._input_faults[name] = msg
                 self.log(msg, Fmi2Status.error)
                 return
@@ -324,6 +325,9 @@ class MicroraptorSlave(Fmi2Slave):
 
     def check_parameters(self) -> None:
         """Reject non-finite or out-of-range parameters, naming them."""
+        for name, msg in self._input_faults.items():
+            if name in self._params:  # refused when it was set: initialisation must fail too
+                raise FmuSetupError(msg)
         for name, p in self._params.items():
             val = self._values[name]
             if p.type == "Real" and not math.isfinite(val):
