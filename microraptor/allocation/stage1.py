@@ -44,6 +44,29 @@ def thrust_for_angles(demand: TranslationalDemand, state: FlightState, alpha: fl
     return (-T[0], -T[1], -T[2])
 
 
+def thrust_box(vp: VehicleParams, fan_active: bool) -> tuple[tuple[float, float, float],
+                                                              tuple[float, float, float]]:
+    """Body-axis bounds (N) of the thrust the effectors can produce (Eq. 14/15 over their limits).
+
+    The paper leaves effector limits out of stage 1 (Section 4.1), but the sign
+    of Tx cannot be negotiated: with the nozzles in [-90, +15] deg the engines
+    never push backwards, so a stage-1 answer with Tx < 0 (which an upright
+    hover with a backward force demand produces) is unattainable whatever the
+    weights, and its attitude diverges.  The box is the smallest one around the
+    attainable set; its corners are not all attainable together (stage 2 and
+    the self-correction handle that).  Ty is left to the self-correction.
+    """
+    e, f = vp.engines, vp.fan
+    # nozzle range inside (-180, 180) deg: cos is smallest at the end farther from 0
+    cos_min = min(math.cos(e.delta_min), math.cos(e.delta_max))
+    tx = (2 * e.T_max * min(cos_min, 0.0), 2 * e.T_max)
+    # Ty stays free with the fan on: its range is the self-correction's (Section 4.2, VEHICLE.md)
+    ty = math.inf if fan_active else 0.0
+    tz_lo = -2 * e.T_max * max(-math.sin(e.delta_min), 0.0) - (f.T_max if fan_active else 0.0)
+    tz_hi = 2 * e.T_max * max(math.sin(e.delta_max), 0.0)
+    return (tx[0], -ty, tz_lo), (tx[1], ty, tz_hi)
+
+
 @dataclass
 class Stage1Allocator:
     """Stateful stage-1 allocator (one call per control cycle).
@@ -98,9 +121,9 @@ class Stage1Allocator:
 
     def _bounds(self, fan_active: bool) -> tuple[np.ndarray, np.ndarray]:
         c = self.config.stage1
-        ty = INF if fan_active else 0.0
-        lbx = np.array([c.alpha_bounds[0], c.beta_bounds[0], c.mu_bounds[0], -INF, -ty, -INF])
-        ubx = np.array([c.alpha_bounds[1], c.beta_bounds[1], c.mu_bounds[1], INF, ty, INF])
+        lo, hi = thrust_box(self.params, fan_active)
+        lbx = np.array([c.alpha_bounds[0], c.beta_bounds[0], c.mu_bounds[0], *lo])
+        ubx = np.array([c.alpha_bounds[1], c.beta_bounds[1], c.mu_bounds[1], *hi])
         return lbx, ubx
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
