@@ -93,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             res = measure(camp, w)
             rates[w] = res.runs_per_minute
-            med = statistics.median(r["wall_time"] for r in res.rows)
-            print(f"workers {w}: {res.runs_per_minute:7.2f} runs/min  (median run {med:.2f} s, "
+            walls = [r["wall_time"] for r in res.rows]
+            print(f"workers {w}: {res.runs_per_minute:7.2f} runs/min  (run wall time mean "
+                  f"{statistics.mean(walls):.2f} s, median {statistics.median(walls):.2f} s; "
                   f"{len(res.rows)} runs, {len(res.failed)} failed, {time.perf_counter() - t0:.1f} s with "
                   f"cluster start)")
             if first is None:

@@ -27,9 +27,11 @@ Python FMUs must not share an interpreter with the source checkout), or an
 existing cluster given its scheduler address.  A worker process runs its tasks
 one after another; it extracts each FMU once and reuses the extraction, because
 a pythonfmu FMU refuses to load its modules from a second location in the same
-interpreter.  A run that fails (an FMU error, a diverging state, a bad
-parameter value, a worker that dies) becomes a row with ``status = "failed"``
-and its error; the campaign goes on.
+interpreter.  The workers of an existing cluster must see the system's files
+(and the variants' SSV files) under the same paths as the client.  A run that
+fails (an FMU error, a diverging state, a bad parameter value, a worker that
+dies) becomes a row with ``status = "failed"`` and its error; the campaign goes
+on.
 
 Nothing here imports the pure core ``microraptor``: the metrics are computed
 from the recorded columns with NumPy.
@@ -40,7 +42,7 @@ The campaign file (TOML)
 
     [campaign]
     name = "example1_strategies"
-    system = "../ssp/example1"     # relative to this file
+    system = "../ssp/example1.ssd" # SSD folder, .ssd or .ssp; relative to this file
     runs = 50                      # per variant
     seed = 20240601
     stop_time = 280.0              # optional: default the SSD's DefaultExperiment
@@ -66,8 +68,8 @@ The campaign file (TOML)
     tracking_reference = ["Scenario.x_c", "Scenario.y_c", "Scenario.z_c"]
     tracking_start = 0.0           # s
     peaks = { alpha = "Plant.alpha" }                # peak |value| -> column peak_alpha
-    solver_status = ["Allocator.stage2_status"]      # failure: a value not in solver_ok
-    solver_ok = [0]
+    solver_status = ["Allocator.stage2_success"]     # failure: a value not in solver_ok
+    solver_ok = [1]
     saturation_tolerance = 1e-6    # relative to the range
     [metrics.saturation]           # time at a limit -> column sat_T_L (s)
     T_L = { signal = "Plant.T_L", low = "Plant.engines.T_min", high = "Plant.engines.T_max" }
