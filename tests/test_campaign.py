@@ -258,3 +258,25 @@ def test_plant_fmu_runs_on_worker_processes_run_after_run(tmp_path: Path, built_
                        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr + p.stdout
     assert "identical metrics" in p.stdout
+
+
+@pytest.mark.fmu
+def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
+    """Every parameter, SSV value and signal the shipped campaign names exists in the four FMUs."""
+    import dataclasses
+
+    for n in w.CLOSED_LOOP_ORDER:
+        (tmp_path / f"{n}.fmu").write_bytes(built_fmus[n].read_bytes())
+    w.write_ssd(w.closed_loop_ssd("example1", {n: f"{n}.fmu" for n in w.CLOSED_LOOP_ORDER}),
+                tmp_path / "example1.ssd")
+    shipped = cp.load_campaign(ROOT / "campaigns" / "example1_strategies.toml")
+    assert [v.name for v in shipped.variants] == ["strategy1", "strategy2"]
+    camp = dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
+    specs = cp.plan(camp, runs=2)
+    assert len(specs) == 4 and all(s.ssv_parameters for s in specs)  # the strategy SSV files are bound
+    s1, s2 = dict(specs[0].ssv_parameters), dict(specs[2].ssv_parameters)
+    assert s1.keys() == s2.keys() and s1 != s2  # the two strategies differ in their weights
+    p0, p2 = dict(specs[0].parameters), dict(specs[2].parameters)
+    assert p0["Plant.mass.m"] == p2["Plant.mass.m"] and p0["Scenario.seed"] == p2["Scenario.seed"]
+    assert 0.9 * 5.0 <= p0["Plant.mass.m"] <= 1.1 * 5.0
+    assert p2["Scenario.fan_schedule"] is True and "Scenario.fan_schedule" not in p0
