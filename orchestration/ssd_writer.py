@@ -61,6 +61,16 @@ class ConnectionSpec:
 
 
 @dataclass(frozen=True)
+class BoundSpec:
+    """A physical bound ``min <= element.variable <= max`` for an ``mr:Envelope`` (None: open side)."""
+
+    element: str
+    variable: str
+    min: float | None = None
+    max: float | None = None
+
+
+@dataclass(frozen=True)
 class SystemSpec:
     """A flat system and its default experiment (s)."""
 
@@ -72,6 +82,7 @@ class SystemSpec:
     base_step_size: float = 0.01
     execution_order: tuple[str, ...] | None = None
     units: Mapping[str, Any] = field(default_factory=dict)
+    envelope: tuple[BoundSpec, ...] = ()
 
 
 def _q(prefix: str, local: str) -> str:
@@ -85,7 +96,7 @@ def _fmt(x: float) -> str:
 def ssd_tree(spec: SystemSpec) -> etree._ElementTree:
     """The SSD of ``spec`` as an lxml tree (prefixes ssd/ssc/osp, and mr where needed)."""
     nsmap = {p: NS[p] for p in ("ssd", "ssc", "ssv", "osp")}
-    if spec.execution_order:
+    if spec.execution_order or spec.envelope:
         nsmap["mr"] = NS["mr"]
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap, name=spec.name, version="1.0")
     system = etree.SubElement(root, _q("ssd", "System"), name=spec.name)
@@ -119,11 +130,21 @@ def ssd_tree(spec: SystemSpec) -> etree._ElementTree:
                     lt.set("factor", _fmt(c.factor))
                 if c.offset is not None:
                     lt.set("offset", _fmt(c.offset))
-    if spec.execution_order:
+    if spec.execution_order or spec.envelope:
         anns = etree.SubElement(system, _q("ssd", "Annotations"))
+    if spec.execution_order:
         ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=MR_ANNOTATION)
         eo = etree.SubElement(ann, _q("mr", "ExecutionOrder"))
         eo.text = " ".join(spec.execution_order)
+    if spec.envelope:
+        ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=MR_ANNOTATION)
+        env = etree.SubElement(ann, _q("mr", "Envelope"))
+        for b in spec.envelope:
+            be = etree.SubElement(env, _q("mr", "Bound"), element=b.element, variable=b.variable)
+            if b.min is not None:
+                be.set("min", _fmt(b.min))
+            if b.max is not None:
+                be.set("max", _fmt(b.max))
     de = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=_fmt(spec.start_time),
                           stopTime=_fmt(spec.stop_time))
     anns = etree.SubElement(de, _q("ssd", "Annotations"))
