@@ -203,6 +203,45 @@ def test_a_failing_run_is_a_row_with_its_error(system: Path, client, tmp_path: P
     assert lost["status"] == "failed" and lost["error"] == "RuntimeError: worker died"
 
 
+def build_crashing_fmu(out_dir: Path) -> Path:
+    """The Filter FMU, except that ``fail_at`` makes ``fmi2DoStep`` abort the process (a crashing FMU)."""
+    import zipfile
+
+    import cfmu
+
+    ident, guid = "Crasher", "{8c4e810f-3df3-4a00-8276-176fa3c9f0ff}"
+    source = cfmu.C_SOURCE.replace("say(m, fmi2Error, msg); return fmi2Error; }", "abort(); }")
+    assert source != cfmu.C_SOURCE
+    work = out_dir / "_crasher"
+    (work / "binaries" / "linux64").mkdir(parents=True)
+    (work / "model.c").write_text(source)
+    lib = work / "binaries" / "linux64" / f"{ident}.so"
+    headers = Path(cfmu.fmpy.__file__).parent / "c-code"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", f'-DMODEL_GUID="{guid}"', f"-I{headers}",
+                    str(work / "model.c"), "-o", str(lib), "-lm"], check=True, capture_output=True)
+    fmu = out_dir / f"{ident}.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", cfmu.MODEL_DESCRIPTION.format(ident=ident, guid=guid))
+        zf.write(lib, f"binaries/linux64/{ident}.so")
+    return fmu
+
+
+def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, client) -> None:
+    build_crashing_fmu(tmp_path)
+    conns = tuple(w.ConnectorSpec(n, k, t) for n, k, t in CONNECTORS)
+    w.write_ssd(w.SystemSpec("crash", (w.ComponentSpec("A", "Crasher.fmu", conns),), (), stop_time=STOP,
+                             base_step_size=H), tmp_path / "crash.ssd")
+    data = {"campaign": {"name": "crash", "system": str(tmp_path / "crash.ssd"), "runs": 3, "seed": 5},
+            "parameters": {"A.u": 1.0},
+            "dispersion": [{"name": "fault", "targets": ["A.fail_at"], "sweep": [-1.0, 0.2, -1.0]}],
+            "metrics": {"peaks": {"y": "A.y"}}}
+    res = cp.run_campaign(cp.campaign_from_dict(data), client=client, progress=False)
+    assert [r["status"] for r in res.rows] == ["ok", "failed", "ok"]
+    assert "KilledWorker" in res.rows[1]["error"] and math.isnan(res.rows[1]["peak_y"])
+    assert res.rows[0]["peak_y"] == pytest.approx(1.0 - math.exp(-STOP / 0.5), rel=ROUNDOFF)  # tau = 0.5
+    client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
+
+
 def test_campaign_on_an_existing_cluster_by_scheduler_address(system: Path, client) -> None:
     camp = cp.campaign_from_dict(campaign_dict(system, runs=1))
     res = cp.run_campaign(camp, scheduler=client.scheduler.address, progress=False)
