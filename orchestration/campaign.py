@@ -957,6 +957,7 @@ def add_parser(sub: Any) -> None:
     r.add_argument("file", help="campaign file (TOML)")
     r.add_argument("--output-dir", help="folder of the table and report (default: <campaign name>/)")
     r.add_argument("--runs", type=int, help="runs per variant (default: the file's)")
+    r.add_argument("--stop-time", type=float, help="stop time of every run in s (default: the file's)")
     r.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
     r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -973,6 +974,8 @@ def main(args: argparse.Namespace) -> int:
     """Run a ``campaign`` subcommand; return the exit status."""
     if args.campaign_command == "run":
         camp = load_campaign(args.file)
+        if args.stop_time is not None:
+            camp = dataclasses.replace(camp, stop_time=args.stop_time)
         out = Path(args.output_dir or camp.name)
         res = run_campaign(camp, output=out, scheduler=args.scheduler, workers=args.workers, runs=args.runs,
                            progress=False if args.no_progress else None, report=not args.no_report)

@@ -258,10 +258,12 @@ def test_command_line_run_and_replay(system: Path, tmp_path: Path,
     f = tmp_path / "c.toml"
     f.write_text("\n".join(text))
     out = tmp_path / "out"
-    code = main(["campaign", "run", str(f), "--workers", "1", "--output-dir", str(out), "--no-progress"])
+    code = main(["campaign", "run", str(f), "--workers", "1", "--output-dir", str(out), "--no-progress",
+                 "--stop-time", "0.5"])
     text_out, err = capsys.readouterr()
     assert code == 0, err
     assert "1 runs (0 failed)" in text_out and (out / "pair.parquet").is_file()
+    assert cp.read_table(out / "pair.parquet")[0]["sim_time"] == pytest.approx(0.5, rel=ROUNDOFF)
     assert main(["campaign", "replay", str(out / "pair.parquet"), "0"]) == 0
     assert "identical metrics" in capsys.readouterr().out
     assert main(["campaign", "run", str(tmp_path / "missing.toml")]) == 1
