@@ -1,5 +1,11 @@
 """Fixed-step co-simulation master over fmpy, in libcosim's separation.
 
+Failures (see also :meth:`Execution.terminate`): an FMI status above Warning,
+a non-finite Real output or an output outside its ``mr:Bound`` ends the run
+with a :class:`~orchestration.errors.SimulationError` naming the component, the
+function or variable and the time; the observers are told first, so the
+rows recorded so far are kept.
+
 - **Slave adapter** (:class:`FmuSlave`): one FMI 2.0 Co-Simulation instance
   through ``fmpy.fmi2.FMU2Slave``, with batched get/set on preallocated ctypes
   buffers and every FMI status checked (errors name component, function,
@@ -692,7 +698,12 @@ class Execution:
                 progress(self.step_count)
 
     def terminate(self, error: BaseException | None = None) -> None:
-        """Tell observers, terminate and free every slave (errors while freeing are logged)."""
+        """Tell observers, then terminate and free every slave (errors while freeing are logged).
+
+        Each slave is terminated where FMI 2.0 allows it (see :meth:`FmuSlave.terminate`:
+        not before initialisation ends, not after ``fmi2Error`` or ``fmi2Fatal``) and
+        freed, except an instance that returned ``fmi2Fatal`` (see :meth:`FmuSlave.free`).
+        """
         for obs in self.observers:
             try:
                 obs.finish(self, error)
