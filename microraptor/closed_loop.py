@@ -105,13 +105,17 @@ class ReferenceLoop:
         r = ReferenceState.from_mapping(ref)
         s = FlightState(*(float(y[n]) for n in _STATE))
         outer, inner = self.controller.step(r, s, *stage1)
-        return outputs_dict(outer, inner)
+        out = outputs_dict(outer, inner)
+        out.update(ax_des=outer.a_des[0], ay_des=outer.a_des[1], az_des=outer.a_des[2],
+                   gamma_k=outer.gamma_k, chi_k=outer.chi_k)
+        return out
 
     def _allocator(self, c: Mapping[str, float], y: Mapping[str, float], fan_on: bool, dt: float) -> Any:
         state = AllocFlightState(*(float(y[n]) for n in ("V", "gamma", "chi", "alpha", "beta", "mu",
                                                           "p", "q", "r")))
         measured = EffectorState(*(float(y[n]) for n in _EFFECTORS))
-        demand = TranslationalDemand(c["Vdot_des"], c["chidot_des"], c["gammadot_des"])
+        demand = TranslationalDemand(c["Vdot_des"], c["chidot_des"], c["gammadot_des"],
+                                     (c["ax_des"], c["ay_des"], c["az_des"]), c["gamma_k"], c["chi_k"])
         moments = MomentDemand(c["l_c"], c["m_c"], c["n_c"])
         return self.allocator.step(demand, moments, state, fan_on, measured, dt)
 
@@ -131,7 +135,7 @@ class ReferenceLoop:
         y = dict(zip(OUTPUT_NAMES, self.plant.outputs()))
         c = self._controller(sc, y, (0.0, 0.0, 0.0))
         self.controller.reset()
-        zero = dict.fromkeys(("Vdot_des", "chidot_des", "gammadot_des", "l_c", "m_c", "n_c"), 0.0)
+        zero = dict.fromkeys([s.name for s in signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS], 0.0)
         a = self._allocator(zero, y, bool(sc["fan_on"]), ALLOC_INIT_STEP)
         self.allocator.reset()
 
@@ -139,7 +143,7 @@ class ReferenceLoop:
             s1, s2 = a.stage1, a.stage2
             cm = s2.commands
             row = [*(sc[s.name] for s in signals.SCENARIO_OUTPUTS),
-                   *(c[s.name] for s in signals.CONTROLLER_OUTPUTS),
+                   *(c[s.name] for s in signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS),
                    s1.alpha_c, s1.beta_c, s1.mu_c, s1.Tx_c, s1.Ty_c, s1.Tz_c,
                    cm.T_L, cm.T_R, cm.T_F, cm.delta_L, cm.delta_R, cm.delta_F, cm.delta_a, cm.delta_e,
                    *(y[n] for n in OUTPUT_NAMES)]
@@ -147,7 +151,7 @@ class ReferenceLoop:
             times.append(t)
 
         names = ([f"Scenario.{s.name}" for s in signals.SCENARIO_OUTPUTS]
-                 + [f"Controller.{s.name}" for s in signals.CONTROLLER_OUTPUTS]
+                 + [f"Controller.{s.name}" for s in signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS]
                  + [f"Allocator.{s.name}" for s in signals.STAGE1_OUTPUTS + signals.ALLOCATOR_COMMANDS]
                  + [f"Plant.{n}" for n in OUTPUT_NAMES])
         record(0.0)

@@ -314,6 +314,8 @@ class OuterCommand:
     a_des: Vec3
     v_c: Vec3
     d_hat: Vec3
+    gamma_k: float = 0.0
+    chi_k: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -359,15 +361,20 @@ def position_loop(ref: ReferenceState, pos: Sequence[float], vel: Sequence[float
 def path_frame(V: float, gamma: float, chi: float, psi: float, ls: LowSpeed) -> tuple[float, float]:
     """Flight-path angles (gamma_k, chi_k) (rad) the attitude command is built on.
 
-    The measured (gamma, chi) above ``V_heading_hi``; (0, psi) below
-    ``V_heading_lo`` where the velocity direction is ill defined; a linear blend
-    in between (continuous in V).
+    The course chi is ill defined when the *horizontal* speed V cos(gamma) is
+    small (hover, and also a vertical climb at any speed), gamma when V itself
+    is: each is blended linearly, continuous in the speeds, from the measured
+    value above ``V_heading_hi`` to the fallback below ``V_heading_lo`` (chi to
+    the heading psi, gamma to 0).  The allocator's stage 1 receives this frame
+    with the demand, so both sides read alpha_c, beta_c, mu_c in one frame.
     """
-    if V >= ls.V_heading_hi:
-        return gamma, chi
-    w = (V - ls.V_heading_lo) / (ls.V_heading_hi - ls.V_heading_lo)
-    w = 0.0 if w < 0.0 else w
-    return w * gamma, psi + w * _wrap(chi - psi)
+    span = ls.V_heading_hi - ls.V_heading_lo
+
+    def weight(speed: float) -> float:
+        return min(max((speed - ls.V_heading_lo) / span, 0.0), 1.0)
+
+    wg, wc = weight(V), weight(V * math.cos(gamma))
+    return wg * gamma, chi if wc >= 1.0 else psi + wc * _wrap(chi - psi)
 
 
 def translational_dynamics(v_c: Sequence[float], a_ff: Sequence[float], vel: Sequence[float],
@@ -501,6 +508,18 @@ class NDIController:
         self._v_prev: Vec3 | None = None
         self._a_prev: Vec3 | None = None
         self._d_hat: Vec3 = (0.0, 0.0, 0.0)
+        self._chi_hold: float | None = None
+
+    def frame(self, s: FlightState) -> tuple[float, float]:
+        """The flight-path frame (gamma_k, chi_k) of this cycle (rad), see :func:`path_frame`.
+
+        The fallback course is the frame's own course of the previous cycle (the
+        heading psi on the first), so at low horizontal speed the frame holds its
+        course instead of following psi, which is itself ill defined when the
+        body stands near vertical (strategy 2 near hover pitches up to ~85 deg).
+        """
+        hold = s.psi if self._chi_hold is None else self._chi_hold
+        return path_frame(s.V, s.gamma, s.chi, hold, self.config.low_speed)
 
     # ---- loops 1 and 2
     def step_outer(self, ref: ReferenceState, s: FlightState) -> OuterCommand:
@@ -512,7 +531,8 @@ class NDIController:
         cfg = self.config
         pos, vel = (s.x, s.y, s.z), (s.vx, s.vy, s.vz)
         v_c, a_ff = position_loop(ref, pos, vel, cfg.position)
-        gk, ck = path_frame(s.V, s.gamma, s.chi, s.psi, cfg.low_speed)
+        gk, ck = self.frame(s)
+        self._chi_hold = ck
         a_nom = translational_dynamics(v_c, a_ff, vel, gk, ck, cfg.velocity)
         d_hat = self._observe(vel) if cfg.dob.enabled > 0.5 else (0.0, 0.0, 0.0)
         a_des = tuple(a_nom[i] - d_hat[i] for i in range(3))
@@ -521,7 +541,7 @@ class NDIController:
             a_des = tuple(a * cfg.limits.a_max / n for a in a_des)
         self._v_prev, self._a_prev = vel, a_des  # type: ignore[assignment]
         Vdot, chidot, gammadot = path_rates(a_des, s.V, s.gamma, s.chi, cfg.low_speed.V_min)
-        return OuterCommand(Vdot, chidot, gammadot, a_des, v_c, d_hat)  # type: ignore[arg-type]
+        return OuterCommand(Vdot, chidot, gammadot, a_des, v_c, d_hat, gk, ck)  # type: ignore[arg-type]
 
     def _observe(self, vel: Vec3) -> Vec3:
         if self._v_prev is None or self._a_prev is None:
@@ -546,7 +566,7 @@ class NDIController:
                 raise InputError(f"controller input '{name}' = {v} is not finite")
         cfg = self.config
         att = cfg.attitude
-        gk, ck = path_frame(s.V, s.gamma, s.chi, s.psi, cfg.low_speed)
+        gk, ck = self.frame(s)
         L_c = commanded_attitude(gk, ck, alpha_c, beta_c, mu_c)
         L_b = frames.euler_to_dcm(s.phi, s.theta, s.psi)
         e = attitude_error(L_c, L_b)

@@ -138,6 +138,8 @@ CONTROLLER_DIAGNOSTICS: tuple[Signal, ...] = (
     _s("ax_des", "m/s2", "desired acceleration north, NED, gravity excluded (Eq. 2 left-hand side)"),
     _s("ay_des", "m/s2", "desired acceleration east, NED, gravity excluded (Eq. 2 left-hand side)"),
     _s("az_des", "m/s2", "desired acceleration down, NED, gravity excluded (Eq. 2 left-hand side)"),
+    _s("gamma_k", "rad", "flight-path angle of the frame the attitude command is built on (= gamma in flight)"),
+    _s("chi_k", "rad", "course of the frame the attitude command is built on (= chi in flight, heading near hover)"),
 )
 
 STAGE1_OUTPUTS: tuple[Signal, ...] = (
@@ -154,7 +156,7 @@ CONTROLLER_INPUTS: tuple[Signal, ...] = REFERENCE + PLANT_STATE_OUTPUTS + STAGE1
 # --- allocator -------------------------------------------------------------
 ALLOCATOR_INPUTS: tuple[Signal, ...] = (
     CONTROLLER_OUTPUTS[:3] + CONTROLLER_OUTPUTS[6:] + PLANT_STATE_OUTPUTS[6:]
-    + PLANT_EFFECTOR_OUTPUTS + (SCENARIO_OUTPUTS[9],)
+    + PLANT_EFFECTOR_OUTPUTS + (SCENARIO_OUTPUTS[9],) + CONTROLLER_DIAGNOSTICS
 )
 
 ALLOCATOR_COMMANDS: tuple[Signal, ...] = PLANT_INPUTS[:8]

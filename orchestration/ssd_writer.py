@@ -205,7 +205,7 @@ def closed_loop_components(sources: Mapping[str, str], parameter_sets: Mapping[s
     from microraptor import signals  # only here: the master's process must not import the core
 
     ps = parameter_sets or {}
-    controller_out = signals.CONTROLLER_OUTPUTS
+    controller_out = signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS
     tables = {
         "Scenario": _conns(signals.SCENARIO_OUTPUTS, "output"),
         "Controller": _conns(signals.CONTROLLER_INPUTS, "input") + _conns(controller_out, "output"),

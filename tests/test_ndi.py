@@ -306,15 +306,20 @@ def test_low_speed_outputs_are_finite():
 
 
 def test_path_frame_falls_back_to_heading_continuously():
+    # gamma blends on the speed V, chi on the horizontal speed V cos(gamma)
     ls = CFG.low_speed
     psi, gam, chi = 0.4, 0.3, 1.2
-    assert path_frame(ls.V_heading_hi, gam, chi, psi, ls) == (gam, chi)
+    V_full = ls.V_heading_hi / math.cos(gam)
+    assert path_frame(V_full, gam, chi, psi, ls) == (gam, chi)
     assert path_frame(0.0, gam, chi, psi, ls) == (0.0, psi)
     eps = 1e-9
-    a = path_frame(ls.V_heading_hi - eps, gam, chi, psi, ls)
+    a = path_frame(V_full - eps, gam, chi, psi, ls)
     assert a == pytest.approx((gam, chi), abs=1e-6)
     a = path_frame(ls.V_heading_lo + eps, gam, chi, psi, ls)
     assert a == pytest.approx((0.0, psi), abs=1e-6)
+    # a vertical climb: gamma is well defined, the course is not
+    g, c = path_frame(5.0, math.pi / 2 - 1e-3, chi, psi, ls)
+    assert g == pytest.approx(math.pi / 2 - 1e-3) and c == pytest.approx(psi)
 
 
 def test_non_finite_inputs_raise():

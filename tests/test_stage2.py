@@ -94,8 +94,10 @@ def test_rate_limit_and_saturation_reweighting() -> None:
     step = VP.engines.delta_rate * dt
     assert r.commands.delta_L == pytest.approx(-step, rel=1e-9)
     assert r.commands.delta_R == pytest.approx(-step, rel=1e-9)
-    assert r.saturated[3] and r.saturated[4] and r.saturated[2]  # nozzles on the rate step, fan at T_max
+    assert r.saturated[3] and r.saturated[4]  # nozzles on the rate step
     assert r.achieved.Tz > r.demand.Tz + 1.0  # out of reach this period
+    # ... and what cannot be had is force, not the pitch balance (moments are priced higher)
+    assert abs(r.achieved.m - r.demand.m) < 0.1 * abs(r.achieved.Tz - r.demand.Tz)
     assert not r.info.fallback
     # T_F beyond its self-correction range raises its weight in the next cycle
     w0 = s2.weights((0.0, 0.0, 0.0, 1.0, 0.0))

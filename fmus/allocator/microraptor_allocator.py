@@ -122,7 +122,9 @@ class Allocator(Fmi2Slave):
         v = self._values
         state = FlightState(*(float(v[n]) for n in _STATE))
         measured = EffectorState(*(float(v[n]) for n in _EFFECTORS))
-        demand = TranslationalDemand(float(v["Vdot_des"]), float(v["chidot_des"]), float(v["gammadot_des"]))
+        demand = TranslationalDemand(float(v["Vdot_des"]), float(v["chidot_des"]), float(v["gammadot_des"]),
+                                     (float(v["ax_des"]), float(v["ay_des"]), float(v["az_des"])),
+                                     float(v["gamma_k"]), float(v["chi_k"]))
         moments = MomentDemand(float(v["l_c"]), float(v["m_c"]), float(v["n_c"]))
         r = alloc.step(demand, moments, state, bool(v["fan_on"]), measured, dt)
         out = allocation_outputs(r.stage1, r.stage2)

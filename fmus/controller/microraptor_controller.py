@@ -95,7 +95,8 @@ class Controller(Fmi2Slave):
         s = FlightState(*(float(v[n]) for n in _STATE_NAMES))
         outer, inner = ctrl.step(ref, s, v["alpha_c"], v["beta_c"], v["mu_c"])
         out = outputs_dict(outer, inner)
-        out.update(ax_des=outer.a_des[0], ay_des=outer.a_des[1], az_des=outer.a_des[2])
+        out.update(ax_des=outer.a_des[0], ay_des=outer.a_des[1], az_des=outer.a_des[2],
+                   gamma_k=outer.gamma_k, chi_k=outer.chi_k)
         self.set_outputs(_OUT_NAMES, [out[n] for n in _OUT_NAMES])
 
     def initialize(self) -> None:

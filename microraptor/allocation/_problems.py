@@ -20,14 +20,14 @@ from ..propulsion import effector_wrench, effector_wrench_fan_off
 from .backends import NLPDefinition
 
 # Stage 1 parameters before the vehicle data.
-STAGE1_P = ("V", "gamma", "chi", "Vdot_des", "chidot_des", "gammadot_des", "alpha0", "beta0", "mu0",
+STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
             "w_Tx", "w_Ty", "w_Tz")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
 
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
 STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
-            "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack")
+            "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack", "w_slack_moment")
 STAGE2_U_ON = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
 STAGE2_U_OFF = ("T_L", "T_R", "delta_L", "delta_R")
 STAGE2_NSLACK_ON = 2 * 4 + 2
@@ -37,15 +37,20 @@ INF = float("inf")
 
 
 def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, Any, Any]:
-    """Eq. 2 as ``F_thrust + F_aero + m g - m a_des`` in the flight-path frame (N)."""
+    """Eq. 2 as ``F_thrust + F_aero + m g - m a_k`` in the flight-path frame (N).
+
+    ``prm[:6] = (V, gamma, chi, a_kx, a_ky, a_kz)`` with ``a_k`` the left-hand
+    side ``[Vdot, V chidot cos(gamma), -V gammadot]`` (m/s^2), see
+    :meth:`TranslationalDemand.a_k`.
+    """
     alpha, beta, mu, Tx, Ty, Tz = x
-    V, gamma, chi, Vd, chid, gd = prm[:6]
+    V, gamma, chi = prm[:3]
     D, C, L = aero.forces(V, alpha, beta, ops)
     FT = frames.matvec(frames.L_kb(alpha, beta, mu, ops), (Tx, Ty, Tz))
     FA = frames.matvec(frames.L_ka(mu, ops), (-D, C, -L))
     G = frames.matvec(frames.L_kg(gamma, chi, ops), (0.0, 0.0, vp.environment.g))
     m = vp.mass.m
-    lhs = (Vd, V * chid * ops.cos(gamma), -V * gd)
+    lhs = prm[3:6]
     return tuple(FT[i] + FA[i] + m * G[i] - m * lhs[i] for i in range(3))  # type: ignore[return-value]
 
 
@@ -83,7 +88,8 @@ def _n_coupling(vp: Any, l_c: Any, l_T: Any) -> Any:
 
 
 def _elastic(ca: Any, residuals: list[Any], ranged: list[tuple[Any, Any, Any]], effectors: list[Any],
-             cost: Any, w_slack: Any, name: str, psyms: list[Any], P: Any) -> NLPDefinition:
+             cost: Any, w_slack: Any, name: str, psyms: list[Any], P: Any,
+             n_force: int = 0, w_moment: Any = None) -> NLPDefinition:
     """Equalities ``r = 0`` and ranges ``lo <= v <= hi`` made elastic with an exact L1 penalty.
 
     Each equality gets a pair of non-negative slacks (``r = e+ - e-``), each range
@@ -92,6 +98,9 @@ def _elastic(ca: Any, residuals: list[Any], ranged: list[tuple[Any, Any, Any]], 
     solution has zero slack (the exact demand) whenever the demand is attainable
     and ``w_slack`` exceeds the constraint multipliers.  Slack variables follow
     the effectors in ``x``: ``e+`` (one per equality), ``e-``, then the range slacks.
+    The first ``n_force`` equalities are forces (N), priced ``w_slack``; the
+    other equalities and the ranges are moments (N m), priced ``w_moment``: when
+    not everything is attainable, the moments the attitude needs come first.
     """
     ne, nr = len(residuals), len(ranged)
     E = ca.SX.sym("e", 2 * ne + nr)
@@ -106,7 +115,10 @@ def _elastic(ca: Any, residuals: list[Any], ranged: list[tuple[Any, Any, Any]], 
         lbg += [0.0, -INF]
         ubg += [INF, 0.0]
     X = ca.vertcat(*effectors, E)
-    f = cost + w_slack * ca.sum1(E)
+    wm = w_slack if w_moment is None else w_moment
+    price = [w_slack if i < n_force else wm for i in range(ne)]
+    f = (cost + sum(p * (a + b) for p, a, b in zip(price, ep, en, strict=True))
+         + wm * sum(sr))
     return NLPDefinition(name, X, ca.vertcat(P, *psyms), f, ca.vertcat(*g), tuple(lbg), tuple(ubg))
 
 
@@ -123,13 +135,13 @@ def stage2_nlp_fan_on() -> NLPDefinition:
     U = ca.SX.sym("u", 6)
     TL, TR, TF, dL, dR, dF = (U[i] for i in range(6))
     Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = pr[:9]
-    w = pr[9:16]
+    w = pr[9:17]
     Tx, Ty, Tz, lT, mT, nT = effector_wrench(TL, TR, TF, dL, dR, dF, vp.geometry, ops)
     f = (w[0] * TL ** 2 + w[1] * TR ** 2 + w[2] * TF ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
          + w[5] * dF ** 2)
     res = [Tx - Txd, Ty - Tyd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
     return _elastic(ca, res, [(lT, l_lo, l_hi), (mT, m_lo, m_hi)], [U[i] for i in range(6)], f, w[6],
-                    "stage2_fan_on", psyms, P)
+                    "stage2_fan_on", psyms, P, n_force=3, w_moment=w[7])
 
 
 @lru_cache(maxsize=2)
@@ -147,9 +159,9 @@ def stage2_nlp_fan_off() -> NLPDefinition:
     U = ca.SX.sym("u", 4)
     TL, TR, dL, dR = (U[i] for i in range(4))
     Txd, _, Tzd, l_c, n_c, l_lo, l_hi = pr[:7]
-    w = pr[9:16]
+    w = pr[9:17]
     Tx, _, Tz, lT, _, nT = effector_wrench_fan_off(TL, TR, dL, dR, vp.geometry, ops)
     f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
     res = [Tx - Txd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
     return _elastic(ca, res, [(lT, l_lo, l_hi)], [U[i] for i in range(4)], f, w[6],
-                    "stage2_fan_off", psyms, P)
+                    "stage2_fan_off", psyms, P, n_force=2, w_moment=w[7])

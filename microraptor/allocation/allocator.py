@@ -110,7 +110,10 @@ def _f(v: float) -> float:
 
 
 def _finite_demand(d: TranslationalDemand) -> TranslationalDemand:
-    return TranslationalDemand(_f(d.Vdot_des), _f(d.chidot_des), _f(d.gammadot_des))
+    a = None if d.a_ned is None else (_f(d.a_ned[0]), _f(d.a_ned[1]), _f(d.a_ned[2]))
+    return TranslationalDemand(_f(d.Vdot_des), _f(d.chidot_des), _f(d.gammadot_des), a,
+                               None if d.gamma_k is None else _f(d.gamma_k),
+                               None if d.chi_k is None else _f(d.chi_k))
 
 
 def _finite_state(s: FlightState) -> FlightState:

@@ -94,12 +94,14 @@ class Stage1Config:
     beta_bounds: tuple[float, float]
     mu_bounds: tuple[float, float]
     ranges: tuple[VariableRange, ...]
+    pitch_limit: float = math.radians(85.0)
 
 
 @dataclass(frozen=True)
 class Stage2Config:
     correction: tuple[float, float]
     w_slack: float
+    moment_priority: float
     fan_on_threshold: float
     fan_off_threshold: float
     gain_eps: float
@@ -193,10 +195,12 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             beta_bounds=_pair(s1["beta_bounds_deg"], _DEG),
             mu_bounds=_pair(s1["mu_bounds_deg"], _DEG),
             ranges=_ranges(s1["ranges"]),
+            pitch_limit=float(s1["pitch_limit_deg"]) * _DEG,
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
             w_slack=float(s2["w_slack"]),
+            moment_priority=float(s2["moment_priority"]),
             fan_on_threshold=float(s2["fan_on_threshold"]),
             fan_off_threshold=float(s2["fan_off_threshold"]),
             gain_eps=float(s2["gain_eps"]),
@@ -291,6 +295,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
             for i, j, v in _upper(getattr(tm, key)):
                 out.append(FlatParam(f"strategy.{task}.{key}.a{i + 1}{j + 1}", v, "1",
                                      f"judgement a{i + 1}{j + 1} of {key}, task {task} (inverted AHP scale)"))
+    out.append(FlatParam("stage1.pitch_limit", cfg.stage1.pitch_limit, "rad",
+                         "largest commanded pitch attitude |gamma_k + alpha_c| of stage 1"))
     for k, v in enumerate(cfg.stage1.correction):
         out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
                              f"Eq. 11 correction factor of group S{k + 1}"))
@@ -313,6 +319,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                 FlatParam(f"expert.{key}.hi", hi, unit, f"expert-system ramp {key}, end")]
     c2 = cfg.stage2
     out += [FlatParam("stage2.w_slack", c2.w_slack, "1", "exact-penalty weight of the elastic slacks"),
+            FlatParam("stage2.moment_priority", c2.moment_priority, "1",
+                      "price of a moment slack (per N m) over a force slack (per N)"),
             FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
             FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
             FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)")]
@@ -362,11 +370,13 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
     stage1 = Stage1Config(
         correction=tuple(get(f"stage1.correction.S{k + 1}", v) for k, v in enumerate(s1.correction)),  # type: ignore[arg-type]
         alpha_balance=s1.alpha_balance, alpha_bounds=s1.alpha_bounds, beta_bounds=s1.beta_bounds,
-        mu_bounds=s1.mu_bounds, ranges=ranges("stage1", s1.ranges))
+        mu_bounds=s1.mu_bounds, ranges=ranges("stage1", s1.ranges),
+        pitch_limit=get("stage1.pitch_limit", s1.pitch_limit))
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),
-        w_slack=get("stage2.w_slack", s2.w_slack), fan_on_threshold=get("stage2.fan_on_threshold",
+        w_slack=get("stage2.w_slack", s2.w_slack),
+        moment_priority=get("stage2.moment_priority", s2.moment_priority), fan_on_threshold=get("stage2.fan_on_threshold",
                                                                            s2.fan_on_threshold),
         fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
         gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,

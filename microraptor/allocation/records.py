@@ -6,6 +6,7 @@ frame (Eq. 1-2); forces ``Tx, Ty, Tz`` and moments ``l, m, n`` are body FRD axes
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 EFFECTOR_NAMES = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "delta_a", "delta_e")
@@ -15,12 +16,34 @@ EFFECTOR_NAMES = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "delta_a
 class TranslationalDemand:
     """Stage-1 input from the translational dynamics loop (Eq. 1).
 
-    Vdot_des in m/s^2, chidot_des and gammadot_des in rad/s.
+    Vdot_des in m/s^2, chidot_des and gammadot_des in rad/s, in the measured
+    flight-path frame.  Optionally the same demand as NED acceleration
+    ``a_ned`` (m/s^2, gravity excluded) with the frame ``(gamma_k, chi_k)``
+    (rad) the controller builds its attitude command on: then Eq. 2's left-hand
+    side is ``L_kg(gamma_k, chi_k) a_ned``, exact at every speed (VEHICLE.md's
+    robust reading), and stage 1 works in that frame.
     """
 
     Vdot_des: float
     chidot_des: float
     gammadot_des: float
+    a_ned: tuple[float, float, float] | None = None
+    gamma_k: float | None = None
+    chi_k: float | None = None
+
+    def frame(self, gamma: float, chi: float) -> tuple[float, float]:
+        """(gamma, chi) of the frame stage 1 works in (the measured one unless given)."""
+        if self.a_ned is None or self.gamma_k is None or self.chi_k is None:
+            return gamma, chi
+        return self.gamma_k, self.chi_k
+
+    def a_k(self, V: float, gamma: float, chi: float) -> tuple[float, float, float]:
+        """Eq. 2's left-hand side ``[Vdot, V chidot cos(gamma), -V gammadot]`` (m/s^2) in :meth:`frame`."""
+        if self.a_ned is None or self.gamma_k is None or self.chi_k is None:
+            return (self.Vdot_des, V * self.chidot_des * math.cos(gamma), -V * self.gammadot_des)
+        from ..frames import L_kg, matvec
+
+        return matvec(L_kg(self.gamma_k, self.chi_k), self.a_ned)
 
 
 @dataclass(frozen=True)

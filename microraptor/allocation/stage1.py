@@ -37,7 +37,8 @@ def thrust_for_angles(demand: TranslationalDemand, state: FlightState, alpha: fl
                       ) -> tuple[float, float, float]:
     """Body-axis thrust (N) that satisfies Eq. 2 exactly at the given wind angles (rad)."""
     aero = aero_factory(vp)
-    prm = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des, demand.gammadot_des)
+    gk, ck = demand.frame(state.gamma, state.chi)
+    prm = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
     r = eq2_residual((alpha, beta, mu, 0.0, 0.0, 0.0), prm, vp, aero, MATH)
     # residual = L_kb T + rest = 0  =>  T = -L_kb^T rest
     T = frames.matvec(frames.transpose(frames.L_kb(alpha, beta, mu)), r)
@@ -116,14 +117,17 @@ class Stage1Allocator:
         return self._schedule.weights(memberships, self.sc)
 
     def memberships(self, demand: TranslationalDemand, state: FlightState) -> np.ndarray:
-        a_lat = state.V * demand.chidot_des * math.cos(state.gamma)
+        a_lat = demand.a_k(state.V, state.gamma, state.chi)[1]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
-    def _bounds(self, fan_active: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, fan_active: bool, gamma_k: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
-        lbx = np.array([c.alpha_bounds[0], c.beta_bounds[0], c.mu_bounds[0], *lo])
-        ubx = np.array([c.alpha_bounds[1], c.beta_bounds[1], c.mu_bounds[1], *hi])
+        # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
+        a_lo = max(c.alpha_bounds[0], -c.pitch_limit - gamma_k)
+        a_hi = min(c.alpha_bounds[1], c.pitch_limit - gamma_k)
+        lbx = np.array([a_lo, c.beta_bounds[0], c.mu_bounds[0], *lo])
+        ubx = np.array([a_hi, c.beta_bounds[1], c.mu_bounds[1], *hi])
         return lbx, ubx
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
@@ -131,12 +135,13 @@ class Stage1Allocator:
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None) -> NLPSolution:
         """One solve of Eq. 7 s.t. Eq. 2 with explicit weights and alpha_0, beta_0, mu_0 (no state change)."""
-        abal = -state.gamma if self._balance == "minus_gamma" else 0.0
-        p = np.concatenate([[state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des,
-                             demand.gammadot_des, *angles0, abal], np.asarray(weights, float),
+        gk, ck = demand.frame(state.gamma, state.chi)
+        abal = -gk if self._balance == "minus_gamma" else 0.0
+        p = np.concatenate([[state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi),
+                             *angles0, abal], np.asarray(weights, float),
                             self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
-        lbx, ubx = self._bounds(fan_active)
+        lbx, ubx = self._bounds(fan_active, gk)
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
@@ -190,8 +195,8 @@ class Stage1Allocator:
         if ok:
             resid = float(np.max(np.abs(sol.g)))  # Eq. 2 rows at the solution (N)
         else:
-            demand_p = (state.V, state.gamma, state.chi, demand.Vdot_des, demand.chidot_des,
-                        demand.gammadot_des)
+            gk, ck = demand.frame(state.gamma, state.chi)
+            demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
             res = eq2_residual(tuple(float(v) for v in x), demand_p, self.params, self._aero, MATH)
             resid = max(abs(float(v)) for v in res)
         info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)

@@ -123,7 +123,8 @@ class Stage2Allocator:
         mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7])
         mem = memberships if memberships is not None else (0.0, 0.0, 0.0, 1.0, 0.0)
         w = self.weights(mem)
-        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, [cfg.w_slack], self._pvec])
+        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, [cfg.w_slack, cfg.w_slack * cfg.moment_priority],
+                            self._pvec])
         assert p.size - self._pvec.size == len(STAGE2_P)
         idx = _ON_IDX if fan_active else _OFF_IDX
         nslack = STAGE2_NSLACK_ON if fan_active else STAGE2_NSLACK_OFF
