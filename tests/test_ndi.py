@@ -310,7 +310,7 @@ def test_path_frame_falls_back_to_heading_continuously():
     ls = CFG.low_speed
     psi, gam, chi = 0.4, 0.3, 1.2
     V_full = ls.V_heading_hi / math.cos(gam)
-    assert path_frame(V_full, gam, chi, psi, ls) == (gam, chi)
+    assert path_frame(V_full, gam, chi, psi, ls) == pytest.approx((gam, chi), abs=1e-12)
     assert path_frame(0.0, gam, chi, psi, ls) == (0.0, psi)
     eps = 1e-9
     a = path_frame(V_full - eps, gam, chi, psi, ls)
