@@ -188,3 +188,54 @@ def in_fresh_process(fn: Any, *args: Any, timeout: float = 300.0, **kwargs: Any)
         return result, proc.returncode, proc.stderr[-4000:]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def rss_bytes() -> int:
+    """Resident set size of this process (bytes), from /proc."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def long_run(root: str, ssd: str, stop_time: float, step_size: float, sample_every_s: float,
+             record_every_s: float, start_values: dict[str, str]) -> dict[str, Any]:
+    """Run ``ssd`` with the project's master to ``stop_time`` (s), sampling this process's RSS.
+
+    Returns the RSS (bytes) at each multiple of ``sample_every_s`` of simulated time,
+    the recorded rows (one per ``record_every_s``), the wall time and any error.
+    """
+    import gc
+
+    sys.path.insert(0, root)
+    from orchestration import ssp
+    from orchestration.master import apply_start_values, build_execution
+    from orchestration.results import TimeSeriesObserver
+
+    structure = ssp.load(ssd)
+    ex = build_execution(structure, step_size=step_size)
+    apply_start_values(ex, [ssp.parse_start_value(f"{k}={v}") for k, v in start_values.items()])
+    h_ns = ex.algorithm.base_step_ns
+    every = round(sample_every_s * 1e9 / h_ns)
+    recorder = TimeSeriesObserver(interval_steps=round(record_every_s * 1e9 / h_ns))
+    samples: list[tuple[float, int]] = []
+
+    class RssObserver:
+        def attach(self, execution: Any) -> None: ...
+
+        def record(self, execution: Any) -> None:
+            if execution.step_count % every == 0:
+                gc.collect()
+                samples.append((execution.time, rss_bytes()))
+
+        def finish(self, execution: Any, error: Any) -> None: ...
+
+    ex.observers += [recorder, RssObserver()]
+    error = None
+    t0 = time.monotonic()
+    try:
+        ex.initialize(round(stop_time * 1e9))
+        ex.simulate_until(round(stop_time * 1e9))
+    except Exception as exc:
+        error = str(exc)
+    finally:
+        ex.terminate(None if error is None else RuntimeError(error))
+    return {"samples": samples, "result": recorder.result(), "wall": time.monotonic() - t0, "error": error}
