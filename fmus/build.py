@@ -2,7 +2,9 @@
 
 Usage::
 
-    python -m fmus.build [--out build/fmus] [NAME ...]
+    python -m fmus.build [--out build/fmus] [--ssp-out build/ssp] [NAME ...]
+
+Without names it also packs the SSP variants of ``ssp/`` into ``build/ssp/``.
 
 Each FMU bundles its own copy of the pure core (``microraptor``) and of the
 FMI glue (``microraptor_fmi``), stamped with one build id: a hash of every
@@ -216,12 +218,27 @@ def build_all(out: Path | None = None, names: list[str] | None = None, quiet: bo
     return built
 
 
+def pack_ssp(fmu_dir: Path, out: Path | None = None, quiet: bool = False) -> list[Path]:
+    """Pack the SSP variants of ``ssp/`` with the FMUs of ``fmu_dir`` into ``build/ssp/``."""
+    from orchestration.variants import pack
+
+    out = Path(out or ROOT / "build" / "ssp")
+    archives = pack(fmu_dir, out)
+    if not quiet:
+        for a in archives:
+            print(f"packed {a.relative_to(ROOT) if a.is_relative_to(ROOT) else a}")
+    return archives
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__.split("\n\n")[0])
-    ap.add_argument("names", nargs="*", help="FMUs to build (default: all)")
-    ap.add_argument("--out", type=Path, default=ROOT / "build" / "fmus", help="output folder")
+    ap.add_argument("names", nargs="*", help="FMUs to build (default: all, then the SSP archives)")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "fmus", help="output folder of the FMUs")
+    ap.add_argument("--ssp-out", type=Path, default=ROOT / "build" / "ssp", help="output folder of the archives")
     a = ap.parse_args(argv)
     build_all(a.out, a.names)
+    if not a.names:
+        pack_ssp(a.out, a.ssp_out)
     return 0
 
 

@@ -76,13 +76,14 @@ class ReferenceLoop:
                                  int(sp.get("seed", 1)), bool(sp.get("fan_schedule", False)), data)
         # Plant (its FMU defaults, then the parameter set).
         plant_defaults = {"x0": 0.0, "y0": 0.0, "z0": 0.0, "vx0": 20.0, "vy0": 0.0, "vz0": 0.0,
-                          "p0": 0.0, "q0": 0.0, "r0": 0.0, "h_max": 0.002, "trim_initial": True}
+                          "p0": 0.0, "q0": 0.0, "r0": 0.0, "h_max": 0.002, "trim_initial": True,
+                          "trim_fan_on": False}
         pl = {**plant_defaults, **pp}
         if not pl["trim_initial"]:
             raise NotImplementedError("the reference loop starts trimmed (Plant.trim_initial = true)")
         vp = _vehicle(pp)
-        self.fan0 = bool(self.scenario.outputs(0.0)["fan_on"])
-        st = trim((pl["vx0"], pl["vy0"], pl["vz0"]), (pl["x0"], pl["y0"], pl["z0"]), vp, fan_on=self.fan0).state
+        st = trim((pl["vx0"], pl["vy0"], pl["vz0"]), (pl["x0"], pl["y0"], pl["z0"]), vp,
+                  fan_on=bool(pl["trim_fan_on"])).state
         st.x[10:13] = [pl["p0"], pl["q0"], pl["r0"]]
         self.plant = Plant(params=vp, h_max=float(pl["h_max"]), state=st)
         # Controller.

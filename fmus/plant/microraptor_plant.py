@@ -66,7 +66,9 @@ class Plant(Fmi2Slave):
         self.register_parameters(_IC_REAL)
         self.register_parameters([
             ParamSpec("trim_initial", True, "1",
-                      "start trimmed in straight flight at (vx0, vy0, vz0) with the lift fan as fan_on says",
+                      "start trimmed in straight flight at (vx0, vy0, vz0)", type="Boolean"),
+            ParamSpec("trim_fan_on", False, "1",
+                      "the initial trim may use the lift fan (set it as the scenario's fan is at t0)",
                       type="Boolean"),
             ParamSpec("h_max", 0.002, "s", "largest integration substep (RK4)", min=1e-5, max=0.1),
         ])
@@ -92,7 +94,7 @@ class Plant(Fmi2Slave):
         pos = tuple(self.values(("x0", "y0", "z0")))
         vel = tuple(self.values(("vx0", "vy0", "vz0")))
         if self.value("trim_initial"):
-            state = trim(vel, pos, vp, fan_on=bool(self.value("fan_on"))).state
+            state = trim(vel, pos, vp, fan_on=bool(self.value("trim_fan_on"))).state
         else:
             q = frames.euler_to_quat(*self.values(("phi0", "theta0", "psi0")))
             x = [*pos, *vel, *q, *self.values(("p0", "q0", "r0"))]
