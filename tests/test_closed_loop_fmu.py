@@ -1,0 +1,78 @@
+"""The four-FMU closed loop against the in-process reference loop, and the SSP sources."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from microraptor.closed_loop import ReferenceLoop
+from orchestration.results import read_csv
+from orchestration.ssp import load_ssv
+
+ROOT = Path(__file__).resolve().parent.parent
+ROUND_OFF = 1e-9  # relative to each column's largest magnitude
+COMPARE_TIME = 30.0  # s
+
+
+def _parameters(variant: str) -> dict[str, dict[str, object]]:
+    from orchestration.variants import variant as get
+
+    v = get(variant)
+    return {c: {p.name: p.value for p in load_ssv(ROOT / "ssp" / f)} for c, f in v.parameter_sets.items()}
+
+
+def _run_cli(archive: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    # A fresh process: the FMUs refuse to share an interpreter with the checkout's core.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(archive), "--output-file",
+                           str(out), *extra], capture_output=True, text=True, env=env, cwd=out.parent,
+                          timeout=900)
+
+
+@pytest.fixture(scope="session")
+def archives(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from fmus.build import pack_ssp
+
+    out = tmp_path_factory.mktemp("ssp")
+    return {p.stem: p for p in pack_ssp(next(iter(built_fmus.values())).parent, out, quiet=True)}
+
+
+@pytest.mark.fmu
+@pytest.mark.parametrize("algorithm", ["gauss-seidel"])
+def test_fmu_loop_reproduces_reference_loop(archives, tmp_path, algorithm):
+    out = tmp_path / "fmu.csv"
+    proc = _run_cli(archives["example1_strategy1_disturbed"], out, "--stop-time", str(COMPARE_TIME),
+                    "--algorithm", algorithm)
+    assert proc.returncode == 0, proc.stderr
+    fmu = read_csv(out)
+    ref = ReferenceLoop(_parameters("example1_strategy1_disturbed")).run(COMPARE_TIME)
+    np.testing.assert_array_equal(np.asarray(fmu["time"]), ref.time)
+    for name, col in ref.columns.items():
+        got = np.asarray(fmu[name], dtype=float)
+        scale = max(float(np.max(np.abs(col))), 1e-12)
+        assert np.max(np.abs(got - col)) <= ROUND_OFF * scale, name
+    # The comparison is not between two resting states: the vehicle climbed and sped up.
+    assert ref["Plant.z"][-1] < -50.0 and ref["Plant.V"][-1] > 7.0
+
+
+@pytest.mark.fmu
+def test_every_variant_validates_against_its_fmus(archives):
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    for name, path in archives.items():
+        proc = subprocess.run([sys.executable, "-m", "orchestration.cli", "validate", str(path)],
+                              capture_output=True, text=True, env=env, timeout=300)
+        assert proc.returncode == 0, (name, proc.stderr)
+        assert "4 components" in proc.stdout
+
+
+def test_ssp_sources_are_current(tmp_path):
+    from orchestration.variants import write_sources
+
+    for p in write_sources(tmp_path):
+        rel = p.relative_to(tmp_path)
+        assert (ROOT / "ssp" / rel).read_bytes() == p.read_bytes(), f"ssp/{rel} is stale: run python -m orchestration.variants"
