@@ -1,0 +1,477 @@
+"""Reproduce the paper's simulation examples through the FMU co-simulation: runs, figures, tables, report.
+
+``python -m orchestration.paper`` runs the SSP archives of ``build/ssp/``
+(Example 1 with strategy 1 and strategy 2, each with and without the Eq. 22
+disturbance, and Example 2) through our master, each in a process of its own
+(the FMUs are Python code: one interpreter per co-simulation), writes one
+Parquet file per run, then the paper's figures (PNG), Tables 2-4 beside the
+paper's values, the cross-checks of SCENARIOS.md and a Markdown report under
+``results/``.
+
+The analysis (this process) uses the pure core for physics (Eq. 14 thrust
+vector, aerodynamic lift); it never loads an FMU, so it may import the core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing as mp
+import sys
+import time
+import tomllib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .variants import VARIANTS, Variant
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = tomllib.loads((Path(__file__).with_name("paper_data.toml")).read_text())
+TABLE_TIMES_1 = [row[0] for row in PAPER["table2"]["rows"]]
+TABLE_TIMES_2 = [row[0] for row in PAPER["table4"]["rows"]]
+DEG = 180.0 / math.pi
+_DEG_COLS = {"alpha", "beta", "mu", "delta_L", "delta_R", "delta_F"}
+
+
+# --------------------------------------------------------------------------- running
+def _run_one(archive: str, out: str) -> dict[str, Any]:
+    """One co-simulation (in a worker process); returns its summary as a dict."""
+    from .run import RunFailed, simulate
+    from .ssp import load
+
+    t0 = time.perf_counter()
+    try:
+        r = simulate(load(archive), output_file=out, progress=False)
+        s = r.summary
+        return {"archive": archive, "ok": True, "wall": s.wall_time, "rtf": s.real_time_factor,
+                "share": s.component_share, "error": None}
+    except RunFailed as exc:
+        return {"archive": archive, "ok": False, "wall": time.perf_counter() - t0, "rtf": 0.0, "share": {},
+                "error": str(exc)}
+
+
+def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers: int = 2
+                 ) -> dict[str, dict[str, Any]]:
+    """Run each variant's archive into ``out_dir/<variant>.parquet``; return the summaries."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    missing = [v.name for v in variants if not (ssp_dir / f"{v.name}.ssp").exists()]
+    if missing:
+        raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(missing)}.ssp: run python -m fmus.build first")
+    from tqdm import tqdm
+
+    done: dict[str, dict[str, Any]] = {}
+    ctx = mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+        futs = {pool.submit(_run_one, str(ssp_dir / f"{v.name}.ssp"), str(out_dir / f"{v.name}.parquet")): v
+                for v in variants}
+        bar = tqdm(total=len(futs), desc="co-simulations", unit="run", disable=None)
+        for f in as_completed(futs):
+            v = futs[f]
+            done[v.name] = f.result()
+            bar.update(1)
+            s = done[v.name]
+            bar.write(f"  {v.name}: {'ok' if s['ok'] else 'FAILED'} in {s['wall']:.1f} s"
+                      + (f" ({s['rtf']:.1f}x real time)" if s["ok"] else f": {s['error']}"))
+        bar.close()
+    return done
+
+
+def load_results(out_dir: Path, variants: list[Variant]) -> dict[str, np.ndarray]:
+    from .results import read_parquet
+
+    return {v.name: read_parquet(out_dir / f"{v.name}.parquet") for v in variants
+            if (out_dir / f"{v.name}.parquet").exists()}
+
+
+# --------------------------------------------------------------------------- analysis
+def at(res: np.ndarray, name: str, t: float) -> float:
+    """Value of column ``name`` at time t (nearest sample)."""
+    i = int(np.argmin(np.abs(res["time"] - t)))
+    return float(res[name][i])
+
+
+def tracking(res: np.ndarray) -> dict[str, float]:
+    """3-D position error between plant and reference: RMS and max (m), and when the max occurs."""
+    e = np.sqrt(sum((np.asarray(res[f"Plant.{a}"]) - np.asarray(res[f"Scenario.{a}_c"])) ** 2 for a in "xyz"))
+    i = int(np.argmax(e))
+    return {"rms": float(np.sqrt(np.mean(e ** 2))), "max": float(e[i]), "t_max": float(res["time"][i])}
+
+
+def table_rows(res: np.ndarray, times: list[float], columns: list[str]) -> list[list[float]]:
+    return [[at(res, f"Plant.{c}", t) * (DEG if c in _DEG_COLS else 1.0) for c in columns] for t in times]
+
+
+def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
+    """SCENARIOS.md C1: upward thrust of T_L, T_R, T_F and aerodynamic lift (N) at time t, NED."""
+    from microraptor import frames
+    from microraptor.aero import FullEnvelopeAero
+    from microraptor.params import default_params
+    from microraptor.propulsion import effector_wrench
+
+    vp = default_params()
+    g = {n: at(res, f"Plant.{n}", t) for n in ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "phi",
+                                              "theta", "psi", "V", "alpha", "beta")}
+    Tx, Ty, Tz, *_ = effector_wrench(g["T_L"], g["T_R"], g["T_F"], g["delta_L"], g["delta_R"], g["delta_F"],
+                                     vp.geometry)
+    L_gb = frames.transpose(frames.euler_to_dcm(g["phi"], g["theta"], g["psi"]))
+    thrust_up = -frames.matvec(L_gb, (Tx, Ty, Tz))[2]
+    aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
+    D, C, L = aero.forces(g["V"], g["alpha"], g["beta"])
+    Fa_b = frames.matvec(frames.L_ba(g["alpha"], g["beta"]), (-D, C, -L))
+    aero_up = -frames.matvec(L_gb, Fa_b)[2]
+    weight = vp.mass.m * vp.environment.g
+    return {"thrust_up": thrust_up, "aero_up": aero_up, "weight": weight}
+
+
+@dataclass(frozen=True)
+class Limits:
+    T_max: float
+    T_F_max: float
+    d_min: float
+    d_max: float
+    vane: float
+    surface: float
+
+
+def _limits() -> Limits:
+    from microraptor.params import default_params
+
+    vp = default_params()
+    return Limits(vp.engines.T_max, vp.fan.T_max, vp.engines.delta_min, vp.engines.delta_max, vp.fan.vane_max,
+                  vp.surfaces.delta_max)
+
+
+def limit_violations(res: np.ndarray, tol: float = 1e-9) -> list[str]:
+    """Effectors outside their position limits anywhere in the run (empty: none)."""
+    lim = _limits()
+    bad = []
+    checks = {"T_L": (0.0, lim.T_max), "T_R": (0.0, lim.T_max), "T_F": (0.0, lim.T_F_max),
+              "delta_L": (lim.d_min, lim.d_max), "delta_R": (lim.d_min, lim.d_max),
+              "delta_F": (-lim.vane, lim.vane), "delta_a": (-lim.surface, lim.surface),
+              "delta_e": (-lim.surface, lim.surface)}
+    for n, (lo, hi) in checks.items():
+        x = np.asarray(res[f"Plant.{n}"])
+        if np.any(x < lo - tol) or np.any(x > hi + tol):
+            bad.append(f"{n} in [{x.min():.4g}, {x.max():.4g}] outside [{lo:.4g}, {hi:.4g}]")
+    return bad
+
+
+# --------------------------------------------------------------------------- figures
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _pair(results: dict[str, np.ndarray], base: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+    return results.get(base), results.get(f"{base}_disturbed")
+
+
+def figures(results: dict[str, np.ndarray], out: Path) -> list[Path]:
+    """The paper's figures (one PNG each) from whatever runs are present."""
+    plt = _plt()
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+
+    def save(fig: Any, name: str) -> None:
+        p = out / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    s1, s1d = _pair(results, "example1_strategy1")
+    s2, s2d = _pair(results, "example1_strategy2")
+    main = s1 if s1 is not None else s1d
+    if main is not None:
+        # Fig. 8: flight path
+        fig = plt.figure(figsize=(9, 6))
+        ax = fig.add_subplot(projection="3d")
+        for res, lab, st in ((s1, "strategy 1", "-"), (s2, "strategy 2", "-"), (main, "reference", "--")):
+            if res is None:
+                continue
+            pre = "Scenario." if lab == "reference" else "Plant."
+            suf = "_c" if lab == "reference" else ""
+            ax.plot(res[f"{pre}x{suf}"], res[f"{pre}y{suf}"], -np.asarray(res[f"{pre}z{suf}"]), st, label=lab)
+        ax.set_xlabel("x north (m)")
+        ax.set_ylabel("y east (m)")
+        ax.set_zlabel("altitude -z (m)")
+        ax.set_title("Fig. 8: flight path, Example 1")
+        ax.legend()
+        save(fig, "fig08_flight_path.png")
+        # Fig. 9: three-axis velocity with reference
+        fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        for k, a in enumerate("xyz"):
+            axs[k].plot(main["time"], main[f"Scenario.v{a}_c"], "k--", label="reference")
+            for res, lab in ((s1, "strategy 1"), (s2, "strategy 2")):
+                if res is not None:
+                    axs[k].plot(res["time"], res[f"Plant.v{a}"], label=lab)
+            axs[k].set_ylabel(f"v{a} (m/s, NED)")
+            axs[k].grid(True, alpha=0.3)
+        axs[0].legend()
+        axs[-1].set_xlabel("time (s)")
+        axs[0].set_title("Fig. 9: three-axis velocity, Example 1")
+        save(fig, "fig09_velocity.png")
+        # Fig. 10: flight path angles
+        fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for res, lab in ((s1, "strategy 1"), (s2, "strategy 2")):
+            if res is not None:
+                axs[0].plot(res["time"], np.asarray(res["Plant.gamma"]) * DEG, label=lab)
+                axs[1].plot(res["time"], np.asarray(res["Plant.chi"]) * DEG, label=lab)
+        axs[0].set_ylabel("gamma (deg)")
+        axs[1].set_ylabel("chi (deg)")
+        axs[1].set_xlabel("time (s)")
+        axs[0].legend()
+        axs[0].set_title("Fig. 10: flight-path angles, Example 1")
+        for a in axs:
+            a.grid(True, alpha=0.3)
+        save(fig, "fig10_flight_path_angles.png")
+    # Fig. 11: wind angles, both strategies, dotted undisturbed / solid disturbed
+    for tag, (u, d) in (("strategy1", (s1, s1d)), ("strategy2", (s2, s2d))):
+        if u is None and d is None:
+            continue
+        fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+        for k, n in enumerate(("alpha", "beta", "mu")):
+            if d is not None:
+                axs[k].plot(d["time"], np.asarray(d[f"Plant.{n}"]) * DEG, "-", lw=0.8, color="tab:orange",
+                            label="with disturbance")
+            if u is not None:
+                axs[k].plot(u["time"], np.asarray(u[f"Plant.{n}"]) * DEG, "--", lw=1.2, color="tab:blue",
+                            label="no disturbance")
+            axs[k].set_ylabel(f"{n} (deg)")
+            axs[k].grid(True, alpha=0.3)
+        axs[0].legend()
+        axs[-1].set_xlabel("time (s)")
+        axs[0].set_title(f"Fig. 11: wind angles, Example 1, {tag.replace('strategy', 'strategy ')}")
+        save(fig, f"fig11_wind_angles_{tag}.png")
+    # Fig. 12: engine system states
+    for tag, (u, d) in (("strategy1", (s1, s1d)), ("strategy2", (s2, s2d))):
+        if u is None and d is None:
+            continue
+        fig, axs = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+        for k, (n, unit, scale) in enumerate((("T_L", "N", 1.0), ("T_R", "N", 1.0), ("T_F", "N", 1.0),
+                                             ("delta_L", "deg", DEG), ("delta_R", "deg", DEG),
+                                             ("delta_F", "deg", DEG))):
+            a = axs[k % 3][k // 3]
+            if d is not None:
+                a.plot(d["time"], np.asarray(d[f"Plant.{n}"]) * scale, "-", lw=0.8, color="tab:orange",
+                       label="with disturbance")
+            if u is not None:
+                a.plot(u["time"], np.asarray(u[f"Plant.{n}"]) * scale, "--", lw=1.2, color="tab:blue",
+                       label="no disturbance")
+            a.set_ylabel(f"{n} ({unit})")
+            a.grid(True, alpha=0.3)
+        axs[0][0].legend()
+        axs[2][0].set_xlabel("time (s)")
+        axs[2][1].set_xlabel("time (s)")
+        fig.suptitle(f"Fig. 12: engine system states, Example 1, {tag.replace('strategy', 'strategy ')}")
+        save(fig, f"fig12_engine_states_{tag}.png")
+    # Fig. 13 / 15: attitude at the table times (side view, body axis and thrust vectors)
+    for tag, res, times in (("example1", s1, TABLE_TIMES_1), ("example1_strategy2", s2, TABLE_TIMES_1),
+                            ("example2", results.get("example2"), TABLE_TIMES_2)):
+        if res is not None:
+            save(attitude_figure(plt, res, times, tag), f"fig{13 if 'example1' in tag else 15}_attitude_{tag}.png")
+    # Fig. 14: Example 2 histories
+    e2 = results.get("example2")
+    if e2 is not None:
+        fig, axs = plt.subplots(3, 2, figsize=(12, 10))
+        t = e2["time"]
+        axs[0][0].plot(e2["Scenario.y_c"], e2["Scenario.x_c"], "k--", label="reference")
+        axs[0][0].plot(e2["Plant.y"], e2["Plant.x"], label="flight")
+        axs[0][0].set_xlabel("y east (m)")
+        axs[0][0].set_ylabel("x north (m)")
+        axs[0][0].set_title("(a) path, top view")
+        axs[0][0].legend()
+        for a_ in "xyz":
+            axs[0][1].plot(t, e2[f"Plant.v{a_}"], label=f"v{a_}")
+            axs[0][1].plot(t, e2[f"Scenario.v{a_}_c"], "k--", lw=0.8)
+        axs[0][1].set_ylabel("velocity (m/s, NED)")
+        axs[0][1].set_title("(b, c) velocities (dashed: reference)")
+        axs[0][1].legend()
+        for n in ("phi", "theta", "psi", "chi"):
+            axs[1][0].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
+        axs[1][0].set_ylabel("angle (deg)")
+        axs[1][0].set_title("(d) attitude and course")
+        axs[1][0].legend()
+        for n in ("alpha", "beta", "mu"):
+            axs[1][1].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
+        axs[1][1].set_ylabel("angle (deg)")
+        axs[1][1].set_title("wind angles")
+        axs[1][1].legend()
+        for n in ("T_L", "T_R", "T_F"):
+            axs[2][0].plot(t, e2[f"Plant.{n}"], label=n)
+        axs[2][0].set_ylabel("thrust (N)")
+        axs[2][0].set_title("(e) thrusts")
+        axs[2][0].legend()
+        for n in ("delta_L", "delta_R", "delta_F"):
+            axs[2][1].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
+        axs[2][1].set_ylabel("deflection (deg)")
+        axs[2][1].set_title("(f) nozzles and vane")
+        axs[2][1].legend()
+        for row in axs[1:]:
+            for a in row:
+                a.set_xlabel("time (s)")
+                a.grid(True, alpha=0.3)
+        axs[0][1].set_xlabel("time (s)")
+        fig.suptitle("Fig. 14: Example 2, lateral manoeuvre in transition flight")
+        save(fig, "fig14_example2.png")
+    return paths
+
+
+def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str) -> Any:
+    """Side and top views of the body x axis and the three thrust vectors at the given times."""
+    from microraptor import frames
+
+    fig, axs = plt.subplots(2, len(times), figsize=(3.0 * len(times), 6.0))
+    axs = np.atleast_2d(axs)
+    for k, t in enumerate(times):
+        g = {n: at(res, f"Plant.{n}", t) for n in ("phi", "theta", "psi", "T_L", "T_R", "T_F", "delta_L",
+                                                  "delta_R", "delta_F", "V", "alpha")}
+        L_gb = frames.transpose(frames.euler_to_dcm(g["phi"], g["theta"], g["psi"]))
+        nose = frames.matvec(L_gb, (0.5, 0.0, 0.0))
+        tail = frames.matvec(L_gb, (-0.5, 0.0, 0.0))
+        wing = frames.matvec(L_gb, (0.0, 0.78, 0.0))
+        jets = [(frames.matvec(L_gb, (-0.4, -0.1, 0.0)), frames.matvec(L_gb, (g["T_L"] * math.cos(g["delta_L"]),
+                                                                             0.0, g["T_L"] * math.sin(g["delta_L"])))),
+                (frames.matvec(L_gb, (-0.4, 0.1, 0.0)), frames.matvec(L_gb, (g["T_R"] * math.cos(g["delta_R"]),
+                                                                            0.0, g["T_R"] * math.sin(g["delta_R"])))),
+                (frames.matvec(L_gb, (0.4, 0.0, 0.0)), frames.matvec(L_gb, (0.0, g["T_F"] * math.sin(g["delta_F"]),
+                                                                           -g["T_F"] * math.cos(g["delta_F"]))))]
+        for row, (i, j, xl, yl) in enumerate(((0, 2, "x north (m)", "altitude (m)"), (1, 0, "y east (m)", "x north (m)"))):
+            a = axs[row][k]
+            sgn_j = -1.0 if j == 2 else 1.0
+            a.plot([tail[i], nose[i]], [sgn_j * tail[j], sgn_j * nose[j]], "k-", lw=4)
+            a.plot([-wing[i], wing[i]], [-sgn_j * wing[j], sgn_j * wing[j]], "k-", lw=1.5)
+            for (p, f), col in zip(jets, ("tab:blue", "tab:orange", "tab:green"), strict=True):
+                s = 0.02  # m per N
+                a.arrow(p[i], sgn_j * p[j], s * f[i], sgn_j * s * f[j], color=col, width=0.01,
+                        length_includes_head=True)
+            a.set_xlim(-1, 1)
+            a.set_ylim(-1, 1)
+            a.set_aspect("equal")
+            a.set_xlabel(xl, fontsize=8)
+            a.set_ylabel(yl, fontsize=8)
+            a.tick_params(labelsize=7)
+        axs[0][k].set_title(f"t = {t:g} s\nV = {g['V']:.1f} m/s, alpha = {g['alpha'] * DEG:.1f} deg", fontsize=8)
+    fig.suptitle(f"Attitude and thrust vectors (blue T_L, orange T_R, green T_F; 0.02 m/N), {tag}", fontsize=10)
+    return fig
+
+
+# --------------------------------------------------------------------------- report
+def _md_table(header: list[str], rows: list[list[Any]]) -> str:
+    def fmt(v: Any) -> str:
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def compare_table(res: np.ndarray, key: str) -> tuple[str, list[dict[str, Any]]]:
+    """Markdown of simulated vs paper values of Table ``key`` and the rows as records."""
+    cols = PAPER[key]["columns"]
+    header = ["t (s)"] + [f"{c} sim / paper / diff" for c in cols]
+    rows, recs = [], []
+    for prow in PAPER[key]["rows"]:
+        t, paper = prow[0], prow[1:]
+        sim = table_rows(res, [t], cols)[0]
+        rows.append([f"{t:g}"] + [f"{s:.2f} / {p:g} / {s - p:+.2f}" for s, p in zip(sim, paper, strict=True)])
+        recs.append({"t": t, "sim": dict(zip(cols, sim, strict=True)), "paper": dict(zip(cols, paper, strict=True))})
+    return _md_table(header, rows), recs
+
+
+def analyse(results: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Every figure of merit of the report (also used by the tests)."""
+    a: dict[str, Any] = {"tracking": {k: tracking(r) for k, r in results.items()},
+                         "limits": {k: limit_violations(r) for k, r in results.items()}}
+    for k in ("example1_strategy1", "example1_strategy2"):
+        if k in results:
+            a[f"C1_{k}"] = vertical_balance(results[k], 193.3)
+    return a
+
+
+def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]], figs: list[Path],
+           out: Path) -> Path:
+    a = analyse(results)
+    lines = ["# Microraptor: the paper's simulation examples, reproduced through the FMU co-simulation", "",
+             "Each run: the four FMUs (scenario, NDI controller, two-stage allocator, plant) of "
+             "`build/ssp/<variant>.ssp`, our fixed-step Gauss-Seidel master at 100 Hz. Angles in deg, "
+             "forces in N, positions in m.", "", "## Runs and tracking", ""]
+    rows = []
+    for v in VARIANTS:
+        if v.name not in results:
+            continue
+        tr = a["tracking"][v.name]
+        s = summaries.get(v.name, {})
+        rows.append([v.name, v.title, tr["rms"], tr["max"], tr["t_max"],
+                     "none" if not a["limits"][v.name] else "; ".join(a["limits"][v.name]),
+                     f"{s.get('wall', float('nan')):.1f} s" if s else "-"])
+    lines += [_md_table(["variant", "what", "position error RMS (m)", "max (m)", "at t (s)",
+                         "effector limit violations", "wall time"], rows), ""]
+    for key, var, title in (("table2", "example1_strategy1", "Table 2: strategy 1"),
+                            ("table3", "example1_strategy2", "Table 3: strategy 2"),
+                            ("table4", "example2", "Table 4: Example 2")):
+        if var in results:
+            md, _ = compare_table(results[var], key)
+            lines += [f"## {title} (simulated / paper / difference)", "", md, ""]
+    for k in ("example1_strategy1", "example1_strategy2"):
+        c1 = a.get(f"C1_{k}")
+        if c1:
+            lines += [f"C1 ({k}, t = 193.3 s): thrust up {c1['thrust_up']:.2f} N + aerodynamic up "
+                      f"{c1['aero_up']:.2f} N against m g = {c1['weight']:.2f} N (paper: thrust 48.8 N).", ""]
+    lines += ["## Figures", ""]
+    lines += [f"![{p.stem}]({p.name})" for p in figs]
+    lines += ["", "## What matches the paper and what does not", "", COMPARISON_TEXT]
+    p = out / "report.md"
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+COMPARISON_TEXT = """\
+The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates or
+sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, so the
+states at the table times agree in their trends and balances, not to the digit. The disturbance of
+Eq. 22 is random (seeded here), so the disturbed runs wobble around the undisturbed ones as the
+paper's do, with other details. Where the tables differ most (the nozzle split between left and
+right engine, the vane angle), the allocation is nearly indifferent in the model: those entries
+carry the least information about the method."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m orchestration.paper", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--variants", nargs="*", default=[v.name for v in VARIANTS],
+                    help="variants to run (default: all)")
+    ap.add_argument("--ssp-dir", type=Path, default=ROOT / "build" / "ssp")
+    ap.add_argument("--out", type=Path, default=ROOT / "results")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--skip-run", action="store_true", help="re-make figures and report from existing results")
+    a = ap.parse_args(argv)
+    known = {v.name: v for v in VARIANTS}
+    bad = [n for n in a.variants if n not in known]
+    if bad:
+        print(f"paper: unknown variant(s) {', '.join(bad)}; known: {', '.join(known)}", file=sys.stderr)
+        return 2
+    chosen = [known[n] for n in a.variants]
+    summaries: dict[str, dict[str, Any]] = {}
+    if not a.skip_run:
+        summaries = run_variants(chosen, a.ssp_dir, a.out, a.workers)
+    results = load_results(a.out, chosen)
+    figs = figures(results, a.out)
+    rep = report(results, summaries, figs, a.out)
+    an = analyse(results)
+    print(f"results in {a.out}: {len(results)} runs (Parquet), {len(figs)} figures, report {rep}")
+    for k, tr in an["tracking"].items():
+        print(f"  {k:32s} position error RMS {tr['rms']:7.3f} m, max {tr['max']:7.3f} m at {tr['t_max']:.1f} s")
+    failed = [k for k, s in summaries.items() if not s["ok"]]
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
