@@ -376,8 +376,8 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),
         w_slack=get("stage2.w_slack", s2.w_slack),
-        moment_priority=get("stage2.moment_priority", s2.moment_priority), fan_on_threshold=get("stage2.fan_on_threshold",
-                                                                           s2.fan_on_threshold),
+        moment_priority=get("stage2.moment_priority", s2.moment_priority),
+        fan_on_threshold=get("stage2.fan_on_threshold", s2.fan_on_threshold),
         fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
         gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,
         ranges=ranges("stage2", s2.ranges))

@@ -40,6 +40,7 @@ from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrenc
 INF = math.inf
 SAT_TOL = 1e-9
 FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
+SLACK_TOL = 1e-9  # N, N m: total elastic slack of an exact stage-2 answer
 STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 _ON_IDX = (0, 1, 2, 3, 4, 5)  # effector index of each fan-on decision variable
 _OFF_IDX = (0, 1, 3, 4)
@@ -123,8 +124,8 @@ class Stage2Allocator:
         mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7])
         mem = memberships if memberships is not None else (0.0, 0.0, 0.0, 1.0, 0.0)
         w = self.weights(mem)
-        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, [cfg.w_slack, cfg.w_slack * cfg.moment_priority],
-                            self._pvec])
+        prices = [cfg.w_slack, cfg.w_slack * cfg.moment_priority]
+        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, prices, self._pvec])
         assert p.size - self._pvec.size == len(STAGE2_P)
         idx = _ON_IDX if fan_active else _OFF_IDX
         nslack = STAGE2_NSLACK_ON if fan_active else STAGE2_NSLACK_OFF
@@ -197,7 +198,9 @@ class Stage2Allocator:
                              idx: tuple[int, ...], nslack: int, p: np.ndarray, lbx: np.ndarray,
                              ubx: np.ndarray) -> NLPSolution:
         """Warm start from the last solution; on failure, restart from the previous command and
-        then from the middle of the windows (restarts cost time only when a solve fails)."""
+        then from the middle of the windows, and last from SLSQP.  An answer with elastic slack
+        (a demand not met) may be a local minimum: the remaining starts are tried as well and the
+        lowest cost kept.  Restarts cost time only when a solve fails or the demand is not met."""
         warm = self._warm.get(fan_active)
         guess = self._component_guess(p, fan_active, nslack) if warm is None else None
 
@@ -211,20 +214,29 @@ class Stage2Allocator:
             yield 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx)), None, None
 
         total_time, total_iter = 0.0, 0
+        best: NLPSolution | None = None
         for x0, lx, lg in starts():
             x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
             total_time += sol.solve_time
             total_iter += max(sol.iterations, 0)
             if _acceptable(solver, sol, lbx, ubx):
-                break
-        else:
+                if best is None or sol.f < best.f:
+                    best = sol
+                # An exact answer (no slack) ends the search; an inexact one may be a local
+                # minimum of the elastic problem, so the other starts are tried as well.
+                if float(np.sum(best.x[len(idx):])) <= SLACK_TOL:
+                    break
+        if best is None or float(np.sum(best.x[len(idx):])) > SLACK_TOL:
             # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
-                sol = rescue.solve(np.clip(guess, lbx, ubx), p, lbx, ubx)
-                total_time += sol.solve_time
-                total_iter += max(sol.iterations, 0)
+                r = rescue.solve(np.clip(guess, lbx, ubx), p, lbx, ubx)
+                total_time += r.solve_time
+                total_iter += max(r.iterations, 0)
+                if best is None or (_acceptable(rescue, r, lbx, ubx) and r.f < best.f):
+                    best = r
+        sol = best if best is not None else sol
         return replace(sol, solve_time=total_time, iterations=total_iter)
 
 
