@@ -9,6 +9,7 @@ import pytest
 from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
+from microraptor import frames
 from microraptor.allocation import (
     EffectorState,
     FlightState,
@@ -38,6 +39,10 @@ def _inputs(k: int) -> dict[str, float]:
          "p": 0.0, "q": 0.01, "r": 0.0, "T_L": 6.0, "T_R": 6.0, "T_F": 8.0 if k < 80 else 0.0,
          "delta_L": -0.3, "delta_R": -0.3, "delta_F": 0.0, "delta_a": 0.0, "delta_e": 0.0,
          "fan_on": k < 80}
+    # the same demand as NED acceleration in the measured frame (the controller publishes both)
+    a_k = (d["Vdot_des"], V * d["chidot_des"] * math.cos(d["gamma"]), -V * d["gammadot_des"])
+    a_ned = frames.matvec(frames.transpose(frames.L_kg(d["gamma"], d["chi"])), a_k)
+    d.update(ax_des=a_ned[0], ay_des=a_ned[1], az_des=a_ned[2], gamma_k=d["gamma"], chi_k=d["chi"])
     return d
 
 
@@ -55,7 +60,8 @@ def _core(n: int = N) -> np.ndarray:
     rows = []
     for k in range(n):
         u = _inputs(k)
-        r = alloc.step(TranslationalDemand(u["Vdot_des"], u["chidot_des"], u["gammadot_des"]),
+        r = alloc.step(TranslationalDemand(u["Vdot_des"], u["chidot_des"], u["gammadot_des"],
+                                           (u["ax_des"], u["ay_des"], u["az_des"]), u["gamma_k"], u["chi_k"]),
                        MomentDemand(u["l_c"], u["m_c"], u["n_c"]),
                        FlightState(*(u[s] for s in STATE)), u["fan_on"],
                        EffectorState(*(u[s] for s in EFFECTORS)), H)

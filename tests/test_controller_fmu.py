@@ -53,7 +53,7 @@ def test_in_process_wrapper_matches_core():
         outer, inner = core.step(ReferenceState.from_mapping(u), FlightState.from_mapping(u),
                                  u["alpha_c"], u["beta_c"], u["mu_c"])
         o = outputs_dict(outer, inner)
-        want.append([o[n] for n in OUT[:9]] + list(outer.a_des))
+        want.append([o[n] for n in OUT[:9]] + list(outer.a_des) + [outer.gamma_k, outer.chi_k])
     np.testing.assert_allclose(got, np.array(want), rtol=ROUND_OFF, atol=ROUND_OFF)
 
 
