@@ -60,7 +60,7 @@ def _drive(runner, n: int) -> tuple[float, float]:
     ts = []
     for k in range(n):
         u = _cmds(k)
-        vals = dict(zip(names_in, u[:8] + [bool(u[8]), 0.0, 0.0, 0.0]))
+        vals = dict(zip(names_in, u[:8] + [bool(u[8]), 0.0, 0.0, 0.0], strict=False))
         t0 = time.perf_counter()
         runner.set(vals)
         runner.step(DT)

@@ -16,7 +16,8 @@ quaternion (scalar first, body to NED), so nothing is singular at theta = 90 deg
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 from .ops import MATH
 

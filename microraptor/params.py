@@ -8,11 +8,13 @@ also its FMU parameter name, so an SSV file can override it.
 from __future__ import annotations
 
 import math
-import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from functools import lru_cache
 from importlib import resources
-from typing import Any, Mapping
+from typing import Any
+
+import tomllib
 
 from .errors import ParameterError
 
@@ -146,7 +148,7 @@ class VehicleParams:
                 out[f"{group}.{f.name}"] = float(getattr(rec, f.name))
         return out
 
-    def replace(self, overrides: Mapping[str, float]) -> "VehicleParams":
+    def replace(self, overrides: Mapping[str, float]) -> VehicleParams:
         """Return a copy with flat-named values (SI) replaced and checked."""
         flat = self.to_flat()
         for key, val in overrides.items():
@@ -156,7 +158,7 @@ class VehicleParams:
         return VehicleParams.from_flat(flat)
 
     @staticmethod
-    def from_flat(flat: Mapping[str, float]) -> "VehicleParams":
+    def from_flat(flat: Mapping[str, float]) -> VehicleParams:
         groups: dict[str, Any] = {}
         for group, cls in _GROUPS.items():
             kw = {}

@@ -25,8 +25,9 @@ compiled once into a CasADi function (the fast path, see :class:`Plant`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from . import frames
 from .aero import AeroModel, FullEnvelopeAero, mix_surfaces, unmix_surfaces
@@ -131,17 +132,17 @@ def rigid_body_derivative(x: Sequence[Any], F: Sequence[Any], M: Sequence[Any], 
 
 def _rk4(f: Callable[[Sequence[Any]], list[Any]], x: Sequence[Any], h: Any) -> list[Any]:
     k1 = f(x)
-    k2 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k1)])
-    k3 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k2)])
-    k4 = f([xi + h * ki for xi, ki in zip(x, k3)])
-    return [xi + h / 6.0 * (a + 2 * b + 2 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
+    k2 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k1, strict=False)])
+    k3 = f([xi + 0.5 * h * ki for xi, ki in zip(x, k2, strict=False)])
+    k4 = f([xi + h * ki for xi, ki in zip(x, k3, strict=False)])
+    return [xi + h / 6.0 * (a + 2 * b + 2 * c + d) for xi, a, b, c, d in zip(x, k1, k2, k3, k4, strict=False)]
 
 
 def substep(x: Sequence[Any], a: Sequence[Any], u: Sequence[Any], d: Sequence[Any], h: Any,
             vp: VehicleParams, aero: AeroModel, ops: Any = MATH) -> tuple[list[Any], list[Any]]:
     """Advance plant state and actuator state by one integration substep h (s)."""
     a_new = actuator_update(a, u, h, vp, ops)
-    a_mid = [0.5 * (ai + bi) for ai, bi in zip(a, a_new)]
+    a_mid = [0.5 * (ai + bi) for ai, bi in zip(a, a_new, strict=False)]
 
     def f(xs: Sequence[Any]) -> list[Any]:
         F, M = body_wrench(xs, a_mid, d, vp, aero, ops)
@@ -190,7 +191,7 @@ class PlantState:
     x: list[float]
     a: list[float]
 
-    def copy(self) -> "PlantState":
+    def copy(self) -> PlantState:
         return PlantState(list(self.x), list(self.a))
 
 
@@ -233,7 +234,7 @@ class Plant:
     def nsub(self, dt: float) -> int:
         return max(1, int(math.ceil(dt / self.h_max - 1e-9)))
 
-    def _compiled(self, n: int) -> "_StepBuffer":
+    def _compiled(self, n: int) -> _StepBuffer:
         buf = self._fns.get(n)
         if buf is None:
             key = (n, self.aero_factory)
@@ -267,12 +268,12 @@ class Plant:
         return [float(v) for v in outputs(self.state.x, self.state.a, MATH)]
 
     def output_dict(self) -> dict[str, float]:
-        return dict(zip(OUTPUT_NAMES, self.outputs()))
+        return dict(zip(OUTPUT_NAMES, self.outputs(), strict=False))
 
 
 # Compiled steps shared by every Plant of the process, per (substeps, aero model factory):
 # building one takes about 0.4 s, and a buffer holds no state between calls.
-_STEP_CACHE: dict[tuple[int, Any], "_StepBuffer"] = {}
+_STEP_CACHE: dict[tuple[int, Any], _StepBuffer] = {}
 
 
 class _StepBuffer:

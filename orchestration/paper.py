@@ -19,13 +19,13 @@ import math
 import multiprocessing as mp
 import sys
 import time
-import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 
 from .variants import VARIANTS, Variant
 
@@ -344,7 +344,8 @@ def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str) -> 
                                                                             0.0, g["T_R"] * math.sin(g["delta_R"])))),
                 (frames.matvec(L_gb, (0.4, 0.0, 0.0)), frames.matvec(L_gb, (0.0, g["T_F"] * math.sin(g["delta_F"]),
                                                                            -g["T_F"] * math.cos(g["delta_F"]))))]
-        for row, (i, j, xl, yl) in enumerate(((0, 2, "x north (m)", "altitude (m)"), (1, 0, "y east (m)", "x north (m)"))):
+        views = ((0, 2, "x north (m)", "altitude (m)"), (1, 0, "y east (m)", "x north (m)"))
+        for row, (i, j, xl, yl) in enumerate(views):
             a = axs[row][k]
             sgn_j = -1.0 if j == 2 else 1.0
             a.plot([tail[i], nose[i]], [sgn_j * tail[j], sgn_j * nose[j]], "k-", lw=4)

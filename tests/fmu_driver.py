@@ -15,11 +15,13 @@ from __future__ import annotations
 import atexit
 import shutil
 import tempfile
+from collections.abc import Iterable
 from ctypes import byref
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from fmpy import extract, read_model_description
+from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (
     FMU2Slave,
     fmi2CallbackAllocateMemoryTYPE,
@@ -27,7 +29,6 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
-from fmpy.fmi1 import calloc, free
 
 
 class FmuRunner:
@@ -99,7 +100,7 @@ class FmuRunner:
                 vals = list(self.fmu.getInteger(refs))
             else:
                 vals = list(self.fmu.getString(refs))
-            for i, x in zip(idx, vals):
+            for i, x in zip(idx, vals, strict=False):
                 out[i] = x
         return out
 

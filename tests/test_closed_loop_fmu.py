@@ -75,4 +75,5 @@ def test_ssp_sources_are_current(tmp_path):
 
     for p in write_sources(tmp_path):
         rel = p.relative_to(tmp_path)
-        assert (ROOT / "ssp" / rel).read_bytes() == p.read_bytes(), f"ssp/{rel} is stale: run python -m orchestration.variants"
+        stale = f"ssp/{rel} is stale: run python -m orchestration.variants"
+        assert (ROOT / "ssp" / rel).read_bytes() == p.read_bytes(), stale

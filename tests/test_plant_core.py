@@ -106,7 +106,7 @@ def test_level_cruise_lift_and_drag():
     # SCENARIOS.md C4/C5: 26.9 m/s, alpha about 0: lift about m g, drag 10.5-12.5 N.
     tr = trim((26.9, 0.0, 0.0), fan_on=False)
     out = dict(zip(OUTPUT_NAMES, __import__("microraptor.plant", fromlist=["outputs"]).outputs(
-        tr.state.x, tr.state.a)))
+        tr.state.x, tr.state.a), strict=False))
     assert abs(out["alpha"]) < 0.5 * DEG
     aero = FullEnvelopeAero(VP.aero, VP.geometry, VP.environment)
     D, C, L = aero.forces(26.9, out["alpha"], 0.0)
@@ -146,7 +146,7 @@ def test_eq14_is_r_cross_f_and_eq15_is_eq14_with_fan_off(v):
     F = [T_L * np.array([math.cos(dL), 0, math.sin(dL)]), T_R * np.array([math.cos(dR), 0, math.sin(dR)]),
          T_F * np.array([0, math.sin(dF), -math.cos(dF)])]
     force = sum(F)
-    moment = sum(np.cross(r, f) for r, f in zip(pos, F))
+    moment = sum(np.cross(r, f) for r, f in zip(pos, F, strict=False))
     np.testing.assert_allclose(w, np.concatenate([force, moment]), atol=1e-9)
     off = np.array(effector_wrench_fan_off(T_L, T_R, dL, dR, geo))
     np.testing.assert_allclose(off, effector_wrench(T_L, T_R, 0.0, dL, dR, dF, geo), atol=1e-9)

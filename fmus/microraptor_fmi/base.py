@@ -59,8 +59,9 @@ import math
 import sys
 import traceback
 import weakref
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import Fmi2Slave
@@ -154,9 +155,8 @@ def check_own_modules(cls: type, resources: str | None, fmu_name: str) -> None:
     """
     if not resources:
         return
-    from pathlib import Path
-
     import inspect
+    from pathlib import Path
 
     codes = [f.__code__.co_filename for f in vars(cls).values() if inspect.isfunction(f)]
     if not codes:
@@ -320,7 +320,7 @@ class MicroraptorSlave(Fmi2Slave):
 
     def set_outputs(self, names: Sequence[str], vals: Sequence[Any]) -> None:
         v = self._values
-        for n, x in zip(names, vals):
+        for n, x in zip(names, vals, strict=False):
             v[n] = x
 
     def check_parameters(self) -> None:

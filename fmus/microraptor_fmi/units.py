@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 from xml.etree.ElementTree import Element, SubElement
 
 # unit -> SI base-unit exponents (FMI 2.0 BaseUnit attributes)
