@@ -17,6 +17,7 @@ C7_STRATEGY1_DEG = (0.16, 15.2, 0.46, 14.8, 0.13)
 C7_STRATEGY2_DEG = (0.16, 37.9, 84.6)
 C7_TOL_DEG = 1.0
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
+SETTLE_CYCLES = 300  # stage-1 cycles for the wind angles to ramp to a new demand
 VP = default_params()
 
 
@@ -67,7 +68,12 @@ def test_eq2_against_plant(V: float, gamma: float, chi: float, Vd: float, chid: 
     s1 = Stage1Allocator(strategy="strategy1")
     state = FlightState(V, gamma, chi, 0.0, 0.0, 0.0)
     demand = TranslationalDemand(Vd, chid, gd)
-    r = s1.solve(demand, state, fan_active=fan_active)
+    # the wind angles ramp from the measured ones within their rate window (a bank for a
+    # lateral demand without the vane's side force takes a few cycles); Eq. 2 holds throughout
+    for _ in range(SETTLE_CYCLES):
+        r = s1.solve(demand, state, fan_active=fan_active)
+        if r.info.success:
+            break
     assert r.info.success and not r.info.fallback
     if not fan_active:
         assert r.Ty_c == 0.0
@@ -112,3 +118,42 @@ def test_self_correction_from_out_of_range_side_thrust() -> None:
     assert r2.weights[7] / r2.weights[6] > w0[7] / w0[6]  # w_Ty against w_Tx
     assert r2.weights[7] / r2.weights[3] > w0[7] / w0[3]  # the thrust group against S2
     assert abs(r2.Ty_c) < abs(r.Ty_c)
+
+
+RATE_TOL = 1e-9  # rad: round-off on the rate window
+STEADY_TOL_DEG = 0.05
+
+
+def test_rate_window_turns_a_jump_into_a_ramp() -> None:
+    # strategy 2 from a strategy-1 attitude at low speed: the optimum is a tail-sitter pitch
+    # ~70 deg away; the command ramps at stage1.angle_rate, then settles on the optimum
+    state = FlightState(2.24, math.radians(63.4), 0.0, math.radians(-48.6), 0.0, 0.0)
+    demand = TranslationalDemand(0.0, 0.0, 0.0)
+    s1 = Stage1Allocator(strategy="strategy2")
+    rate = s1.config.stage1.angle_rate[0]
+    dt = 0.01
+    target = s1.steady_optimum(demand, state).x[0]
+    prev, steps = state.alpha, 0
+    while steps < 2000:
+        r = s1.solve(demand, state, dt=dt)
+        assert abs(r.alpha_c - prev) <= rate * dt + RATE_TOL
+        prev, steps = r.alpha_c, steps + 1
+        if abs(r.alpha_c - target) < math.radians(STEADY_TOL_DEG):
+            break
+    assert steps >= (target - state.alpha) / (rate * dt) - 1  # it took the ramp's time
+    assert math.degrees(prev) == pytest.approx(math.degrees(target), abs=STEADY_TOL_DEG)
+
+
+def test_window_follows_the_pitch_attitude_not_alpha() -> None:
+    # the frame's gamma_k jumps by 10 deg between two cycles: with the pitch-referenced change
+    # term the commanded pitch gamma_k + alpha_c moves by less than the window
+    s1 = Stage1Allocator(strategy="strategy2")
+    assert s1.config.stage1.pitch_referenced > 0.5
+    dt = 0.01
+    demand = TranslationalDemand(0.0, 0.0, 0.0)
+    g0, g1 = math.radians(50.0), math.radians(60.0)
+    s0 = FlightState(2.5, g0, 0.0, math.radians(30.0), 0.0, 0.0)
+    for _ in range(500):
+        r0 = s1.solve(demand, s0, dt=dt)
+    r1 = s1.solve(demand, FlightState(2.5, g1, 0.0, s0.alpha, 0.0, 0.0), dt=dt)
+    assert abs((g1 + r1.alpha_c) - (g0 + r0.alpha_c)) <= s1.config.stage1.angle_rate[0] * dt + RATE_TOL

@@ -95,6 +95,11 @@ class Stage1Config:
     mu_bounds: tuple[float, float]
     ranges: tuple[VariableRange, ...]
     pitch_limit: float = math.radians(85.0)
+    # Largest change of alpha_c, beta_c, mu_c per second (rad/s).
+    angle_rate: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    # 1: the S1 change term and the rate window of alpha refer to the pitch attitude
+    # gamma_k + alpha (alpha_0 shifted by the frame's change of gamma_k); 0: to alpha itself.
+    pitch_referenced: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -196,6 +201,8 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             mu_bounds=_pair(s1["mu_bounds_deg"], _DEG),
             ranges=_ranges(s1["ranges"]),
             pitch_limit=float(s1["pitch_limit_deg"]) * _DEG,
+            angle_rate=tuple(float(v) * _DEG for v in s1["angle_rate_deg_s"]),  # type: ignore[arg-type]
+            pitch_referenced=1.0 if bool(s1["pitch_referenced"]) else 0.0,
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -233,6 +240,8 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("allocation data: correction factors must be positive")
     if not (math.isfinite(stage2.w_slack) and stage2.w_slack > 0 and stage2.gain_eps > 0):
         raise ParameterError("stage2: w_slack and gain_eps must be positive")
+    if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
+        raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
     if stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
@@ -297,6 +306,11 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                                      f"judgement a{i + 1}{j + 1} of {key}, task {task} (inverted AHP scale)"))
     out.append(FlatParam("stage1.pitch_limit", cfg.stage1.pitch_limit, "rad",
                          "largest commanded pitch attitude |gamma_k + alpha_c| of stage 1"))
+    for name, r in zip(("alpha", "beta", "mu"), cfg.stage1.angle_rate, strict=True):
+        out.append(FlatParam(f"stage1.rate.{name}", r, "rad/s",
+                             f"largest rate of the commanded {name}_c of stage 1"))
+    out.append(FlatParam("stage1.pitch_referenced", cfg.stage1.pitch_referenced, "1",
+                         "1: stage 1's change term and alpha rate window refer to the pitch attitude"))
     for k, v in enumerate(cfg.stage1.correction):
         out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
                              f"Eq. 11 correction factor of group S{k + 1}"))
@@ -371,7 +385,10 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         correction=tuple(get(f"stage1.correction.S{k + 1}", v) for k, v in enumerate(s1.correction)),  # type: ignore[arg-type]
         alpha_balance=s1.alpha_balance, alpha_bounds=s1.alpha_bounds, beta_bounds=s1.beta_bounds,
         mu_bounds=s1.mu_bounds, ranges=ranges("stage1", s1.ranges),
-        pitch_limit=get("stage1.pitch_limit", s1.pitch_limit))
+        pitch_limit=get("stage1.pitch_limit", s1.pitch_limit),
+        angle_rate=tuple(get(f"stage1.rate.{n}", r) for n, r in zip(("alpha", "beta", "mu"),  # type: ignore[arg-type]
+                                                                    s1.angle_rate, strict=True)),
+        pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0)
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

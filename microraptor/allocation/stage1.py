@@ -110,6 +110,7 @@ class Stage1Allocator:
         self._x: np.ndarray | None = None
         self._lam_x: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
+        self._gk_prev: float | None = None
         self.sc.reset()
 
     def weights(self, memberships: Sequence[float]) -> np.ndarray:
@@ -120,28 +121,49 @@ class Stage1Allocator:
         a_lat = demand.a_k(state.V, state.gamma, state.chi)[1]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
-    def _bounds(self, fan_active: bool, gamma_k: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
+                window: tuple[tuple[float, float, float], float] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Box bounds of (alpha, beta, mu, Tx, Ty, Tz).
+
+        ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
+        about the previous command (rad, s).  Where the window and the static bounds
+        (pitch limit) do not meet, the static bound wins and the window collapses
+        onto its nearest end.
+        """
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
         # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
-        a_lo = max(c.alpha_bounds[0], -c.pitch_limit - gamma_k)
-        a_hi = min(c.alpha_bounds[1], c.pitch_limit - gamma_k)
-        lbx = np.array([a_lo, c.beta_bounds[0], c.mu_bounds[0], *lo])
-        ubx = np.array([a_hi, c.beta_bounds[1], c.mu_bounds[1], *hi])
+        s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
+        s_hi = [min(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
+        if window is not None:
+            angles0, dt = window
+            for i in range(3):
+                w_lo, w_hi = angles0[i] - c.angle_rate[i] * dt, angles0[i] + c.angle_rate[i] * dt
+                a, b = max(s_lo[i], w_lo), min(s_hi[i], w_hi)
+                if a > b:  # no overlap: the static bound nearest to the window
+                    a = b = s_lo[i] if w_hi < s_lo[i] else s_hi[i]
+                s_lo[i], s_hi[i] = a, b
+        lbx = np.array([*s_lo, *lo])
+        ubx = np.array([*s_hi, *hi])
         return lbx, ubx
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
-                  lam_g0: np.ndarray | None = None) -> NLPSolution:
-        """One solve of Eq. 7 s.t. Eq. 2 with explicit weights and alpha_0, beta_0, mu_0 (no state change)."""
+                  lam_g0: np.ndarray | None = None, dt: float | None = None) -> NLPSolution:
+        """One solve of Eq. 7 s.t. Eq. 2 with explicit weights and alpha_0, beta_0, mu_0 (no state change).
+
+        With ``dt`` (s) the wind angles stay within their rate window about ``angles0``
+        (``stage1.angle_rate``): the S1 term of Eq. 7 prices a change, the window bounds it.
+        """
         gk, ck = demand.frame(state.gamma, state.chi)
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([[state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi),
                              *angles0, abal], np.asarray(weights, float),
                             self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
-        lbx, ubx = self._bounds(fan_active, gk)
+        lbx, ubx = self._bounds(fan_active, gk, None if dt is None else (angles0, dt))
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
@@ -176,7 +198,12 @@ class Stage1Allocator:
         w = self.weights(mem)
         prev = self.previous
         angles0 = (prev.alpha_c, prev.beta_c, prev.mu_c) if prev else (state.alpha, state.beta, state.mu)
-        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g)
+        gk = demand.frame(state.gamma, state.chi)[0]
+        if self.config.stage1.pitch_referenced > 0.5 and self._gk_prev is not None and prev:
+            # alpha_0 of the same pitch attitude in this cycle's frame
+            angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
+        self._gk_prev = gk
+        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt)
         ok = sol.success and finite_array(sol.x)
         if ok:
             x = sol.x.copy()
@@ -185,6 +212,13 @@ class Stage1Allocator:
             self._x, self._lam_x, self._lam_g = sol.x, sol.lam_x, sol.lam_g
         else:
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
+            # Infeasible inside the rate window (Eq. 2 needs a thrust outside the box there):
+            # solve without the window and move towards that answer as fast as the window allows,
+            # so the command never sticks at the previous one.
+            free = self.solve_raw(demand, state, w, (a, b, m), fan_active)
+            if free.success and finite_array(free.x):
+                lbx, ubx = self._bounds(fan_active, gk, ((a, b, m), dt))
+                a, b, m = (float(v) for v in np.clip(free.x[:3], lbx[:3], ubx[:3]))
             T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
             if not all(math.isfinite(v) for v in T):
                 T = prev_T(prev)

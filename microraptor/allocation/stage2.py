@@ -199,8 +199,9 @@ class Stage2Allocator:
                              ubx: np.ndarray) -> NLPSolution:
         """Warm start from the last solution; on failure, restart from the previous command and
         then from the middle of the windows, and last from SLSQP.  An answer with elastic slack
-        (a demand not met) may be a local minimum: the remaining starts are tried as well and the
-        lowest cost kept.  Restarts cost time only when a solve fails or the demand is not met."""
+        (a demand not met) may be a local minimum: more starts are tried (after a warm start the
+        component guess, after a cold start all of them) and the lowest cost kept.  Restarts
+        cost time only when a solve fails or the demand is not met."""
         warm = self._warm.get(fan_active)
         guess = self._component_guess(p, fan_active, nslack) if warm is None else None
 
@@ -215,7 +216,12 @@ class Stage2Allocator:
 
         total_time, total_iter = 0.0, 0
         best: NLPSolution | None = None
-        for x0, lx, lg in starts():
+        # A warm-started inexact answer is checked against the component guess only (saturation
+        # lasts for many cycles; one more solve each); a cold start tries every start.
+        n_inexact = 2 if warm is not None else 4
+        for k, (x0, lx, lg) in enumerate(starts()):
+            if best is not None and k >= n_inexact:
+                break
             x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
             total_time += sol.solve_time
@@ -227,7 +233,7 @@ class Stage2Allocator:
                 # minimum of the elastic problem, so the other starts are tried as well.
                 if float(np.sum(best.x[len(idx):])) <= SLACK_TOL:
                     break
-        if best is None or float(np.sum(best.x[len(idx):])) > SLACK_TOL:
+        if best is None or (warm is None and float(np.sum(best.x[len(idx):])) > SLACK_TOL):
             # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
