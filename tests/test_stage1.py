@@ -157,3 +157,37 @@ def test_window_follows_the_pitch_attitude_not_alpha() -> None:
         r0 = s1.solve(demand, s0, dt=dt)
     r1 = s1.solve(demand, FlightState(2.5, g1, 0.0, s0.alpha, 0.0, 0.0), dt=dt)
     assert abs((g1 + r1.alpha_c) - (g0 + r0.alpha_c)) <= s1.config.stage1.angle_rate[0] * dt + RATE_TOL
+
+
+CONE_TOL = 1e-6  # N: the thrust-coupling rows at a converged answer
+
+
+def _cone_excess(s1: Stage1Allocator, r) -> float:  # noqa: ANN001
+    """Largest excess (N) of Tz -+ Ty / tan(vane) over Tx tan(nozzle) (positive: outside the cone)."""
+    nozzle, vane = s1.config.stage1.coupling_angles
+    return r.Tz_c + abs(r.Ty_c) / math.tan(vane) - r.Tx_c * math.tan(nozzle)
+
+
+@pytest.mark.parametrize(("V", "chid"), [(28.0, 0.0), (20.0, 0.12)])
+def test_thrust_coupling_cone(V: float, chid: float) -> None:
+    """Cruise (fast, and turning): stage 1 asks only for thrust that tilted engines and fan can make.
+
+    Without the coupling rows the nearly free thrust goes where Eq. 14 cannot reach (a downward
+    or sideways push with little forward thrust); with them every cycle stays inside the cone.
+    """
+    from dataclasses import replace
+
+    state = FlightState(V, 0.0, 0.0, 0.0, 0.0, 0.0)
+    demand = TranslationalDemand(0.0, chid, 0.0)
+    coupled = Stage1Allocator(strategy="strategy1")
+    cfg = coupled.config
+    uncoupled = replace(cfg.stage1, coupling_angles=(math.pi / 2,) * 2)
+    free = Stage1Allocator(strategy="strategy1", config=replace(cfg, stage1=uncoupled))
+    worst_free = -math.inf
+    for _ in range(SETTLE_CYCLES // 3):
+        r = coupled.solve(demand, state)
+        # the first cycles may ramp towards a bank the window cannot reach yet (fallback)
+        assert r.info.fallback or _cone_excess(coupled, r) <= CONE_TOL
+        worst_free = max(worst_free, _cone_excess(coupled, free.solve(demand, state)))
+    assert not r.info.fallback and _cone_excess(coupled, r) <= CONE_TOL
+    assert worst_free > CONE_TOL

@@ -22,7 +22,7 @@ from .backends import NLPDefinition
 # Stage 1 parameters before the vehicle data.
 STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
-            "w_Tx", "w_Ty", "w_Tz")
+            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
 
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
@@ -56,7 +56,12 @@ def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, A
 
 @lru_cache(maxsize=8)
 def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
-    """Eq. 7 subject to Eq. 2 (three equalities), x = (alpha, beta, mu, Tx, Ty, Tz)."""
+    """Eq. 7 subject to Eq. 2 (three equalities), x = (alpha, beta, mu, Tx, Ty, Tz).
+
+    Two more rows keep the thrust inside the cone Eq. 14 can make with the nozzles up to
+    ``atan(tan_nozzle)`` and the vane within ``atan(1 / cot_vane)``:
+    ``Tz -+ cot_vane Ty - tan_nozzle Tx <= 0`` (N).
+    """
     import casadi as ca
 
     ops = casadi_ops()
@@ -72,8 +77,11 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
          + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
          + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2)
-    g = ca.vertcat(*eq2_residual(x, pr, vp, aero, ops))
-    return NLPDefinition("stage1", X, ca.vertcat(P, *psyms), f, g, (0.0,) * 3, (0.0,) * 3)
+    tan_n, cot_v = pr[19:21]
+    cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx]
+    g = ca.vertcat(*eq2_residual(x, pr, vp, aero, ops), *cone)
+    return NLPDefinition("stage1", X, ca.vertcat(P, *psyms), f, g, (0.0,) * 3 + (-INF,) * 2,
+                         (0.0,) * 5)
 
 
 def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:

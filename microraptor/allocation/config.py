@@ -100,6 +100,11 @@ class Stage1Config:
     # 1: the S1 change term and the rate window of alpha refer to the pitch attitude
     # gamma_k + alpha (alpha_0 shifted by the frame's change of gamma_k); 0: to alpha itself.
     pitch_referenced: float = 0.0
+    # Usable nozzle-up and vane angles (rad) of the stage-1 thrust coupling: with the engines
+    # within [delta_min, nozzle] and the fan vane within +-vane, Tz + |Ty| / tan(vane) <=
+    # Tx tan(nozzle) (Eq. 14: the engines push down only as much as they push forward, the fan
+    # pushes sideways only as much as it lifts).  pi/2 for either leaves that bound out.
+    coupling_angles: tuple[float, float] = (math.pi / 2, math.pi / 2)
 
 
 @dataclass(frozen=True)
@@ -203,6 +208,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             pitch_limit=float(s1["pitch_limit_deg"]) * _DEG,
             angle_rate=tuple(float(v) * _DEG for v in s1["angle_rate_deg_s"]),  # type: ignore[arg-type]
             pitch_referenced=1.0 if bool(s1["pitch_referenced"]) else 0.0,
+            coupling_angles=tuple(float(v) * _DEG for v in s1.get("coupling_angles_deg", [90.0, 90.0])),  # type: ignore[arg-type]
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -242,6 +248,8 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("stage2: w_slack and gain_eps must be positive")
     if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
         raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
+    if any(not 0.0 < a <= math.pi / 2 for a in stage1.coupling_angles):
+        raise ParameterError("stage1.coupling_angles: need two angles in (0, 90] deg")
     if stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
@@ -311,6 +319,9 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                              f"largest rate of the commanded {name}_c of stage 1"))
     out.append(FlatParam("stage1.pitch_referenced", cfg.stage1.pitch_referenced, "1",
                          "1: stage 1's change term and alpha rate window refer to the pitch attitude"))
+    for name, v in zip(("nozzle", "vane"), cfg.stage1.coupling_angles, strict=True):
+        out.append(FlatParam(f"stage1.coupling.{name}", v, "rad",
+                             f"usable {name} angle of the stage-1 thrust coupling (pi/2: no bound)"))
     for k, v in enumerate(cfg.stage1.correction):
         out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
                              f"Eq. 11 correction factor of group S{k + 1}"))
@@ -388,7 +399,9 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         pitch_limit=get("stage1.pitch_limit", s1.pitch_limit),
         angle_rate=tuple(get(f"stage1.rate.{n}", r) for n, r in zip(("alpha", "beta", "mu"),  # type: ignore[arg-type]
                                                                     s1.angle_rate, strict=True)),
-        pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0)
+        pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0,
+        coupling_angles=(get("stage1.coupling.nozzle", s1.coupling_angles[0]),
+                         get("stage1.coupling.vane", s1.coupling_angles[1])))
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

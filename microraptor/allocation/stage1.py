@@ -121,6 +121,12 @@ class Stage1Allocator:
         a_lat = demand.a_k(state.V, state.gamma, state.chi)[1]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
+    def _coupling(self) -> list[float]:
+        """``tan_nozzle, cot_vane`` of the thrust cone (a right angle leaves its bound out)."""
+        big = 1.0e6  # N per N: a bound that never binds
+        n, v = self.config.stage1.coupling_angles
+        return [big if n >= math.pi / 2 else math.tan(n), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
+
     def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
                 window: tuple[tuple[float, float, float], float] | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -161,7 +167,7 @@ class Stage1Allocator:
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([[state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi),
                              *angles0, abal], np.asarray(weights, float),
-                            self._pvec])
+                            self._coupling(), self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
         lbx, ubx = self._bounds(fan_active, gk, None if dt is None else (angles0, dt))
         if x0 is None:
@@ -227,7 +233,7 @@ class Stage1Allocator:
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
         if ok:
-            resid = float(np.max(np.abs(sol.g)))  # Eq. 2 rows at the solution (N)
+            resid = float(np.max(np.abs(sol.g[:3])))  # Eq. 2 rows at the solution (N)
         else:
             gk, ck = demand.frame(state.gamma, state.chi)
             demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
