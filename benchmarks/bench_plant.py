@@ -73,7 +73,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3000)
     a = ap.parse_args()
-    from fmu_driver import FmuRunner, SlaveRunner
+    from fmu_driver import SlaveRunner, isolated, time_fmu_steps
     from microraptor_plant import Plant as PlantSlave
 
     from fmus.build import build_all
@@ -82,11 +82,16 @@ def main() -> int:
     rows["core, pure Python reference (baseline)"] = bench_core("math", max(300, a.steps // 10))
     rows["core, CasADi compiled step"] = bench_core("casadi", a.steps)
     rows["FMU class in-process (pythonfmu API)"] = _drive(SlaveRunner(PlantSlave), a.steps)
+    names_in = [s.name for s in PLANT_INPUTS]
+    names_out = [s.name for s in PLANT_OUTPUTS]
+    seq = []
+    for k in range(a.steps):
+        u = _cmds(k)
+        seq.append(dict(zip(names_in, u[:8] + [bool(u[8]), 0.0, 0.0, 0.0], strict=True)))
     with tempfile.TemporaryDirectory() as tmp:
         fmu_path = build_all(Path(tmp), ["Plant"], quiet=True)[0]
-        runner = FmuRunner(fmu_path)
-        rows["built FMU through fmpy FMU2Slave"] = _drive(runner, a.steps)
-        runner.close()
+        # a fresh interpreter: the built FMU refuses to share one with the checkout's wrapper
+        rows["built FMU through fmpy FMU2Slave"] = _stats(isolated(time_fmu_steps, str(fmu_path), seq, names_out))
     base = rows["core, pure Python reference (baseline)"][0]
     print(f"Plant: one {DT * 1e3:.0f} ms communication step (5 RK4 substeps of 2 ms), {a.steps} steps")
     print(f"{'path':44s} {'median us':>10s} {'p99 us':>10s} {'x baseline':>11s}")

@@ -65,7 +65,9 @@ def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers:
 
     done: dict[str, dict[str, Any]] = {}
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool:
+    # one co-simulation per worker process: an interpreter that has loaded one copy of the FMUs
+    # cannot load another copy (another unzip folder) of the same FMUs
+    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, max_tasks_per_child=1) as pool:
         futs = {pool.submit(_run_one, str(ssp_dir / f"{v.name}.ssp"), str(out_dir / f"{v.name}.parquet")): v
                 for v in variants}
         bar = tqdm(total=len(futs), desc="co-simulations", unit="run", disable=None)
@@ -81,10 +83,17 @@ def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers:
 
 
 def load_results(out_dir: Path, variants: list[Variant]) -> dict[str, np.ndarray]:
+    """The recorded runs that have at least one row (a run that failed at start has none)."""
     from .results import read_parquet
 
-    return {v.name: read_parquet(out_dir / f"{v.name}.parquet") for v in variants
-            if (out_dir / f"{v.name}.parquet").exists()}
+    out = {}
+    for v in variants:
+        p = out_dir / f"{v.name}.parquet"
+        if p.exists():
+            r = read_parquet(p)
+            if len(r):
+                out[v.name] = r
+    return out
 
 
 # --------------------------------------------------------------------------- analysis
@@ -471,6 +480,8 @@ def main(argv: list[str] | None = None) -> int:
     for k, tr in an["tracking"].items():
         print(f"  {k:32s} position error RMS {tr['rms']:7.3f} m, max {tr['max']:7.3f} m at {tr['t_max']:.1f} s")
     failed = [k for k, s in summaries.items() if not s["ok"]]
+    for k in failed:
+        print(f"  {k}: FAILED: {summaries[k]['error']}", file=sys.stderr)
     return 1 if failed else 0
 
 

@@ -216,3 +216,23 @@ def isolated(fn: Any, *args: Any, timeout: float = 600.0, **kwargs: Any) -> Any:
         if proc.returncode != 0 or not res.exists():
             raise RuntimeError(f"isolated {fn.__name__} failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")
         return pickle.loads(res.read_bytes())
+
+
+def time_fmu_steps(fmu: str | Path, inputs: list[dict[str, Any]], outputs: list[str], h: float = 0.01
+                   ) -> list[float]:
+    """Wall time (s) of each set-inputs / doStep / get-outputs cycle (for benchmarks)."""
+    import time
+
+    runner = FmuRunner(Path(fmu))
+    runner.step(h)
+    times = []
+    try:
+        for u in inputs:
+            t0 = time.perf_counter()
+            runner.set(u)
+            runner.step(h)
+            runner.get(outputs)
+            times.append(time.perf_counter() - t0)
+    finally:
+        runner.close()
+    return times
