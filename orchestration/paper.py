@@ -133,7 +133,11 @@ def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
     Fa_b = frames.matvec(frames.L_ba(g["alpha"], g["beta"]), (-D, C, -L))
     aero_up = -frames.matvec(L_gb, Fa_b)[2]
     weight = vp.mass.m * vp.environment.g
-    return {"thrust_up": thrust_up, "aero_up": aero_up, "weight": weight}
+    # m times the upward acceleration (central difference of the recorded NED velocity)
+    i = int(np.argmin(np.abs(res["time"] - t)))
+    tt, vz = np.asarray(res["time"]), np.asarray(res["Plant.vz"])
+    accel_up = -(vz[i + 1] - vz[i - 1]) / (tt[i + 1] - tt[i - 1])
+    return {"thrust_up": thrust_up, "aero_up": aero_up, "weight": weight, "inertia_up": vp.mass.m * accel_up}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,147 @@
+"""The paper's examples end to end through the FMUs: what a faithful run must show (SCENARIOS.md).
+
+One session fixture runs the README's main job (``python -m orchestration.paper``: all five SSP
+variants through the four FMUs) into a temporary folder; the tests read its Parquet results.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from orchestration.paper import analyse, at, load_results, tracking, vertical_balance
+from orchestration.variants import VARIANTS
+
+DEG = math.pi / 180
+TRACK_RMS, TRACK_MAX = 1.0, 3.0  # m
+DISTURBED_FACTOR = 3.0  # disturbed error within 3x the undisturbed one
+C1_TOL = 2.0  # N: vertical thrust against m g at 193.3 s (SCENARIOS.md C1)
+C1_ACCOUNTED_TOL = 0.3  # N: thrust + lift - m g against m a_up (the disturbance is off in these runs)
+RATE_TOL = 1e-9
+
+# Requirements the closed loop does not meet yet (measured, see the report and CHANGELOG); they stay
+# in the suite as strict expected failures, so the day one passes the suite says so.
+KNOWN_SHORT = {
+    "example1_strategy1": "disturbed strategy 1 leaves the path while decelerating at 9-12 m/s (~150 s)",
+    "example1_strategy2": "strategy 2 wanders in the tail-sitter hover (160-240 s); disturbed it diverges",
+    "example2": "stage 1 cannot meet the deceleration demanded at ~19 m/s (~13 s)",
+    "C9_example1_strategy1": "T_L/T_R split at 153 s differs from 224 s by more than the paper's own",
+    "C9_example1_strategy2": "strategy 2 alternates T_L/T_R for yaw in cruise (0.7 Hz lateral oscillation)",
+}
+
+
+def _known(key: str) -> list[pytest.MarkDecorator]:
+    return [pytest.mark.xfail(strict=True, reason=KNOWN_SHORT[key])] if key in KNOWN_SHORT else []
+
+
+def _env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+
+@pytest.fixture(scope="session")
+def paper(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, np.ndarray]:
+    from fmus.build import pack_ssp
+
+    ssp = tmp_path_factory.mktemp("ssp")
+    pack_ssp(next(iter(built_fmus.values())).parent, ssp, quiet=True)
+    out = tmp_path_factory.mktemp("results")
+    proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--ssp-dir", str(ssp), "--out", str(out)],
+                          capture_output=True, text=True, env=_env(), timeout=3000)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    for name in ("report.md", "fig08_flight_path.png", "fig12_engine_states_strategy2.png", "fig14_example2.png"):
+        assert (out / name).exists(), name
+    return load_results(out, list(VARIANTS))
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("base", [pytest.param(b, marks=_known(b)) for b in ("example1_strategy1",
+                                                                             "example1_strategy2")])
+def test_tracking_with_and_without_disturbance(paper, base):
+    clean, dist = tracking(paper[base]), tracking(paper[f"{base}_disturbed"])
+    assert clean["rms"] < TRACK_RMS and clean["max"] < TRACK_MAX, clean
+    assert dist["max"] < DISTURBED_FACTOR * max(clean["max"], TRACK_MAX / DISTURBED_FACTOR), dist
+    assert dist["rms"] < DISTURBED_FACTOR * max(clean["rms"], TRACK_RMS / DISTURBED_FACTOR), dist
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("base", [pytest.param("example2", marks=_known("example2"))])
+def test_example2_tracking(paper, base):
+    tr = tracking(paper[base])
+    assert tr["rms"] < TRACK_RMS and tr["max"] < TRACK_MAX, tr
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize("base", ["example1_strategy1", "example1_strategy2"])
+def test_C1_hover_weight_is_carried_by_thrust_and_lift(paper, base):
+    c1 = vertical_balance(paper[base], 193.3)
+    assert abs(c1["thrust_up"] - c1["weight"]) < C1_TOL, c1
+    residual = c1["thrust_up"] + c1["aero_up"] - c1["weight"] - c1["inertia_up"]
+    assert abs(residual) < C1_ACCOUNTED_TOL, c1
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_every_effector_inside_position_and_rate_limits(paper):
+    from microraptor.params import default_params
+
+    vp = default_params()
+    a = analyse(paper)
+    assert all(not v for v in a["limits"].values()), a["limits"]
+    for name, res in paper.items():
+        dt = np.diff(res["time"])
+        for eff, rate in (("delta_L", vp.engines.delta_rate), ("delta_R", vp.engines.delta_rate),
+                          ("delta_F", vp.fan.vane_rate)):
+            assert np.max(np.abs(np.diff(res[f"Plant.{eff}"])) / dt) <= rate * (1 + RATE_TOL), (name, eff)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_strategy_contrast(paper):
+    s1, s2 = paper["example1_strategy1"], paper["example1_strategy2"]
+    t1 = np.asarray(s1["time"])
+    assert np.max(np.abs(s1["Plant.theta"])) < 25 * DEG
+    assert np.max(np.abs(np.asarray(s1["Plant.alpha"])[t1 > 40.0])) < 25 * DEG
+    assert at(s1, "Plant.T_F", 190.0) > 5.0
+    assert at(s1, "Plant.delta_L", 190.0) < -60 * DEG and at(s1, "Plant.delta_R", 190.0) < -60 * DEG
+    t2 = np.asarray(s2["time"])
+    near = (t2 > 185.0) & (t2 < 195.0)
+    assert np.max(np.asarray(s2["Plant.alpha"])[near]) > 60 * DEG
+    off = (t2 > 61.0) & (t2 < 130.0)  # the fan is off from 60 s; its thrust decays with its lag
+    assert np.max(np.asarray(s2["Plant.T_F"])[off]) < 1e-3
+    assert np.max(np.abs(np.asarray(s2["Plant.delta_F"])[off])) < 1e-9
+
+
+def _pair_diff(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:
+    out = {}
+    for n in ("alpha", "T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F"):
+        s = 1 / DEG if n in ("alpha", "delta_L", "delta_R", "delta_F") else 1.0
+        out[n] = abs(at(res, f"Plant.{n}", t1) - at(res, f"Plant.{n}", t2)) * s
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize(("base", "table"), [
+    pytest.param(b, t, marks=_known(f"C9_{b}")) for b, t in (("example1_strategy1", "table2"),
+                                                             ("example1_strategy2", "table3"))])
+def test_C9_symmetry_of_the_table_times(paper, base, table):
+    from orchestration.paper import PAPER
+
+    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
+    for t1, t2 in ((153.0, 224.0), (117.0, 260.2)):
+        paper_d = {k: abs(rows[t1][k] - rows[t2][k]) for k in rows[t1]}
+        ang = max(v for k, v in paper_d.items() if k in ("alpha", "delta_L", "delta_R", "delta_F"))
+        frc = max(v for k, v in paper_d.items() if k in ("T_L", "T_R", "T_F"))
+        sim_d = _pair_diff(paper[base], t1, t2)
+        for k, v in sim_d.items():
+            lim = ang if k in ("alpha", "delta_L", "delta_R", "delta_F") else frc
+            assert v <= lim, (t1, t2, k, v, lim)
