@@ -9,6 +9,7 @@ import pytest
 
 from microraptor import frames
 from microraptor.allocation import FlightState, Stage1Allocator, TranslationalDemand
+from microraptor.allocation.records import Stage1Result
 from microraptor.params import default_params
 from microraptor.plant import body_wrench, default_aero, rigid_body_derivative
 
@@ -17,6 +18,7 @@ C7_STRATEGY1_DEG = (0.16, 15.2, 0.46, 14.8, 0.13)
 C7_STRATEGY2_DEG = (0.16, 37.9, 84.6)
 C7_TOL_DEG = 1.0
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
+RESIDUAL_TOL = 1e-7  # N: Eq. 2 miss of an exact (zero-slack) answer
 SETTLE_CYCLES = 300  # stage-1 cycles for the wind angles to ramp to a new demand
 VP = default_params()
 
@@ -69,12 +71,13 @@ def test_eq2_against_plant(V: float, gamma: float, chi: float, Vd: float, chid: 
     state = FlightState(V, gamma, chi, 0.0, 0.0, 0.0)
     demand = TranslationalDemand(Vd, chid, gd)
     # the wind angles ramp from the measured ones within their rate window (a bank for a
-    # lateral demand without the vane's side force takes a few cycles); Eq. 2 holds throughout
+    # lateral demand without the vane's side force takes a few cycles, elastic Eq. 2 meanwhile)
     for _ in range(SETTLE_CYCLES):
         r = s1.solve(demand, state, fan_active=fan_active)
+        assert not r.info.fallback
         if r.info.success:
             break
-    assert r.info.success and not r.info.fallback
+    assert r.residual <= RESIDUAL_TOL
     if not fan_active:
         assert r.Ty_c == 0.0
     acc = _plant_acceleration(state, r.alpha_c, r.beta_c, r.mu_c, (r.Tx_c, r.Ty_c, r.Tz_c))
@@ -103,14 +106,15 @@ def test_cycle_iteration_moves_toward_steady_optimum() -> None:
 
 
 def test_self_correction_from_out_of_range_side_thrust() -> None:
-    # strong lateral demand at low speed: the cheap vane side force leaves its 7.8 N range
+    # strong lateral demand at low speed: the cheap vane side force leaves its 7.8 N range; while
+    # the bank ramps in the demand is missed (elastic Eq. 2, Ty on its cone), then met exactly
     s1 = Stage1Allocator(strategy="strategy1")
     state, demand = FlightState(6.0, 0.0, 0.0, 0.0, 0.0, 0.0), TranslationalDemand(0.0, 1.5, 0.0)
     w0 = None
     for _ in range(1000):
         r = s1.solve(demand, state, fan_active=True)
         w0 = w0 or r.weights
-        if r.out_of_range:
+        if r.out_of_range and r.residual <= RESIDUAL_TOL:
             break
     assert r.out_of_range
     assert r.out_of_range == ("Ty",)
@@ -191,3 +195,42 @@ def test_thrust_coupling_cone(V: float, chid: float) -> None:
         worst_free = max(worst_free, _cone_excess(coupled, free.solve(demand, state)))
     assert not r.info.fallback and _cone_excess(coupled, r) <= CONE_TOL
     assert worst_free > CONE_TOL
+
+
+DECEL_V = 19.0  # m/s: Example 2's deceleration at speed (Tx at its floor 0)
+DECEL_VD = -4.0  # m/s^2: more than drag, a flare inside the rate window and pitch limit can give
+DECEL_CYCLES = 300
+SMALL_ANGLE_DEG = 5.0  # largest |beta_c|, |mu_c| of the graceful answer
+LARGE_ANGLE_DEG = 30.0  # sideslip or bank an over-priced miss buys
+
+
+def _decelerate(w_slack: float | None) -> list[Stage1Result]:
+    from dataclasses import replace
+
+    cfg = Stage1Allocator().config
+    if w_slack is not None:
+        cfg = replace(cfg, stage1=replace(cfg.stage1, w_slack=w_slack))
+    s1 = Stage1Allocator(strategy="strategy1", config=cfg)
+    state = FlightState(DECEL_V, 0.0, 0.0, math.radians(5.0), math.radians(2.0), 0.0)
+    demand = TranslationalDemand(DECEL_VD, 0.0, 0.0)
+    return [s1.solve(demand, state) for _ in range(DECEL_CYCLES)]
+
+
+def test_unattainable_deceleration_degrades_gracefully() -> None:
+    """Elastic Eq. 2: a deceleration the engines cannot push is missed, not bought with sideslip.
+
+    Every cycle is an optimiser answer inside the thrust box (no fallback), reported inexact;
+    the wind angles stay small; the force is missed by less than doing nothing (m |Vdot|) and
+    is really missed (the demand is not attainable at small angles).  The same demand with the
+    miss priced at 1 per N buys it back with a large sideslip and bank: the price decides.
+    """
+    rs = _decelerate(None)
+    assert all(not r.info.fallback and not r.info.success for r in rs)  # usable, and inexact
+    assert all(r.Tx_c >= 0.0 for r in rs)
+    worst = max(max(abs(r.beta_c), abs(r.mu_c)) for r in rs)
+    assert math.degrees(worst) < SMALL_ANGLE_DEG
+    miss = rs[-1].residual
+    assert RESIDUAL_TOL < miss < VP.mass.m * abs(DECEL_VD)
+    assert miss <= rs[0].residual + RESIDUAL_TOL  # the flare only reduces the miss
+    dear = _decelerate(1.0)[-1]
+    assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG

@@ -22,8 +22,9 @@ from .backends import NLPDefinition
 # Stage 1 parameters before the vehicle data.
 STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
-            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane")
+            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
+STAGE1_NSLACK = 2 * 3
 
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
 STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
@@ -56,11 +57,15 @@ def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, A
 
 @lru_cache(maxsize=8)
 def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
-    """Eq. 7 subject to Eq. 2 (three equalities), x = (alpha, beta, mu, Tx, Ty, Tz).
+    """Eq. 7 s.t. Eq. 2 made elastic (exact L1 penalty), x = (alpha, beta, mu, Tx, Ty, Tz, e+[3], e-[3]).
 
-    Two more rows keep the thrust inside the cone Eq. 14 can make with the nozzles up to
-    ``atan(tan_nozzle)`` and the vane within ``atan(1 / cot_vane)``:
-    ``Tz -+ cot_vane Ty - tan_nozzle Tx <= 0`` (N).
+    Each Eq. 2 row gets a pair of non-negative slacks, ``r = e+ - e-`` (N), priced
+    ``w_slack`` per N: the problem is feasible for every demand inside the box and
+    rate window, its answer is the exact one (zero slack) whenever the demand is
+    attainable and ``w_slack`` exceeds the Eq. 2 multipliers, and the attainable
+    force with the least L1 miss otherwise.  Two more rows (hard) keep the thrust
+    inside the cone Eq. 14 can make with the nozzles up to ``atan(tan_nozzle)`` and
+    the vane within ``atan(1 / cot_vane)``: ``Tz -+ cot_vane Ty - tan_nozzle Tx <= 0`` (N).
     """
     import casadi as ca
 
@@ -68,20 +73,24 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     vp, psyms = symbolic_params(lambda n: ca.SX.sym(n))
     aero = aero_factory(vp)
     X = ca.SX.sym("x", len(STAGE1_X))
+    E = ca.SX.sym("e", STAGE1_NSLACK)
     P = ca.SX.sym("p1", len(STAGE1_P))
     x = [X[i] for i in range(X.numel())]
     pr = [P[i] for i in range(P.numel())]
     alpha, beta, mu, Tx, Ty, Tz = x
     a0, b0, m0, abal = pr[6:10]
     w = pr[10:19]
+    tan_n, cot_v, w_slack = pr[19:22]
+    ep, en = [E[i] for i in range(3)], [E[3 + i] for i in range(3)]
     f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
          + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
-         + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2)
-    tan_n, cot_v = pr[19:21]
+         + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2
+         + w_slack * sum(ep[i] + en[i] for i in range(3)))
     cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx]
-    g = ca.vertcat(*eq2_residual(x, pr, vp, aero, ops), *cone)
-    return NLPDefinition("stage1", X, ca.vertcat(P, *psyms), f, g, (0.0,) * 3 + (-INF,) * 2,
-                         (0.0,) * 5)
+    eq2 = [r - a + b for r, a, b in zip(eq2_residual(x, pr, vp, aero, ops), ep, en, strict=True)]
+    g = ca.vertcat(*eq2, *cone)
+    return NLPDefinition("stage1", ca.vertcat(X, E), ca.vertcat(P, *psyms), f, g,
+                         (0.0,) * 3 + (-INF,) * 2, (0.0,) * 5)
 
 
 def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:

@@ -105,6 +105,9 @@ class Stage1Config:
     # Tx tan(nozzle) (Eq. 14: the engines push down only as much as they push forward, the fan
     # pushes sideways only as much as it lifts).  pi/2 for either leaves that bound out.
     coupling_angles: tuple[float, float] = (math.pi / 2, math.pi / 2)
+    # Exact L1 penalty (per N) on the elastic slacks of Eq. 2: the missed force of an
+    # unattainable demand; zero slack whenever the demand is attainable (larger than the multipliers).
+    w_slack: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -209,6 +212,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             angle_rate=tuple(float(v) * _DEG for v in s1["angle_rate_deg_s"]),  # type: ignore[arg-type]
             pitch_referenced=1.0 if bool(s1["pitch_referenced"]) else 0.0,
             coupling_angles=tuple(float(v) * _DEG for v in s1.get("coupling_angles_deg", [90.0, 90.0])),  # type: ignore[arg-type]
+            w_slack=float(s1["w_slack"]),
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -244,6 +248,8 @@ def _validate(cfg: AllocationConfig) -> None:
     stage1, stage2 = cfg.stage1, cfg.stage2
     if any(not (math.isfinite(c) and c > 0) for c in stage1.correction + stage2.correction):
         raise ParameterError("allocation data: correction factors must be positive")
+    if not (math.isfinite(stage1.w_slack) and stage1.w_slack > 0):
+        raise ParameterError("stage1: w_slack must be positive")
     if not (math.isfinite(stage2.w_slack) and stage2.w_slack > 0 and stage2.gain_eps > 0):
         raise ParameterError("stage2: w_slack and gain_eps must be positive")
     if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
@@ -322,6 +328,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     for name, v in zip(("nozzle", "vane"), cfg.stage1.coupling_angles, strict=True):
         out.append(FlatParam(f"stage1.coupling.{name}", v, "rad",
                              f"usable {name} angle of the stage-1 thrust coupling (pi/2: no bound)"))
+    out.append(FlatParam("stage1.w_slack", cfg.stage1.w_slack, "1",
+                         "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"))
     for k, v in enumerate(cfg.stage1.correction):
         out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
                              f"Eq. 11 correction factor of group S{k + 1}"))
@@ -401,7 +409,8 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
                                                                     s1.angle_rate, strict=True)),
         pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0,
         coupling_angles=(get("stage1.coupling.nozzle", s1.coupling_angles[0]),
-                         get("stage1.coupling.vane", s1.coupling_angles[1])))
+                         get("stage1.coupling.vane", s1.coupling_angles[1])),
+        w_slack=get("stage1.w_slack", s1.w_slack))
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

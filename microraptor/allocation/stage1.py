@@ -1,10 +1,11 @@
 """Stage 1: optimal split of the translational demand between wind angles and thrust (Section 4).
 
 Minimise Eq. 7 over ``(alpha_c, beta_c, mu_c, Tx, Ty, Tz)`` subject to Eq. 2 as
-three equalities, with the aerodynamic forces evaluated at the candidate wind
-angles and the measured V, gamma, chi.  ``alpha_0, beta_0, mu_0`` are the
-previous stage-1 output; ``alpha_balance`` is ``-gamma`` (default) or 0.  The
-weights come from the SC-AHP (:mod:`.ahp`): the expert system blends the
+three elastic equalities (slack pairs with an exact L1 penalty ``stage1.w_slack`` per N:
+exact whenever the demand is attainable, the least miss otherwise), with the aerodynamic
+forces evaluated at the candidate wind angles and the measured V, gamma, chi.
+``alpha_0, beta_0, mu_0`` are the previous stage-1 output; ``alpha_balance`` is ``-gamma``
+(default) or 0.  The weights come from the SC-AHP (:mod:`.ahp`): the expert system blends the
 strategy's task matrices from the flight state, and a variable that leaves its
 range raises its own weight for the next cycle.  With the lift fan inactive,
 Ty is held at 0.
@@ -24,8 +25,8 @@ from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from . import ahp
 from ._common import backend_for, finite_array
-from ._problems import STAGE1_P, eq2_residual, stage1_nlp
-from .backends import NLPSolution
+from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_residual, stage1_nlp
+from .backends import NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
 
@@ -127,10 +128,26 @@ class Stage1Allocator:
         n, v = self.config.stage1.coupling_angles
         return [big if n >= math.pi / 2 else math.tan(n), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
 
+    def _into_cone(self, x: np.ndarray) -> np.ndarray:
+        """``x`` with its thrust moved into the coupling cone (a feasible start, N).
+
+        |Ty| shrinks first; if Tz alone is outside, Ty = 0 and Tz drops to ``Tx tan(nozzle)``.
+        """
+        tan_n, cot_v = self._coupling()
+        Tx, Ty, Tz = (float(v) for v in x[3:6])
+        room = tan_n * Tx - Tz
+        if room < 0.0:
+            Ty, Tz = 0.0, tan_n * Tx
+        elif cot_v * abs(Ty) > room:
+            Ty = math.copysign(room / cot_v, Ty)
+        out = x.copy()
+        out[3:6] = (Tx, Ty, Tz)
+        return out
+
     def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
                 window: tuple[tuple[float, float, float], float] | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
-        """Box bounds of (alpha, beta, mu, Tx, Ty, Tz).
+        """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
 
         ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
         about the previous command (rad, s).  Where the window and the static bounds
@@ -150,32 +167,62 @@ class Stage1Allocator:
                 if a > b:  # no overlap: the static bound nearest to the window
                     a = b = s_lo[i] if w_hi < s_lo[i] else s_hi[i]
                 s_lo[i], s_hi[i] = a, b
-        lbx = np.array([*s_lo, *lo])
-        ubx = np.array([*s_hi, *hi])
+        lbx = np.array([*s_lo, *lo, *(0.0,) * STAGE1_NSLACK])
+        ubx = np.array([*s_hi, *hi, *(INF,) * STAGE1_NSLACK])
         return lbx, ubx
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None) -> NLPSolution:
-        """One solve of Eq. 7 s.t. Eq. 2 with explicit weights and alpha_0, beta_0, mu_0 (no state change).
+        """One solve of Eq. 7 s.t. elastic Eq. 2 with explicit weights and alpha_0, beta_0, mu_0.
 
-        With ``dt`` (s) the wind angles stay within their rate window about ``angles0``
-        (``stage1.angle_rate``): the S1 term of Eq. 7 prices a change, the window bounds it.
+        No state change.  With ``dt`` (s) the wind angles stay within their rate window
+        about ``angles0`` (``stage1.angle_rate``, hard bounds): the S1 term of Eq. 7 prices
+        a change, the window bounds it.  ``x0`` may hold the six allocation variables
+        only; the slacks then start at the Eq. 2 residual there (a feasible start).
         """
         gk, ck = demand.frame(state.gamma, state.chi)
         abal = -gk if self._balance == "minus_gamma" else 0.0
-        p = np.concatenate([[state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi),
-                             *angles0, abal], np.asarray(weights, float),
-                            self._coupling(), self._pvec])
+        demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
+        p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
+                            self._coupling(), [self.config.stage1.w_slack], self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
         lbx, ubx = self._bounds(fan_active, gk, None if dt is None else (angles0, dt))
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
                                                         self.aero_factory)])
-        x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
+        x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
+        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]))
+        r = np.array(eq2_residual(tuple(float(v) for v in x0), demand_p, self.params, self._aero, MATH))
+        x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
+        if lam_x0 is not None and lam_x0.size != x0.size:
+            lam_x0 = None
         return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+
+    def eq2_miss(self, demand: TranslationalDemand, state: FlightState,
+                 x: Sequence[float]) -> tuple[float, float, float]:
+        """Eq. 2 residual (N, flight-path frame) of ``x = (alpha, beta, mu, Tx, Ty, Tz)``: the missed force.
+
+        Parameters
+        ----------
+        demand, state : the cycle's demand and measured flight state.
+        x : wind angles (rad) and body-axis thrust (N, FRD); further entries are ignored.
+        """
+        gk, ck = demand.frame(state.gamma, state.chi)
+        demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
+        r = eq2_residual(tuple(float(v) for v in x[:6]), demand_p, self.params, self._aero, MATH)
+        return (float(r[0]), float(r[1]), float(r[2]))
+
+    def _acceptable(self, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> bool:
+        """Converged, or stalled at a point feasible to FEAS_TOL (every elastic stall point is usable)."""
+        if not finite_array(sol.x):
+            return False
+        if sol.success:
+            return True
+        return (sol.status in STALL_STATUSES
+                and primal_violation(self._nlp, sol, lbx, ubx) <= FEAS_TOL)
 
     def steady_optimum(self, demand: TranslationalDemand, state: FlightState,
                        memberships: Sequence[float] | None = None, fan_active: bool = True
@@ -199,7 +246,13 @@ class Stage1Allocator:
 
     def solve(self, demand: TranslationalDemand, state: FlightState, fan_active: bool = True,
               dt: float = 0.01) -> Stage1Result:
-        """One control cycle: weights, solve (warm-started), fallback, self-correction update."""
+        """One control cycle: weights, solve (warm-started), fallback, self-correction update.
+
+        ``info.success`` reports an exact answer (converged, Eq. 2 met to ``EXACT_TOL``);
+        ``info.fallback`` a cycle whose elastic solve failed even cold-started, so the
+        previous angles are held with the box-clipped thrust that meets Eq. 2 there;
+        ``residual`` is the Eq. 2 miss (N) of the command in every case.
+        """
         mem = self.memberships(demand, state)
         w = self.weights(mem)
         prev = self.previous
@@ -209,42 +262,47 @@ class Stage1Allocator:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
+        window = self._bounds(fan_active, gk, (angles0, dt))
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt)
-        ok = sol.success and finite_array(sol.x)
+        ok = self._acceptable(sol, *window)
+        if not ok:
+            # The elastic problem is feasible inside the window whatever the demand, so a failed
+            # warm-started solve is retried cold from the previous command (no multipliers).
+            a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
+            sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt)
+            ok = self._acceptable(sol, *window)
         if ok:
-            x = sol.x.copy()
+            x = sol.x[:6].copy()
             if not fan_active:
                 x[4] = 0.0  # the solver returns the fixed bound to round-off
             self._x, self._lam_x, self._lam_g = sol.x, sol.lam_x, sol.lam_g
         else:
-            a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
-            # Infeasible inside the rate window (Eq. 2 needs a thrust outside the box there):
-            # solve without the window and move towards that answer as fast as the window allows,
-            # so the command never sticks at the previous one.
-            free = self.solve_raw(demand, state, w, (a, b, m), fan_active)
-            if free.success and finite_array(free.x):
-                lbx, ubx = self._bounds(fan_active, gk, ((a, b, m), dt))
-                a, b, m = (float(v) for v in np.clip(free.x[:3], lbx[:3], ubx[:3]))
+            # Last resort: hold the previous angles with the thrust that meets Eq. 2 there, clipped
+            # to the box (the missed force is reported as eq2_residual).
+            lbx, ubx = window
             T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
             if not all(math.isfinite(v) for v in T):
                 T = prev_T(prev)
-            x = np.array([a, b, m, T[0], T[1] if fan_active else 0.0, T[2]])
+            x = self._into_cone(np.clip(np.array([a, b, m, T[0], T[1] if fan_active else 0.0, T[2]]),
+                                        lbx[:6], ubx[:6]))
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
-        if ok:
-            resid = float(np.max(np.abs(sol.g[:3])))  # Eq. 2 rows at the solution (N)
-        else:
-            gk, ck = demand.frame(state.gamma, state.chi)
-            demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
-            res = eq2_residual(tuple(float(v) for v in x), demand_p, self.params, self._aero, MATH)
-            resid = max(abs(float(v)) for v in res)
-        info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
+        resid = max(abs(v) for v in self.eq2_miss(demand, state, x))  # Eq. 2 miss (N)
+        # success: a converged answer that meets Eq. 2 exactly (zero slack); an elastic answer that
+        # misses an unattainable demand is a usable command (no fallback) but not a success
+        exact = ok and bool(sol.success) and resid <= EXACT_TOL
+        info = SolveInfo(self.backend, exact, sol.status, sol.iterations, sol.solve_time, not ok)
         out = Stage1Result(float(x[0]), float(x[1]), float(x[2]), float(x[3]), float(x[4]), float(x[5]),
                            tuple(float(v) for v in w), tuple(float(v) for v in mem), tuple(bad),
                            fan_active, resid if math.isfinite(resid) else INF, info)
         self.previous = out
         return out
+
+
+FEAS_TOL = 1e-8  # N, rad: constraint violation of an accepted stalled solve
+EXACT_TOL = 1e-7  # N: Eq. 2 miss of an exact answer
+STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 
 
 def prev_T(prev: Stage1Result | None) -> tuple[float, float, float]:
