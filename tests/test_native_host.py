@@ -92,7 +92,10 @@ def test_fmu_in_native_host_matches_fmpy(name, built_fmus, native_host, native_e
     assert native.columns == ref.columns
     assert native.table.shape == (N_STEPS + 1, len(ref.columns))
     assert np.all(np.isfinite(ref.table))
-    np.testing.assert_allclose(native.table, ref.table, rtol=ROUND_OFF, atol=ROUND_OFF)
+    # Solver wall-clock diagnostics (the allocator's *_solve_time) measure the machine, not the model.
+    same = [i for i, c in enumerate(ref.columns) if not c.endswith("_solve_time")]
+    assert len(same) >= len(ref.columns) - 2
+    np.testing.assert_allclose(native.table[:, same], ref.table[:, same], rtol=ROUND_OFF, atol=ROUND_OFF)
     # The run did something: some output moved (a frozen FMU would also "agree").
     assert np.ptp(ref.table[:, 1:], axis=0).max() > 0.0
 
