@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from microraptor import frames
 from microraptor.allocation import FlightState, Stage1Allocator, TranslationalDemand
+from microraptor.allocation.config import AllocationConfig, default_config
 from microraptor.allocation.records import Stage1Result
 from microraptor.params import default_params
 from microraptor.plant import body_wrench, default_aero, rigid_body_derivative
@@ -18,6 +20,7 @@ C7_STRATEGY1_DEG = (0.16, 15.2, 0.46, 14.8, 0.13)
 C7_STRATEGY2_DEG = (0.16, 37.9, 84.6)
 C7_TOL_DEG = 1.0
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
+WIDE_VANE = (math.radians(12.0), math.radians(10.0))  # rad: a thrust cone with a 10 deg vane reach
 RESIDUAL_TOL = 1e-7  # N: Eq. 2 miss of an exact (zero-slack) answer
 SETTLE_CYCLES = 300  # stage-1 cycles for the wind angles to ramp to a new demand
 VP = default_params()
@@ -105,10 +108,16 @@ def test_cycle_iteration_moves_toward_steady_optimum() -> None:
     assert last.info.iterations <= 3  # warm-started
 
 
+def _with_stage1(**changes: object) -> AllocationConfig:
+    """The default allocation data with some stage-1 fields replaced."""
+    cfg = default_config()
+    return replace(cfg, stage1=replace(cfg.stage1, **changes))
+
+
 def test_self_correction_from_out_of_range_side_thrust() -> None:
     # strong lateral demand at low speed: the cheap vane side force leaves its 7.8 N range; while
     # the bank ramps in the demand is missed (elastic Eq. 2, Ty on its cone), then met exactly
-    s1 = Stage1Allocator(strategy="strategy1")
+    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE))
     state, demand = FlightState(6.0, 0.0, 0.0, 0.0, 0.0, 0.0), TranslationalDemand(0.0, 1.5, 0.0)
     w0 = None
     for _ in range(1000):
@@ -179,8 +188,6 @@ def test_thrust_coupling_cone(V: float, chid: float) -> None:
     Without the coupling rows the nearly free thrust goes where Eq. 14 cannot reach (a downward
     or sideways push with little forward thrust); with them every cycle stays inside the cone.
     """
-    from dataclasses import replace
-
     state = FlightState(V, 0.0, 0.0, 0.0, 0.0, 0.0)
     demand = TranslationalDemand(0.0, chid, 0.0)
     coupled = Stage1Allocator(strategy="strategy1")
@@ -205,12 +212,8 @@ LARGE_ANGLE_DEG = 30.0  # sideslip or bank an over-priced miss buys
 
 
 def _decelerate(w_slack: float | None) -> list[Stage1Result]:
-    from dataclasses import replace
-
-    cfg = Stage1Allocator().config
-    if w_slack is not None:
-        cfg = replace(cfg, stage1=replace(cfg.stage1, w_slack=w_slack))
-    s1 = Stage1Allocator(strategy="strategy1", config=cfg)
+    extra = {} if w_slack is None else {"w_slack": w_slack}
+    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE, **extra))
     state = FlightState(DECEL_V, 0.0, 0.0, math.radians(5.0), math.radians(2.0), 0.0)
     demand = TranslationalDemand(DECEL_VD, 0.0, 0.0)
     return [s1.solve(demand, state) for _ in range(DECEL_CYCLES)]
