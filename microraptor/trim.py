@@ -12,6 +12,7 @@ constraints).  Lateral forces and moments vanish by symmetry.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,40 @@ def _actuators(T: float, delta: float, T_F: float, de: float) -> list[float]:
     a[3] = a[4] = delta
     a[6], a[7], a[8], a[9] = de, de, -de, -de  # mix_surfaces(0, de)
     return a
+
+
+_FREE = (2, 3)  # delta, T_F: the optimiser's choice
+_SOLVED = (0, 1, 4)  # theta, T, delta_e: fixed by the three equalities
+_GRID = 1e-9  # rad, N: the optimiser's free choice is rounded to this
+
+
+def _reproducible(z: np.ndarray, residual: Callable[[np.ndarray], np.ndarray],
+                  bounds: list[tuple[float, float]]) -> tuple[np.ndarray, float]:
+    """The trim to the last bit whatever the optimiser's round-off.
+
+    SLSQP's last digits depend on the machine's floating-point state (they were
+    seen to differ between two processes), and the closed loop amplifies any
+    difference in the initial state.  So the optimiser's free choice (nozzle
+    angle, fan thrust) is rounded to a grid and the three equalities are then
+    solved for (theta, T, delta_e) by Newton's method to round-off.
+    """
+    z = np.array(z, dtype=float)
+    for i in _FREE:
+        lo, hi = bounds[i]
+        z[i] = min(max(round(z[i] / _GRID) * _GRID, lo), hi)
+    for _ in range(20):
+        r = residual(z)
+        if float(np.max(np.abs(r))) < 1e-15:
+            break
+        J = np.empty((3, 3))
+        for k, i in enumerate(_SOLVED):
+            dz = np.zeros_like(z)
+            dz[i] = 1e-7 * max(1.0, abs(z[i]))
+            J[:, k] = (residual(z + dz) - residual(z - dz)) / (2 * dz[i])
+        step = np.linalg.lstsq(J, -r, rcond=1e-12)[0]  # delta_e has no authority in hover
+        for k, i in enumerate(_SOLVED):
+            z[i] += step[k]
+    return z, float(np.max(np.abs(residual(z))))
 
 
 def trim(v_ned: tuple[float, float, float], position: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -91,7 +126,7 @@ def trim(v_ned: tuple[float, float, float], position: tuple[float, float, float]
         if best is None or r < best[1]:
             best = (res.x, r)
     assert best is not None
-    z, r = best
+    z, r = _reproducible(best[0], residual, bounds)
     if r > 1e-6:
         raise MicroraptorError(f"no trim found at v_ned = {v_ned} m/s (residual {r:.3g})")
     x, a = state(z)
