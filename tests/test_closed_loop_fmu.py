@@ -10,27 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from microraptor.closed_loop import ReferenceLoop
 from orchestration.results import read_csv
-from orchestration.ssp import load_ssv
 
 ROOT = Path(__file__).resolve().parent.parent
 ROUND_OFF = 1e-9  # relative to each column's largest magnitude
 COMPARE_TIME = 30.0  # s
 
 
-def _parameters(variant: str) -> dict[str, dict[str, object]]:
-    from orchestration.variants import variant as get
-
-    v = get(variant)
-    return {c: {p.name: p.value for p in load_ssv(ROOT / "ssp" / f)} for c, f in v.parameter_sets.items()}
+def _env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
 
 
 def _run_cli(archive: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     # A fresh process: the FMUs refuse to share an interpreter with the checkout's core.
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     return subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(archive), "--output-file",
-                           str(out), *extra], capture_output=True, text=True, env=env, cwd=out.parent,
+                           str(out), *extra], capture_output=True, text=True, env=_env(), cwd=out.parent,
                           timeout=900)
 
 
@@ -50,14 +44,23 @@ def test_fmu_loop_reproduces_reference_loop(archives, tmp_path, algorithm):
                     "--algorithm", algorithm)
     assert proc.returncode == 0, proc.stderr
     fmu = read_csv(out)
-    ref = ReferenceLoop(_parameters("example1_strategy1_disturbed")).run(COMPARE_TIME)
-    np.testing.assert_array_equal(np.asarray(fmu["time"]), ref.time)
-    for name, col in ref.columns.items():
+    # The reference loop runs in a fresh process too: both then see one environment (the thread
+    # counts of the numerical libraries, which other tests' clusters may have set, change the
+    # last bits of some results, and the closed loop amplifies them).
+    ref_out = tmp_path / "ref.npz"
+    proc = subprocess.run([sys.executable, str(Path(__file__).with_name("reference_run.py")),
+                           "example1_strategy1_disturbed", str(COMPARE_TIME), str(ref_out)],
+                          capture_output=True, text=True, env=_env(), timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    data = np.load(ref_out)
+    columns = {k.replace("__", "."): data[k] for k in data.files if k != "time"}
+    np.testing.assert_array_equal(np.asarray(fmu["time"]), data["time"])
+    for name, col in columns.items():
         got = np.asarray(fmu[name], dtype=float)
         scale = max(float(np.max(np.abs(col))), 1e-12)
         assert np.max(np.abs(got - col)) <= ROUND_OFF * scale, name
     # The comparison is not between two resting states: the vehicle climbed and sped up.
-    assert ref["Plant.z"][-1] < -50.0 and ref["Plant.V"][-1] > 7.0
+    assert columns["Plant.z"][-1] < -50.0 and columns["Plant.V"][-1] > 7.0
 
 
 @pytest.mark.fmu
