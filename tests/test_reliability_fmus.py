@@ -22,6 +22,7 @@ BAD_VALUES = [math.nan, math.inf, -math.inf, 1e300]
 H = 0.01
 BUDGET_S = 120.0
 """Wall time allowed for one FMU's probe (every input and parameter case) before it counts as a hang."""
+PARAMS_PER_PROCESS = 40
 
 OUT_OF_RANGE = {
     "Plant": {"h_max": -1.0, "mass.m": -1.0, "environment.rho": 0.0, "engines.T_max": -25.5},
@@ -44,9 +45,19 @@ def probed(request: pytest.FixtureRequest, built_fmus: dict[str, Path]) -> tuple
         pytest.fail(f"{name}.fmu was not built: fmus/build.py's REGISTRY lists it")
     fmu = built_fmus[name]
     bad_params = {p: math.nan for p in real_parameters(fmu)} | OUT_OF_RANGE[name]
-    result, code, err = in_fresh_process(probe, str(fmu), BAD_VALUES, H, bad_params, BUDGET_S,
-                                         timeout=BUDGET_S + 60)
+    result, code, err = in_fresh_process(probe, str(fmu), BAD_VALUES, H, {}, BUDGET_S, timeout=BUDGET_S + 60)
     assert code == 0 and result is not None, f"the probe of {name} crashed (exit {code}):\n{err}"
+    # Every refused parameter ends its instance in fmi2Fatal, which pythonfmu 0.7.0 handles by
+    # tearing the Python instance down inside the call; a few hundred of those in one process
+    # were seen to corrupt its heap. So the parameter cases run in batches, a fresh process each.
+    items = list(bad_params.items())
+    result["params"] = []
+    for k in range(0, len(items), PARAMS_PER_PROCESS):
+        part, code, err = in_fresh_process(probe, str(fmu), [], H, dict(items[k:k + PARAMS_PER_PROCESS]),
+                                           BUDGET_S, timeout=BUDGET_S + 60)
+        assert code == 0 and part is not None, f"the probe of {name} crashed (exit {code}):\n{err}"
+        result["params"] += part["params"]
+    assert len(result["params"]) == len(items)
     return name, result
 
 
