@@ -50,7 +50,7 @@ def _actuators(T: float, delta: float, T_F: float, de: float) -> list[float]:
 
 _FREE = (2, 3)  # delta, T_F: the optimiser's choice
 _SOLVED = (0, 1, 4)  # theta, T, delta_e: fixed by the three equalities
-_GRID = 1e-9  # rad, N: the optimiser's free choice is rounded to this
+_GRID = 1e-6  # rad, N: the optimiser's free choice is rounded to this
 
 
 def _reproducible(z: np.ndarray, residual: Callable[[np.ndarray], np.ndarray],

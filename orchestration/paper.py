@@ -134,8 +134,8 @@ def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
     aero_up = -frames.matvec(L_gb, Fa_b)[2]
     weight = vp.mass.m * vp.environment.g
     # m times the upward acceleration (central difference of the recorded NED velocity)
-    i = int(np.argmin(np.abs(res["time"] - t)))
     tt, vz = np.asarray(res["time"]), np.asarray(res["Plant.vz"])
+    i = min(max(int(np.argmin(np.abs(tt - t))), 1), tt.size - 2)
     accel_up = -(vz[i + 1] - vz[i - 1]) / (tt[i + 1] - tt[i - 1])
     return {"thrust_up": thrust_up, "aero_up": aero_up, "weight": weight, "inertia_up": vp.mass.m * accel_up}
 
@@ -406,7 +406,7 @@ def analyse(results: dict[str, np.ndarray]) -> dict[str, Any]:
     a: dict[str, Any] = {"tracking": {k: tracking(r) for k, r in results.items()},
                          "limits": {k: limit_violations(r) for k, r in results.items()}}
     for k in ("example1_strategy1", "example1_strategy2"):
-        if k in results:
+        if k in results and results[k]["time"][-1] >= 193.3:  # a diverged run may have stopped before
             a[f"C1_{k}"] = vertical_balance(results[k], 193.3)
     return a
 
