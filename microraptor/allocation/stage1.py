@@ -215,13 +215,19 @@ class Stage1Allocator:
         r = eq2_residual(tuple(float(v) for v in x[:6]), demand_p, self.params, self._aero, MATH)
         return (float(r[0]), float(r[1]), float(r[2]))
 
-    def _acceptable(self, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> bool:
-        """Converged, or stalled at a point feasible to FEAS_TOL (every elastic stall point is usable)."""
+    def _acceptable(self, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray, allow_stall: bool = True) -> bool:
+        """Converged, or (``allow_stall``) stalled at a point feasible to FEAS_TOL.
+
+        Every point of the elastic problem is feasible, so a warm-started solve that
+        stalls at its own start would be "acceptable" forever and freeze the command
+        (seen under a Jacobi schedule at 32 m/s): the warm solve must converge, and
+        only the cold retry may end in a stall.
+        """
         if not finite_array(sol.x):
             return False
         if sol.success:
             return True
-        return (sol.status in STALL_STATUSES
+        return (allow_stall and sol.status in STALL_STATUSES
                 and primal_violation(self._nlp, sol, lbx, ubx) <= FEAS_TOL)
 
     def steady_optimum(self, demand: TranslationalDemand, state: FlightState,
@@ -264,7 +270,7 @@ class Stage1Allocator:
         self._gk_prev = gk
         window = self._bounds(fan_active, gk, (angles0, dt))
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt)
-        ok = self._acceptable(sol, *window)
+        ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
             # The elastic problem is feasible inside the window whatever the demand, so a failed
             # warm-started solve is retried cold from the previous command (no multipliers).
