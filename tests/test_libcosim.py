@@ -58,8 +58,6 @@ def test_libcosim_runs_our_example1_ssd_to_the_end(both_engines):
 
 @pytest.mark.slow
 @pytest.mark.fmu
-@pytest.mark.xfail(strict=False, reason="under a Jacobi schedule (libcosim's and ours) strategy 1 stops "
-                   "decelerating at 32 m/s near 110 s since stage 1 became elastic; Gauss-Seidel tracks")
 def test_libcosim_tracks_and_agrees_with_our_jacobi(both_engines):
     a, b = both_engines
     n = min(a["time"].size, b["time"].size)
