@@ -449,13 +449,27 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
 
 
 COMPARISON_TEXT = """\
-The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates or
-sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, so the
-states at the table times agree in their trends and balances, not to the digit. The disturbance of
-Eq. 22 is random (seeded here), so the disturbed runs wobble around the undisturbed ones as the
-paper's do, with other details. Where the tables differ most (the nozzle split between left and
-right engine, the vane angle), the allocation is nearly indifferent in the model: those entries
-carry the least information about the method."""
+What matches. The balances: at 193.3 s both strategies hold the weight with the thrust system
+(C1: about 48.9-49.0 N up against the paper's 48.8 N, the rest aerodynamic lift), strategy 1 with
+the nozzles turned down near -88 deg and the fan carrying half the weight (C2), strategy 2 standing
+at alpha near 84 deg with the engines at 95-100 % of 25.5 N (C3). The trends of Tables 2 and 3: the
+strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-2 rows at 153 and
+193.3 s within about 1 deg in alpha; cruise rows (117 and 260.2 s) fly on the engines with
+alpha near 0; the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its
+position and rate limits in every run.
+
+What does not. The split between left and right engine and the vane angle differ most: the
+allocation is nearly indifferent to them in this model, and strategy 2 yaws with differential
+thrust where the paper's vehicle shows small splits. The nozzles at cruise sit a few degrees up
+instead of slightly down, to balance the idling fan's pitching moment at the nose. With the Eq. 22
+disturbance, and in Example 2, the runs stay bounded but miss the 1 m RMS / 3 m bound the paper's
+plots suggest (strategy 2 disturbed leaves the path in the deceleration): the closed loop is
+still close to its stability margin in the low-speed transition.
+
+Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
+or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
+Example 2 path is a reading of the paper's words. The disturbance is random (seeded here), so the
+disturbed runs differ from the paper's in their details by construction."""
 
 
 def main(argv: list[str] | None = None) -> int:
