@@ -424,11 +424,12 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
             continue
         tr = a["tracking"][v.name]
         s = summaries.get(v.name, {})
+        status = "completed" if not s or s.get("ok") else f"stopped: {s.get('error')}"
         rows.append([v.name, v.title, tr["rms"], tr["max"], tr["t_max"],
                      "none" if not a["limits"][v.name] else "; ".join(a["limits"][v.name]),
-                     f"{s.get('wall', float('nan')):.1f} s" if s else "-"])
+                     f"{s.get('wall', float('nan')):.1f} s" if s else "-", status])
     lines += [_md_table(["variant", "what", "position error RMS (m)", "max (m)", "at t (s)",
-                         "effector limit violations", "wall time"], rows), ""]
+                         "effector limit violations", "wall time", "run"], rows), ""]
     for key, var, title in (("table2", "example1_strategy1", "Table 2: strategy 1"),
                             ("table3", "example1_strategy2", "Table 3: strategy 2"),
                             ("table4", "example2", "Table 4: Example 2")):
@@ -500,7 +501,10 @@ def main(argv: list[str] | None = None) -> int:
     failed = [k for k, s in summaries.items() if not s["ok"]]
     for k in failed:
         print(f"  {k}: FAILED: {summaries[k]['error']}", file=sys.stderr)
-    return 1 if failed else 0
+    # A run stopped for leaving the physical envelope is a result (its rows up to then are in the
+    # figures and the report); any other failure makes the job fail.
+    errors = [k for k in failed if "diverged" not in str(summaries[k]["error"])]
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":

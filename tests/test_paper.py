@@ -56,12 +56,11 @@ def paper(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory)
     out = tmp_path_factory.mktemp("results")
     proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--ssp-dir", str(ssp), "--out", str(out)],
                           capture_output=True, text=True, env=_env(), timeout=3000)
-    # A run that leaves the physical envelope is stopped and reported as diverged (exit 1), with its
-    # results up to then kept; the tracking tests judge it. Any other failure is an error here.
+    # A run that leaves the physical envelope is stopped and reported as diverged, with its results
+    # up to then kept (the tracking tests judge it); the job fails only for other errors.
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     failures = [ln for ln in proc.stderr.splitlines() if "FAILED:" in ln]
-    assert proc.returncode == 0 or (proc.returncode == 1 and failures
-                                    and all("diverged" in ln for ln in failures)), (
-        proc.stdout[-2000:] + proc.stderr[-4000:])
+    assert all("diverged" in ln for ln in failures), failures
     for name in ("report.md", "fig08_flight_path.png", "fig12_engine_states_strategy2.png", "fig14_example2.png"):
         assert (out / name).exists(), name
     return load_results(out, list(VARIANTS))
