@@ -199,9 +199,15 @@ with open(sys.argv[3], "wb") as f:
 """
 
 
+def fresh_env() -> dict[str, str]:
+    """This process's environment without PYTHONPATH: a child must not import the checkout's core first."""
+    import os
+
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+
 def isolated(fn: Any, *args: Any, timeout: float = 600.0, **kwargs: Any) -> Any:
     """Call ``fn`` (a function of this module) in a fresh interpreter; return its result."""
-    import os
     import pickle
     import subprocess
     import sys
@@ -210,8 +216,7 @@ def isolated(fn: Any, *args: Any, timeout: float = 600.0, **kwargs: Any) -> Any:
     with tempfile.TemporaryDirectory(prefix="fmu_iso_") as tmp:
         req, res = Path(tmp) / "req.pkl", Path(tmp) / "res.pkl"
         req.write_bytes(pickle.dumps((fn.__name__, args, kwargs)))
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        proc = subprocess.run([sys.executable, "-c", _BOOT, here, str(req), str(res)], cwd=tmp, env=env,
+        proc = subprocess.run([sys.executable, "-c", _BOOT, here, str(req), str(res)], cwd=tmp, env=fresh_env(),
                               capture_output=True, text=True, timeout=timeout)
         if proc.returncode != 0 or not res.exists():
             raise RuntimeError(f"isolated {fn.__name__} failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fmu_driver import fresh_env
 
 from orchestration.results import read_csv
 
@@ -17,30 +17,18 @@ ROUND_OFF = 1e-9  # relative to each column's largest magnitude
 COMPARE_TIME = 30.0  # s
 
 
-def _env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-
-
 def _run_cli(archive: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     # A fresh process: the FMUs refuse to share an interpreter with the checkout's core.
     return subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(archive), "--output-file",
-                           str(out), *extra], capture_output=True, text=True, env=_env(), cwd=out.parent,
+                           str(out), *extra], capture_output=True, text=True, env=fresh_env(), cwd=out.parent,
                           timeout=900)
-
-
-@pytest.fixture(scope="session")
-def archives(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from fmus.build import pack_ssp
-
-    out = tmp_path_factory.mktemp("ssp")
-    return {p.stem: p for p in pack_ssp(next(iter(built_fmus.values())).parent, out, quiet=True)}
 
 
 @pytest.mark.fmu
 @pytest.mark.parametrize("algorithm", ["gauss-seidel"])
-def test_fmu_loop_reproduces_reference_loop(archives, tmp_path, algorithm):
+def test_fmu_loop_reproduces_reference_loop(ssp_archives, tmp_path, algorithm):
     out = tmp_path / "fmu.csv"
-    proc = _run_cli(archives["example1_strategy1_disturbed"], out, "--stop-time", str(COMPARE_TIME),
+    proc = _run_cli(ssp_archives["example1_strategy1_disturbed"], out, "--stop-time", str(COMPARE_TIME),
                     "--algorithm", algorithm)
     assert proc.returncode == 0, proc.stderr
     fmu = read_csv(out)
@@ -50,7 +38,7 @@ def test_fmu_loop_reproduces_reference_loop(archives, tmp_path, algorithm):
     ref_out = tmp_path / "ref.npz"
     proc = subprocess.run([sys.executable, str(Path(__file__).with_name("reference_run.py")),
                            "example1_strategy1_disturbed", str(COMPARE_TIME), str(ref_out)],
-                          capture_output=True, text=True, env=_env(), timeout=900)
+                          capture_output=True, text=True, env=fresh_env(), timeout=900)
     assert proc.returncode == 0, proc.stderr
     data = np.load(ref_out)
     columns = {k.replace("__", "."): data[k] for k in data.files if k != "time"}
@@ -64,9 +52,9 @@ def test_fmu_loop_reproduces_reference_loop(archives, tmp_path, algorithm):
 
 
 @pytest.mark.fmu
-def test_every_variant_validates_against_its_fmus(archives):
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    for name, path in archives.items():
+def test_every_variant_validates_against_its_fmus(ssp_archives):
+    env = fresh_env()
+    for name, path in ssp_archives.items():
         proc = subprocess.run([sys.executable, "-m", "orchestration.cli", "validate", str(path)],
                               capture_output=True, text=True, env=env, timeout=300)
         assert proc.returncode == 0, (name, proc.stderr)

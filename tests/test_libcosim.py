@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from fmu_driver import fresh_env
 
 STOP = 280.0  # s: the whole of Example 1
 # Both engines step all four FMUs in parallel (Jacobi) at 100 Hz, but they start differently:
@@ -19,23 +19,17 @@ TRACK_RMS, TRACK_MAX = 1.0, 3.0  # m, the closed-loop tracking requirement
 VARS = ["Plant.x", "Plant.y", "Plant.z", "Scenario.x_c", "Scenario.y_c", "Scenario.z_c"]
 
 
-def _env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-
-
 @pytest.fixture(scope="module")
-def both_engines(built_fmus, tmp_path_factory):
+def both_engines(ssp_archives, tmp_path_factory):
     """libcosim and our master (Jacobi) on Example 1, strategy 1, 280 s; ``(libcosim, ours)`` results."""
-    from fmus.build import pack_ssp
-
     tmp_path = tmp_path_factory.mktemp("engines")
-    pack_ssp(next(iter(built_fmus.values())).parent, tmp_path, quiet=True)
+    archive = ssp_archives["example1_strategy1"]
     lc_out, our_out = tmp_path / "libcosim.npz", tmp_path / "jacobi.csv"
-    lc = subprocess.Popen([sys.executable, "-m", "orchestration.libcosim_run", str(tmp_path / "example1_strategy1"),
-                           str(STOP), str(lc_out), *VARS], cwd=tmp_path, env=_env(),
+    lc = subprocess.Popen([sys.executable, "-m", "orchestration.libcosim_run", str(archive.with_suffix("")),
+                           str(STOP), str(lc_out), *VARS], cwd=tmp_path, env=fresh_env(),
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    ours = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(tmp_path / "example1_strategy1.ssp"),
-                           "--algorithm", "jacobi", "--output-file", str(our_out)], cwd=tmp_path, env=_env(),
+    ours = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(archive),
+                           "--algorithm", "jacobi", "--output-file", str(our_out)], cwd=tmp_path, env=fresh_env(),
                           capture_output=True, text=True, timeout=1800)
     _, lc_err = lc.communicate(timeout=1800)
     assert lc.returncode == 0, lc_err[-3000:]

@@ -7,13 +7,13 @@ variants through the four FMUs) into a temporary folder; the tests read its Parq
 from __future__ import annotations
 
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fmu_driver import fresh_env
 
 from orchestration.paper import analyse, at, load_results, tracking, vertical_balance
 from orchestration.variants import VARIANTS
@@ -43,19 +43,12 @@ def _known(key: str) -> list[pytest.MarkDecorator]:
     return [pytest.mark.xfail(strict=False, reason=KNOWN_SHORT[key])] if key in KNOWN_SHORT else []
 
 
-def _env() -> dict[str, str]:
-    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-
-
 @pytest.fixture(scope="session")
-def paper(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, np.ndarray]:
-    from fmus.build import pack_ssp
-
-    ssp = tmp_path_factory.mktemp("ssp")
-    pack_ssp(next(iter(built_fmus.values())).parent, ssp, quiet=True)
+def paper(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, np.ndarray]:
+    ssp = next(iter(ssp_archives.values())).parent
     out = tmp_path_factory.mktemp("results")
     proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--ssp-dir", str(ssp), "--out", str(out)],
-                          capture_output=True, text=True, env=_env(), timeout=3000)
+                          capture_output=True, text=True, env=fresh_env(), timeout=3000)
     # A run that leaves the physical envelope is stopped and reported as diverged, with its results
     # up to then kept (the tracking tests judge it); the job fails only for other errors.
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
