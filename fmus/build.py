@@ -40,6 +40,7 @@ class FmuSource:
     name: str
     script: Path
     summary: str
+    solvers: bool = False  # bundle the allocation solvers as compiled C
 
 
 REGISTRY: tuple[FmuSource, ...] = (
@@ -50,7 +51,8 @@ REGISTRY: tuple[FmuSource, ...] = (
     FmuSource("Controller", FMUS / "controller" / "microraptor_controller.py",
               "nonlinear dynamic inversion controller, four cascaded loops (Eq. 1-4)"),
     FmuSource("Allocator", FMUS / "allocator" / "microraptor_allocator.py",
-              "two-stage progressive optimal control allocation with SC-AHP weights (Eq. 5-20)"),
+              "two-stage progressive optimal control allocation with SC-AHP weights (Eq. 5-20)",
+              solvers=True),
 )
 
 _PACKAGES = (ROOT / "microraptor", FMUS / "microraptor_fmi")
@@ -59,7 +61,8 @@ _PACKAGES = (ROOT / "microraptor", FMUS / "microraptor_fmi")
 def _source_files() -> list[Path]:
     files: list[Path] = []
     for pkg in _PACKAGES:
-        files += sorted(p for p in pkg.rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+        files += sorted(p for p in pkg.rglob("*")
+                        if p.is_file() and "__pycache__" not in p.parts and "_compiled" not in p.parts)
     files += [f.script for f in REGISTRY if f.script.exists()]
     return files
 
@@ -79,8 +82,10 @@ _BUILD_LINE = re.compile(r'^BUILD_ID = "[^"]*"', re.M)
 def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
     for pkg in _PACKAGES:
         dst = stage / pkg.name
-        shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "_compiled"))
         (dst / "_build.py").write_text(f'BUILD_ID = "{bid}"\n')
+    if src.solvers:
+        _bundle_solvers(stage / "microraptor" / "allocation" / "_compiled")
     text = src.script.read_text()
     if not _BUILD_LINE.search(text):
         raise SystemExit(f"build: {src.script.name} has no 'BUILD_ID = \"...\"' line to stamp")
@@ -90,6 +95,19 @@ def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
     doc.mkdir()
     (doc / "index.html").write_text(documentation_html(src, bid))
     return script
+
+
+def _bundle_solvers(target: Path) -> None:
+    """Compile the allocation solvers (CasADi-generated C) into the staged core.
+
+    The FMU then runs them where no C compiler exists; without a compiler here the
+    FMU is built without them and compiles (or interprets) where it runs.
+    """
+    proc = subprocess.run([sys.executable, "-m", "microraptor.allocation.backends.casadi_codegen",
+                           "--out", str(target)], cwd=ROOT, capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(f"build: warning: allocation solvers not bundled (they are compiled or interpreted at run "
+              f"time): {(proc.stdout + proc.stderr).strip()[-1000:]}", file=sys.stderr)
 
 
 # The shell lines of the contract, one line each so that users can paste them (the tests run them).

@@ -133,7 +133,7 @@ class ReferenceLoop:
 
         # initialisation
         sc = self.scenario.outputs(0.0)
-        y = dict(zip(OUTPUT_NAMES, self.plant.outputs()))
+        y = dict(zip(OUTPUT_NAMES, self.plant.outputs(), strict=False))
         c = self._controller(sc, y, (0.0, 0.0, 0.0))
         self.controller.reset()
         zero = dict.fromkeys([s.name for s in signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS], 0.0)
@@ -168,7 +168,7 @@ class ReferenceLoop:
             u = [cm.T_L, cm.T_R, cm.T_F, cm.delta_L, cm.delta_R, cm.delta_F, cm.delta_a, cm.delta_e,
                  1.0 if sc["fan_on"] else 0.0]
             self.plant.step(u, (sc["F_xd"], sc["F_yd"], sc["F_zd"]), h)
-            y = dict(zip(OUTPUT_NAMES, self.plant.outputs()))
+            y = dict(zip(OUTPUT_NAMES, self.plant.outputs(), strict=False))
             if (k + 1) % record_every == 0:
                 record(((k + 1) * h_ns) / NS_PER_S)
         arr = np.array(rows)

@@ -22,7 +22,8 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from microraptor import frames, signals
 from microraptor.params import VehicleParams, default_params, param_table
-from microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, Plant as PlantModel, PlantState
+from microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
+from microraptor.plant import Plant as PlantModel
 from microraptor.trim import trim
 
 BUILD_ID = "dev"  # rewritten by the build
@@ -56,7 +57,7 @@ class Plant(Fmi2Slave):
         self.description = __doc__.split("\n\n")[0]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
         t0 = trim(DEFAULT_V0, fan_on=False)
-        starts = dict(zip(CMD_NAMES, t0.commands))
+        starts = dict(zip(CMD_NAMES, t0.commands, strict=False))
         inputs = tuple(dataclasses.replace(s, start=starts.get(s.name, s.start)) for s in signals.PLANT_INPUTS)
         self.register_signals(inputs, "input")
         self.register_signals(signals.PLANT_OUTPUTS, "output")

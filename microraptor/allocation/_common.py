@@ -25,6 +25,35 @@ def backend_for(kind: str, nlp: NLPDefinition, cfg: AllocationConfig) -> NLPBack
     return be
 
 
+class BufferedFunction:
+    """A CasADi Function called through its buffer: inputs and outputs bound once to arrays.
+
+    ``fixed`` maps input indices to values that stay until :meth:`set_input` changes
+    them; each call passes the other inputs in order and gets a copy of output 0.
+    """
+
+    def __init__(self, f: Any, fixed: Mapping[int, np.ndarray] | None = None) -> None:
+        self._in = [np.zeros(f.size1_in(i)) for i in range(f.n_in())]
+        self._out = [np.zeros(f.size1_out(i)) for i in range(f.n_out())]
+        self._buf, self._trigger = f.buffer()
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self._out):
+            self._buf.set_res(i, memoryview(a))
+        self._free = [i for i in range(f.n_in()) if i not in (fixed or {})]
+        for i, v in (fixed or {}).items():
+            self.set_input(i, v)
+
+    def set_input(self, i: int, value: np.ndarray | float) -> None:
+        self._in[i][:] = value
+
+    def __call__(self, *args: Any) -> np.ndarray:
+        for i, a in zip(self._free, args, strict=True):
+            self._in[i][:] = a
+        self._trigger()
+        return self._out[0].copy()
+
+
 def all_finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(float(v)) for v in values)
 

@@ -56,6 +56,22 @@ def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, A
 
 
 @lru_cache(maxsize=8)
+def eq2_function(aero_factory: AeroFactory) -> Any:
+    """:func:`eq2_residual` as one CasADi Function ``(x[6], prm[6], vehicle[...]) -> r[3]`` (N).
+
+    Same expression as the stage-1 constraint rows; the allocator evaluates it at
+    its start points and commands through a buffer (a few microseconds a call).
+    """
+    import casadi as ca
+
+    vp, psyms = symbolic_params(lambda n: ca.SX.sym(n))
+    X, P = ca.SX.sym("x", len(STAGE1_X)), ca.SX.sym("prm", 6)
+    r = eq2_residual([X[i] for i in range(X.numel())], [P[i] for i in range(6)], vp,
+                     aero_factory(vp), casadi_ops())
+    return ca.Function("eq2_residual", [X, P, ca.vertcat(*psyms)], [ca.vertcat(*r)])
+
+
+@lru_cache(maxsize=8)
 def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     """Eq. 7 s.t. Eq. 2 made elastic (exact L1 penalty), x = (alpha, beta, mu, Tx, Ty, Tz, e+[3], e-[3]).
 

@@ -24,8 +24,8 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from . import ahp
-from ._common import backend_for, finite_array
-from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_residual, stage1_nlp
+from ._common import BufferedFunction, backend_for, finite_array
+from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp
 from .backends import NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
@@ -92,6 +92,7 @@ class Stage1Allocator:
     def __post_init__(self) -> None:
         self._strategy: Strategy = self.config.strategy(self.strategy)
         self._nlp = stage1_nlp(self.aero_factory)
+        self._eq2 = BufferedFunction(eq2_function(self.aero_factory), {2: 0.0})
         self._solver = backend_for(self.backend, self._nlp, self.config)
         c = self.config.stage1
         self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3, 3), c.ranges, self.config.self_correction)
@@ -104,6 +105,7 @@ class Stage1Allocator:
         self.params = params
         self._aero = self.aero_factory(params)
         self._pvec = np.array(list(params.to_flat().values()))
+        self._eq2.set_input(2, self._pvec)
 
     def reset(self) -> None:
         """Forget the previous output, the warm start and every self-correction."""
@@ -195,7 +197,7 @@ class Stage1Allocator:
                                                         self.aero_factory)])
         x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
         x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]))
-        r = np.array(eq2_residual(tuple(float(v) for v in x0), demand_p, self.params, self._aero, MATH))
+        r = self._eq2(x0, demand_p)
         x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
         if lam_x0 is not None and lam_x0.size != x0.size:
             lam_x0 = None
@@ -212,7 +214,7 @@ class Stage1Allocator:
         """
         gk, ck = demand.frame(state.gamma, state.chi)
         demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
-        r = eq2_residual(tuple(float(v) for v in x[:6]), demand_p, self.params, self._aero, MATH)
+        r = self._eq2(np.asarray(x[:6], dtype=float), demand_p)
         return (float(r[0]), float(r[1]), float(r[2]))
 
     def _acceptable(self, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray, allow_stall: bool = True) -> bool:

@@ -8,10 +8,14 @@ and warm start each time), returning an :class:`NLPSolution`.
 
 Back ends: ``"casadi"`` (sqpmethod + qrqp, exact Hessian, the default) and
 ``"slsqp"`` (scipy's SLSQP over the same compiled expressions, for comparison).
+The CasADi solver runs as generated, compiled C (:mod:`.casadi_codegen`) when the
+option ``codegen`` is ``"auto"`` (default: interpreted, with a warning, where no
+library can be found or compiled), ``"always"`` (an error instead) or ``"never"``.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -19,6 +23,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from ...errors import ParameterError
+
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -92,8 +98,20 @@ def primal_violation(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx:
 def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> NLPBackend:
     """Build the back end ``kind`` (one of :data:`BACKENDS`) for ``nlp``."""
     if kind == "casadi":
-        from .casadi_sqp import CasadiSQPBackend
+        from .casadi_sqp import CODEGEN, CasadiSQPBackend, solver_options
 
+        mode = str(options.get("codegen", "auto"))
+        if mode not in CODEGEN:
+            raise ParameterError(f"solver.casadi.codegen = '{mode}': expected one of {CODEGEN}")
+        if mode != "never":
+            from .casadi_codegen import CasadiCodegenBackend, CodegenUnavailable
+
+            try:
+                return CasadiCodegenBackend(nlp, solver_options(options))
+            except CodegenUnavailable as exc:
+                if mode == "always":
+                    raise ParameterError(f"{nlp.name}: compiled solver unavailable: {exc}") from exc
+                _log.warning("%s: compiled solver unavailable, using the interpreted one: %s", nlp.name, exc)
         return CasadiSQPBackend(nlp, options)
     if kind == "slsqp":
         from .slsqp import SlsqpBackend

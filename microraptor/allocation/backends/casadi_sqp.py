@@ -23,21 +23,32 @@ _QUIET = {
 _QP_QUIET = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
 
 
+# options of this project's, not CasADi's
+PROJECT_OPTIONS = ("codegen",)
+CODEGEN = ("auto", "always", "never")
+
+
+def solver_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The sqpmethod options: qrqp, exact Hessian, quiet, then ``options`` (project keys removed)."""
+    opts: dict[str, Any] = {"qpsol": "qrqp", "hessian_approximation": "exact", **_QUIET}
+    user = {k: v for k, v in options.items() if k not in PROJECT_OPTIONS}
+    opts["qpsol_options"] = {**_QP_QUIET, **dict(user.pop("qpsol_options", {}))}
+    opts.update(user)
+    return opts
+
+
 class CasadiSQPBackend:
     """SQP (Eq. 5-6) with CasADi's sqpmethod, qrqp QP solver, exact Hessian of the Lagrangian."""
 
     name = "casadi"
+    compiled = False
 
     def __init__(self, nlp: NLPDefinition, options: Mapping[str, Any]) -> None:
         import casadi as ca
 
         self.definition = nlp
-        opts: dict[str, Any] = {"qpsol": "qrqp", "hessian_approximation": "exact", **_QUIET}
-        user = dict(options)
-        opts["qpsol_options"] = {**_QP_QUIET, **dict(user.pop("qpsol_options", {}))}
-        opts.update(user)
         self.solver = ca.nlpsol(f"{nlp.name}_sqp", "sqpmethod",
-                                {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}, opts)
+                                {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}, solver_options(options))
         s = self.solver
         self._in = {n: np.zeros(s.size1_in(i)) for i, n in enumerate(s.name_in())}
         self._out = {n: np.zeros(s.size1_out(i)) for i, n in enumerate(s.name_out())}
