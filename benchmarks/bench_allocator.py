@@ -7,7 +7,9 @@ velocity, wind angles = the previous stage-1 command, effectors = the previous
 command), so both back ends see the same sequence of warm-started problems.
 The moments demanded are those that trim the airframe pitching moment plus a
 small roll/yaw wobble.  Prints the median and p99 per cycle (stage 1 + stage 2)
-of each back end and the ratios against the SLSQP baseline of the same run.
+of each back end and the ratios against the SLSQP baseline of the same run:
+``casadi-i`` is sqpmethod interpreted by CasADi, ``casadi-c`` the same solver as
+generated, compiled C (the default where a C compiler or a bundled library is found).
 
 Run: ``python benchmarks/bench_allocator.py [--stride 0.1] [--dt 0.01] [--strategy strategy1]``
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -28,6 +31,7 @@ from microraptor.allocation import (
     TranslationalDemand,
     TwoStageAllocator,
 )
+from microraptor.allocation.config import default_config
 from microraptor.params import default_params
 
 
@@ -38,10 +42,12 @@ def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
     return v, a
 
 
-def run(backend: str, times: np.ndarray, dt: float, strategy: str) -> dict[str, float]:
+def run(backend: str, times: np.ndarray, dt: float, strategy: str, codegen: str = "auto") -> dict[str, float]:
     vp = default_params()
     aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
-    alloc = TwoStageAllocator(params=vp, strategy=strategy, backend=backend)
+    cfg = default_config()
+    cfg = replace(cfg, casadi_options={**cfg.casadi_options, "codegen": codegen})
+    alloc = TwoStageAllocator(params=vp, config=cfg, strategy=strategy, backend=backend)
     v0, _ = reference(times[0])
     eff = EffectorState(6.0, 6.0, 20.0, -1.2, -1.2, 0.0, 0.0, 0.0)
     alpha, beta, mu = 0.0, 0.0, 0.0
@@ -76,7 +82,9 @@ def main() -> None:
     ap.add_argument("--strategy", default="strategy1")
     args = ap.parse_args()
     times = np.arange(0.0, args.t_end, args.stride)
-    res = {b: run(b, times, args.dt, args.strategy) for b in ("slsqp", "casadi")}
+    res = {"slsqp": run("slsqp", times, args.dt, args.strategy),
+           "casadi-i": run("casadi", times, args.dt, args.strategy, codegen="never"),
+           "casadi-c": run("casadi", times, args.dt, args.strategy, codegen="always")}
     base = res["slsqp"]
     print(f"{len(times)} cycles, stride {args.stride} s, dt {args.dt} s, {args.strategy}")
     print(f"{'backend':8s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'it1':>5s} {'it2':>5s} "

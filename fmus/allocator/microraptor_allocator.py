@@ -55,7 +55,8 @@ DEFAULT_INPUTS = {
     "T_L": 5.0, "T_R": 5.0, "T_F": 0.5,
 }
 DEFAULT_STEP = 0.01  # s, control period of the outputs published at initialisation
-BACKENDS = ("casadi", "slsqp")
+# solver_backend -> (back end, CasADi codegen mode)
+BACKENDS = (("casadi", "auto"), ("slsqp", "auto"), ("casadi", "never"))
 BALANCE = ("minus_gamma", "zero")
 
 _IN = signals.ALLOCATOR_INPUTS
@@ -66,8 +67,9 @@ _EFFECTORS = [s.name for s in signals.PLANT_EFFECTOR_OUTPUTS]
 _CONTROL = (
     ParamSpec("alpha_balance", 0, "1", "alpha_balance of Eq. 7: 0 = -gamma (zero pitch), 1 = zero",
               type="Integer", min=0, max=1),
-    ParamSpec("solver_backend", 0, "1", "0 = CasADi sqpmethod + qrqp (default), 1 = scipy SLSQP",
-              type="Integer", min=0, max=1),
+    ParamSpec("solver_backend", 0, "1",
+              "0 = CasADi sqpmethod + qrqp as compiled C where available (default), 1 = scipy SLSQP, "
+              "2 = CasADi sqpmethod interpreted", type="Integer", min=0, max=2),
 )
 
 
@@ -115,8 +117,12 @@ class Allocator(Fmi2Slave):
         vp = default_params().replace({p.name: self.value(p.name) for p in param_table()})
         base = default_config()
         cfg = config_with_flat(base, {p.name: self.value(p.name) for p in flat_table(base)})
-        return TwoStageAllocator(params=vp, config=cfg, backend=BACKENDS[int(self.value("solver_backend"))],
-                                 alpha_balance=BALANCE[int(self.value("alpha_balance"))])
+        backend, codegen = BACKENDS[int(self.value("solver_backend"))]
+        cfg = dataclasses.replace(cfg, casadi_options={**cfg.casadi_options, "codegen": codegen})
+        alloc = TwoStageAllocator(params=vp, config=cfg, backend=backend,
+                                  alpha_balance=BALANCE[int(self.value("alpha_balance"))])
+        self.log(f"{self.fmu_name}: allocation solvers: {alloc.solver_summary()}")
+        return alloc
 
     def _evaluate(self, alloc: TwoStageAllocator, dt: float) -> None:
         v = self._values

@@ -70,6 +70,17 @@ class TwoStageAllocator:
         self.fan.active = False
         self._pending = None
 
+    def solver_summary(self) -> str:
+        """One line naming each stage's solver and, for compiled ones, the library file."""
+        parts = []
+        for label, be in (("stage 1", self.s1.solver), ("stage 2", self.s2.solver_on),
+                          ("stage 2 fan off", self.s2.solver_off)):
+            lib = getattr(be, "library", None)
+            kind = f"{be.name} compiled ({lib.name})" if lib is not None else (
+                f"{be.name} interpreted" if be.name == "casadi" else be.name)
+            parts.append(f"{label}: {kind}")
+        return "; ".join(parts)
+
     def set_params(self, params: VehicleParams) -> None:
         self.params = params
         self.s1.set_params(params)

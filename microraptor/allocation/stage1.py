@@ -26,7 +26,7 @@ from ..plant import AeroFactory, default_aero
 from . import ahp
 from ._common import BufferedFunction, backend_for, finite_array
 from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp
-from .backends import NLPSolution, primal_violation
+from .backends import NLPBackend, NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
 
@@ -101,6 +101,11 @@ class Stage1Allocator:
         self.set_params(self.params)
         self.reset()
 
+    @property
+    def solver(self) -> NLPBackend:
+        """The back end that solves this stage's NLP."""
+        return self._solver
+
     def set_params(self, params: VehicleParams) -> None:
         self.params = params
         self._aero = self.aero_factory(params)
@@ -114,14 +119,25 @@ class Stage1Allocator:
         self._lam_x: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._gk_prev: float | None = None
+        self._last_demand: tuple[TranslationalDemand, FlightState, tuple[float, ...]] | None = None
         self.sc.reset()
 
     def weights(self, memberships: Sequence[float]) -> np.ndarray:
         """Current Eq. 7 weights (9) from the scheduled and self-corrected judgement matrices."""
         return self._schedule.weights(memberships, self.sc)
 
+    def _demand_p(self, demand: TranslationalDemand, state: FlightState) -> tuple[float, ...]:
+        """``(V, gamma_k, chi_k, a_k[3])`` of Eq. 2, kept for the last (demand, state) objects."""
+        last = self._last_demand
+        if last is not None and last[0] is demand and last[1] is state:
+            return last[2]
+        gk, ck = demand.frame(state.gamma, state.chi)
+        dp = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
+        self._last_demand = (demand, state, dp)
+        return dp
+
     def memberships(self, demand: TranslationalDemand, state: FlightState) -> np.ndarray:
-        a_lat = demand.a_k(state.V, state.gamma, state.chi)[1]
+        a_lat = self._demand_p(demand, state)[4]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
     def _coupling(self) -> list[float]:
@@ -184,9 +200,9 @@ class Stage1Allocator:
         a change, the window bounds it.  ``x0`` may hold the six allocation variables
         only; the slacks then start at the Eq. 2 residual there (a feasible start).
         """
-        gk, ck = demand.frame(state.gamma, state.chi)
+        demand_p = self._demand_p(demand, state)
+        gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
-        demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
                             self._coupling(), [self.config.stage1.w_slack], self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
@@ -212,8 +228,7 @@ class Stage1Allocator:
         demand, state : the cycle's demand and measured flight state.
         x : wind angles (rad) and body-axis thrust (N, FRD); further entries are ignored.
         """
-        gk, ck = demand.frame(state.gamma, state.chi)
-        demand_p = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
+        demand_p = self._demand_p(demand, state)
         r = self._eq2(np.asarray(x[:6], dtype=float), demand_p)
         return (float(r[0]), float(r[1]), float(r[2]))
 
@@ -265,7 +280,7 @@ class Stage1Allocator:
         w = self.weights(mem)
         prev = self.previous
         angles0 = (prev.alpha_c, prev.beta_c, prev.mu_c) if prev else (state.alpha, state.beta, state.mu)
-        gk = demand.frame(state.gamma, state.chi)[0]
+        gk = self._demand_p(demand, state)[1]
         if self.config.stage1.pitch_referenced > 0.5 and self._gk_prev is not None and prev:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])

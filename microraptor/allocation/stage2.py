@@ -80,6 +80,16 @@ class Stage2Allocator:
         self.set_params(self.params)
         self.reset()
 
+    @property
+    def solver_on(self) -> NLPBackend:
+        """The back end of the Eq. 14 (fan on) problem."""
+        return self._solver_on
+
+    @property
+    def solver_off(self) -> NLPBackend:
+        """The back end of the Eq. 15 (fan off) problem."""
+        return self._solver_off
+
     def set_params(self, params: VehicleParams) -> None:
         self.params = params
         self._aero = self.aero_factory(params)

@@ -20,9 +20,9 @@ the first three entries of the (otherwise unused) ``lam_p`` output.  Status foll
 sqpmethod's own exit rules: converged (``Solve_Succeeded``), the iteration limit
 (``Maximum_Iterations_Exceeded``), else a step below ``min_step_size``
 (``Search_Direction_Becomes_Too_Small``); an evaluation or QP failure leaves the marker
-unwritten and is reported as ``Solver_Failed``; a non-finite input is refused before the call
-(``Invalid_Input``) and a non-finite result is never a success (``Non_Finite_Result``): the
-generated code, unlike the interpreted solver, does not test for NaN itself.  When the C source does not have the
+unwritten and is reported as ``Solver_Failed``; a non-finite result is never a success
+(``Non_Finite_Result``): the generated code, unlike the interpreted solver, does not test for
+NaN itself (a NaN makes its infeasibility norms read 0).  When the C source does not have the
 expected shape (another CasADi version), no library is made and
 :func:`compiled_solver` raises :class:`CodegenUnavailable`.
 """
@@ -183,12 +183,6 @@ class CasadiCodegenBackend:
               lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> NLPSolution:
         lam_x0 = _ZERO if lam_x0 is None else lam_x0
         lam_g0 = _ZERO if lam_g0 is None else lam_g0
-        if not (_finite(x0) and _finite(p) and _finite(lam_x0) and _finite(lam_g0)
-                and not (np.isnan(lbx).any() or np.isnan(ubx).any())):
-            # the generated code does not test its inputs: a NaN would pass its convergence test
-            return NLPSolution(np.asarray(x0, float).copy(), np.full(self.definition.ng, math.nan),
-                               np.zeros(self.definition.nx), np.zeros(self.definition.ng), math.nan,
-                               False, "Invalid_Input", 0, 0.0)
         lib = self._lib
         with lib.lock:
             i, o = lib.inputs, lib.outputs
@@ -209,7 +203,8 @@ class CasadiCodegenBackend:
             elapsed = time.perf_counter() - t0
             it, pr_inf, du_inf = float(diag[0]), float(diag[1]), float(diag[2])
             sol = [o["x"].copy(), o["g"].copy(), o["lam_x"].copy(), o["lam_g"].copy(), float(o["f"][0])]
-        finite = all(_finite(v) for v in sol[:4]) and math.isfinite(sol[4])
+        # one sum: finite exactly when every entry is (barring overflow, which is no answer either)
+        finite = math.isfinite(sol[0].sum() + sol[1].sum() + sol[2].sum() + sol[3].sum() + sol[4])
         if ret != 0 or not math.isfinite(it):
             status, success, iterations = "Solver_Failed", False, -1
         else:
@@ -229,10 +224,6 @@ class CasadiCodegenBackend:
 
 
 _ZERO = np.zeros(0)
-
-
-def _finite(a: np.ndarray) -> bool:
-    return a.size == 0 or math.isfinite(float(np.sum(a)))
 
 
 class _Loaded:
