@@ -32,6 +32,7 @@ import numpy as np
 from . import signals
 from .allocation import EffectorState, MomentDemand, TranslationalDemand, TwoStageAllocator
 from .allocation import FlightState as AllocFlightState
+from .allocation.allocator import solver_choice
 from .allocation.config import config_with_flat
 from .allocation.config import default_config as default_alloc_config
 from .ndi import FlightState, NDIController, ReferenceState, controller_param_table, outputs_dict
@@ -43,7 +44,6 @@ from .trim import trim
 
 NS_PER_S = 1_000_000_000
 ALLOC_INIT_STEP = 0.01  # s: the Allocator FMU's control period for its t0 outputs
-_BACKENDS = ("casadi", "slsqp")
 _BALANCE = ("minus_gamma", "zero")
 _STATE = [s.name for s in signals.PLANT_STATE_OUTPUTS]
 _EFFECTORS = [s.name for s in signals.PLANT_EFFECTOR_OUTPUTS]
@@ -96,8 +96,8 @@ class ReferenceLoop:
         acfg = config_with_flat(base, {k: v for k, v in ap.items()
                                        if k not in ("alpha_balance", "solver_backend")
                                        and k not in {i.name for i in param_table()}})
-        self.allocator = TwoStageAllocator(params=_vehicle(ap), config=acfg,
-                                           backend=_BACKENDS[int(ap.get("solver_backend", 0))],
+        backend, acfg = solver_choice(acfg, int(ap.get("solver_backend", 0)))
+        self.allocator = TwoStageAllocator(params=_vehicle(ap), config=acfg, backend=backend,
                                            alpha_balance=_BALANCE[int(ap.get("alpha_balance", 0))])
 
     # -------------------------------------------------------------- one unit each

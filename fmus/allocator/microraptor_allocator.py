@@ -45,6 +45,7 @@ from microraptor.allocation import (
     TranslationalDemand,
     TwoStageAllocator,
 )
+from microraptor.allocation.allocator import solver_choice
 from microraptor.allocation.config import config_with_flat, default_config, flat_table
 from microraptor.params import default_params, param_table
 
@@ -55,8 +56,6 @@ DEFAULT_INPUTS = {
     "T_L": 5.0, "T_R": 5.0, "T_F": 0.5,
 }
 DEFAULT_STEP = 0.01  # s, control period of the outputs published at initialisation
-# solver_backend -> (back end, CasADi codegen mode)
-BACKENDS = (("casadi", "auto"), ("slsqp", "auto"), ("casadi", "never"))
 BALANCE = ("minus_gamma", "zero")
 
 _IN = signals.ALLOCATOR_INPUTS
@@ -117,8 +116,7 @@ class Allocator(Fmi2Slave):
         vp = default_params().replace({p.name: self.value(p.name) for p in param_table()})
         base = default_config()
         cfg = config_with_flat(base, {p.name: self.value(p.name) for p in flat_table(base)})
-        backend, codegen = BACKENDS[int(self.value("solver_backend"))]
-        cfg = dataclasses.replace(cfg, casadi_options={**cfg.casadi_options, "codegen": codegen})
+        backend, cfg = solver_choice(cfg, int(self.value("solver_backend")))
         alloc = TwoStageAllocator(params=vp, config=cfg, backend=backend,
                                   alpha_balance=BALANCE[int(self.value("alpha_balance"))])
         self.log(f"{self.fmu_name}: allocation solvers: {alloc.solver_summary()}")

@@ -15,7 +15,7 @@ between them (DESIGN.md, signal flow):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from ..errors import InputError
 from ..params import VehicleParams, default_params
@@ -33,6 +33,18 @@ from .records import (
 )
 from .stage1 import Stage1Allocator
 from .stage2 import Stage2Allocator
+
+# The FMU parameter ``solver_backend``: index -> (back end, CasADi codegen mode).
+SOLVER_BACKENDS = (("casadi", "auto"), ("slsqp", "auto"), ("casadi", "never"))
+
+
+def solver_choice(config: AllocationConfig, index: int) -> tuple[str, AllocationConfig]:
+    """Back end name and config of ``solver_backend = index`` (0 CasADi, compiled where it can be;
+    1 SLSQP; 2 CasADi interpreted)."""
+    if not 0 <= index < len(SOLVER_BACKENDS):
+        raise InputError(f"solver_backend = {index}: expected 0 (CasADi), 1 (SLSQP) or 2 (CasADi interpreted)")
+    backend, codegen = SOLVER_BACKENDS[index]
+    return backend, replace(config, casadi_options={**config.casadi_options, "codegen": codegen})
 
 
 @dataclass
