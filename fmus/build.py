@@ -40,7 +40,6 @@ class FmuSource:
     name: str
     script: Path
     summary: str
-    solvers: bool = False  # bundle the allocation solvers as compiled C
 
 
 REGISTRY: tuple[FmuSource, ...] = (
@@ -51,8 +50,7 @@ REGISTRY: tuple[FmuSource, ...] = (
     FmuSource("Controller", FMUS / "controller" / "microraptor_controller.py",
               "nonlinear dynamic inversion controller, four cascaded loops (Eq. 1-4)"),
     FmuSource("Allocator", FMUS / "allocator" / "microraptor_allocator.py",
-              "two-stage progressive optimal control allocation with SC-AHP weights (Eq. 5-20)",
-              solvers=True),
+              "two-stage progressive optimal control allocation with SC-AHP weights (Eq. 5-20)"),
 )
 
 _PACKAGES = (ROOT / "microraptor", FMUS / "microraptor_fmi")
@@ -79,13 +77,17 @@ def build_id() -> str:
 _BUILD_LINE = re.compile(r'^BUILD_ID = "[^"]*"', re.M)
 
 
-def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
+def _stage_packages(bid: str, stage: Path) -> None:
     for pkg in _PACKAGES:
         dst = stage / pkg.name
         shutil.copytree(pkg, dst, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "_compiled"))
         (dst / "_build.py").write_text(f'BUILD_ID = "{bid}"\n')
-    if src.solvers:
-        _bundle_solvers(stage / "microraptor" / "allocation" / "_compiled")
+
+
+def _stage(src: FmuSource, bid: str, stage: Path, compiled: Path | None = None) -> Path:
+    _stage_packages(bid, stage)
+    if compiled is not None:
+        shutil.copytree(compiled, stage / "microraptor" / "_compiled")
     text = src.script.read_text()
     if not _BUILD_LINE.search(text):
         raise SystemExit(f"build: {src.script.name} has no 'BUILD_ID = \"...\"' line to stamp")
@@ -97,17 +99,26 @@ def _stage(src: FmuSource, bid: str, stage: Path) -> Path:
     return script
 
 
-def _bundle_solvers(target: Path) -> None:
-    """Compile the allocation solvers (CasADi-generated C) into the staged core.
+def compile_libraries(bid: str, out: Path) -> Path | None:
+    """Compile the core's generated C (plant step, allocation solvers) for the staged core of build ``bid``.
 
-    The FMU then runs them where no C compiler exists; without a compiler here the
-    FMU is built without them and compiles (or interprets) where it runs.
+    Every FMU bundles them in ``microraptor/_compiled/`` (whichever FMU's copy of the core a
+    process imports first serves all), so the FMUs need no C compiler where they run.  The
+    libraries are keyed by the staged sources, so they are compiled against a staged copy.
+    Without a compiler here the FMUs are built without them and compile (or interpret)
+    where they run.
     """
-    proc = subprocess.run([sys.executable, "-m", "microraptor.allocation.backends.casadi_codegen",
-                           "--out", str(target)], cwd=ROOT, capture_output=True, text=True)
+    with tempfile.TemporaryDirectory(prefix="mr_core_") as tmp:
+        _stage_packages(bid, Path(tmp))
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env["PYTHONPATH"] = tmp
+        proc = subprocess.run([sys.executable, "-m", "microraptor.codegen", "--out", str(out)],
+                              cwd=tmp, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
-        print(f"build: warning: allocation solvers not bundled (they are compiled or interpreted at run "
+        print(f"build: warning: compiled libraries not bundled (they are compiled or interpreted at run "
               f"time): {(proc.stdout + proc.stderr).strip()[-1000:]}", file=sys.stderr)
+        return None
+    return out
 
 
 # The shell lines of the contract, one line each so that users can paste them (the tests run them).
@@ -200,10 +211,10 @@ print(dest)
 """
 
 
-def build_one(src: FmuSource, out: Path, bid: str) -> Path:
+def build_one(src: FmuSource, out: Path, bid: str, compiled: Path | None = None) -> Path:
     with tempfile.TemporaryDirectory(prefix="mr_fmu_") as tmp:
         stage = Path(tmp)
-        script = _stage(src, bid, stage)
+        script = _stage(src, bid, stage, compiled)
         env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
         env["PYTHONPATH"] = str(stage)
         args = [sys.executable, "-c", _BUILDER, str(script), str(out / f"{src.name}.fmu"),
@@ -224,16 +235,21 @@ def build_all(out: Path | None = None, names: list[str] | None = None, quiet: bo
     if unknown:
         raise SystemExit(f"build: unknown FMU name(s) {sorted(unknown)}; known: {[f.name for f in REGISTRY]}")
     built = []
-    for src in wanted:
-        if not src.script.exists():
-            if names:
-                raise SystemExit(f"build: {src.name}: {src.script.relative_to(ROOT)} does not exist")
-            continue
-        path = build_one(src, out, bid)
-        built.append(path)
-        if not quiet:
-            print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path} (build {bid})")
+    with tempfile.TemporaryDirectory(prefix="mr_lib_") as libs:
+        compiled = compile_libraries(bid, Path(libs) / "_compiled")
+        for src in wanted:
+            if not src.script.exists():
+                if names:
+                    raise SystemExit(f"build: {src.name}: {src.script.relative_to(ROOT)} does not exist")
+                continue
+            built.append(_built(build_one(src, out, bid, compiled), bid, quiet))
     return built
+
+
+def _built(path: Path, bid: str, quiet: bool) -> Path:
+    if not quiet:
+        print(f"built {path.relative_to(ROOT) if path.is_relative_to(ROOT) else path} (build {bid})")
+    return path
 
 
 def pack_ssp(fmu_dir: Path, out: Path | None = None, quiet: bool = False) -> list[Path]:

@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from . import codegen as _codegen
 from . import frames
 from .aero import AeroModel, FullEnvelopeAero, mix_surfaces, unmix_surfaces
 from .errors import InputError, ParameterError
@@ -206,6 +207,10 @@ class Plant:
         ``ceil(dt / h_max)`` equal substeps.
     backend : ``"casadi"`` (compiled, fast) or ``"math"`` (pure Python reference).
     aero_factory : builds the aerodynamic model from the parameters.
+    codegen : with ``backend="casadi"`` and the default aero model, run the step as
+        generated, compiled C (``"auto"``: where a library is found or can be compiled,
+        :mod:`microraptor.codegen`; ``"always"``; ``"never"``: CasADi's interpreter).
+        Default: ``MICRORAPTOR_CODEGEN`` or ``"auto"``.
     """
 
     params: VehicleParams = field(default_factory=default_params)
@@ -214,6 +219,7 @@ class Plant:
     aero_factory: AeroFactory = default_aero
     state: PlantState = field(default_factory=lambda: PlantState([0.0] * 6 + [1.0, 0, 0, 0] + [0.0] * 3,
                                                                    [0.0] * NA))
+    codegen: str = field(default_factory=lambda: _codegen.default_mode())
     _fns: dict[int, Any] = field(default_factory=dict, repr=False)
     _y: list[float] = field(default_factory=list, repr=False)
     _y_of: tuple[list[float], list[float]] | None = field(default=None, repr=False)
@@ -223,6 +229,8 @@ class Plant:
             raise ParameterError(f"plant substep h_max = {self.h_max} must be a positive number")
         if self.backend not in ("casadi", "math"):
             raise ParameterError(f"plant backend '{self.backend}' is not 'casadi' or 'math'")
+        if self.codegen not in _codegen.MODES:
+            raise ParameterError(f"plant codegen '{self.codegen}' is not one of {_codegen.MODES}")
         self._aero = self.aero_factory(self.params)
         self._pvec = list(self.params.to_flat().values())
 
@@ -237,10 +245,15 @@ class Plant:
     def _compiled(self, n: int) -> _StepBuffer:
         buf = self._fns.get(n)
         if buf is None:
-            key = (n, self.aero_factory)
+            mode = self.codegen if self.aero_factory is default_aero else "never"
+            key = (n, self.aero_factory, mode)
             buf = _STEP_CACHE.get(key)
             if buf is None:
-                buf = _STEP_CACHE[key] = _StepBuffer(build_step_function(n, self.aero_factory))
+                fn = _codegen.compiled_or_none(
+                    mode, f"plant step ({n} substeps)",
+                    lambda: _codegen.load(f"plant_step_{n}", plant_step_library(n)))
+                buf = _STEP_CACHE[key] = _StepBuffer(fn if fn is not None
+                                                     else build_step_function(n, self.aero_factory))
             self._fns[n] = buf
         return buf
 
@@ -271,7 +284,7 @@ class Plant:
         return dict(zip(OUTPUT_NAMES, self.outputs(), strict=False))
 
 
-# Compiled steps shared by every Plant of the process, per (substeps, aero model factory):
+# Compiled steps shared by every Plant of the process, per (substeps, aero model factory, codegen):
 # building one takes about 0.4 s, and a buffer holds no state between calls.
 _STEP_CACHE: dict[tuple[int, Any], _StepBuffer] = {}
 
@@ -304,6 +317,16 @@ class _StepBuffer:
         self.trigger()
         out = self.res.tolist()
         return out[:NX], out[NX:NX + NA], out[NX + NA:]
+
+
+def plant_step_library(n: int, compile_into: Any = None) -> Any:
+    """Library file of the default-aero step of n substeps (found, or compiled; :mod:`.codegen`).
+
+    Keyed by the package's sources and data, so the symbolic step is built only to compile it.
+    """
+    name = f"plant_step_{n}"
+    lib = _codegen.library_name(name, _codegen.package_fingerprint() + name)
+    return _codegen.find_or_compile(lib, lambda: _codegen.generate_c(build_step_function(n)), compile_into)
 
 
 def build_step_function(n: int, aero_factory: AeroFactory = default_aero) -> Any:

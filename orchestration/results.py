@@ -90,6 +90,8 @@ class TimeSeriesObserver:
             if unknown:
                 raise OrchestrationError(f"cannot record unknown component(s): {', '.join(sorted(unknown))}")
         self._handles = handles
+        # CSV columns (after time) that hold Booleans, written as 1/0; the rest are str() of the value
+        self._bool_cols = [k for k, t in enumerate(self.types) if t == "Boolean"]
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
             self._csv = open(self.csv_path, "w", encoding="utf-8")
@@ -105,7 +107,13 @@ class TimeSeriesObserver:
         self._times.append(t)
         self._rows.append(row)
         if self._csv is not None:
-            self._csv.write(",".join(map(_csv_literal, [t, *row])) + "\n")
+            if self._bool_cols:
+                text = list(map(str, row))
+                for k in self._bool_cols:
+                    text[k] = "1" if row[k] else "0"
+                self._csv.write(f"{t},{','.join(text)}\n")
+            else:
+                self._csv.write(f"{t},{','.join(map(str, row))}\n")
             now = _time.monotonic()
             if now - self._last_flush > self.flush_seconds:
                 self._csv.flush()

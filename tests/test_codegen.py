@@ -122,7 +122,7 @@ def test_no_compiler(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: py
     monkeypatch.setenv("MICRORAPTOR_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("MICRORAPTOR_SOLVER_PATH", "")
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
-    import microraptor.allocation.backends.casadi_codegen as cg
+    import microraptor.codegen as cg
 
     monkeypatch.setattr(cg, "bundled_dir", lambda: tmp_path / "none")
     nlp = stage2_nlp_fan_on()
@@ -137,12 +137,42 @@ def test_no_compiler(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: py
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").rglob("*.so"))
 
 
-def test_allocator_fmu_bundles_the_compiled_solvers(built_fmus: dict[str, Path]) -> None:
-    with zipfile.ZipFile(built_fmus["Allocator"]) as z:
-        libs = [n for n in z.namelist() if "/_compiled/" in n and n.endswith(".so")]
+@pytest.mark.parametrize("fmu", ["Plant", "Scenario", "Controller", "Allocator"])
+def test_every_fmu_bundles_the_compiled_libraries(built_fmus: dict[str, Path], fmu: str) -> None:
+    # whichever FMU's copy of the core a process imports first serves every FMU of the process
+    with zipfile.ZipFile(built_fmus[fmu]) as z:
+        libs = [n for n in z.namelist() if n.startswith("resources/microraptor/_compiled/") and n.endswith(".so")]
     names = sorted(Path(n).name.rsplit("_", 1)[0] for n in libs)
-    assert names == ["stage1_sqp_c", "stage2_fan_off_sqp_c", "stage2_fan_on_sqp_c"]
-    # the bundled libraries are the ones this environment would compile (same source hash)
+    assert names == ["plant_step_5", "stage1_sqp_c", "stage2_fan_off_sqp_c", "stage2_fan_on_sqp_c"]
+    # the allocation libraries are the ones this environment would compile (same source hash)
     expected = {library_for(nlp, solver_options(CFG.casadi_options), compile_into=None)[1].name
                 for nlp in (stage1_nlp(default_aero), stage2_nlp_fan_on())}
     assert expected <= {Path(n).name for n in libs}
+
+
+def test_compiled_plant_step_is_bit_identical_to_the_interpreted_one() -> None:
+    from microraptor.plant import Plant
+    from microraptor.trim import trim
+
+    t = trim((20.0, 0.0, 0.0), fan_on=False)
+    comp, interp = Plant(codegen="always"), Plant(codegen="never")
+    assert (comp._compiled(5).fn.class_name(), interp._compiled(5).fn.class_name()) == ("External", "SXFunction")
+    rng = np.random.default_rng(3)
+    for p in (comp, interp):
+        p.state = t.state.copy()
+    for _ in range(300):  # random commands inside and beyond the actuator limits, disturbance on
+        u = list(np.asarray(t.commands) + rng.normal(0.0, [3, 3, 5, 0.5, 0.5, 0.3, 0.2, 0.2, 0.0]))
+        d = list(rng.normal(0.0, 3.0, 3))
+        comp.step(u, d, 0.01)
+        interp.step(u, d, 0.01)
+        assert comp.state.x == interp.state.x and comp.state.a == interp.state.a
+        assert comp.outputs() == interp.outputs()
+
+
+def test_plant_codegen_mode_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    from microraptor.plant import Plant
+
+    with pytest.raises(ParameterError, match="codegen"):
+        Plant(codegen="maybe")
+    monkeypatch.setenv("MICRORAPTOR_CODEGEN", "never")
+    assert Plant().codegen == "never"

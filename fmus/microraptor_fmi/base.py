@@ -227,6 +227,7 @@ class MicroraptorSlave(Fmi2Slave):
         self._outputs: list[str] = []
         self._params: dict[str, ParamSpec] = {}
         self._input_faults: dict[str, str] = {}
+        self._real_names: dict[int, str] = {}
         self._limits: dict[str, float] = {}
         self._initialized = False
         self.time = 0.0
@@ -240,6 +241,34 @@ class MicroraptorSlave(Fmi2Slave):
         var.setter = lambda v, n=name: me()._set_value(n, v)  # type: ignore[misc, union-attr]
         self._units[name] = unit
         self.register_variable(var, nested=False)
+        if isinstance(var, Real):
+            self._real_names[var.value_reference] = name
+
+    # ------------------------------------------------------------------ fast Real access
+    # pythonfmu calls one getter/setter closure per variable; the closed loop exchanges about a
+    # hundred Reals per step, so the Real calls read and write the value table directly (the same
+    # checks as _set_value: a non-finite or implausible value is refused and logged).
+    def get_real(self, vrs: list[int]) -> list[float]:
+        names, vals = self._real_names, self._values
+        try:
+            return [float(vals[names[vr]]) for vr in vrs]
+        except KeyError:
+            bad = [vr for vr in vrs if vr not in names]
+            raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables") from None
+
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
+        names, vals, limits = self._real_names, self._values, self._limits
+        isfinite = math.isfinite
+        for vr, value in zip(vrs, values, strict=True):
+            name = names.get(vr)
+            if name is None:
+                raise TypeError(f"{self.fmu_name}: valueReference {vr} is not a Real variable")
+            limit = limits.get(name)
+            if (isfinite(value) and (limit is None or -limit <= value <= limit)
+                    and not self._input_faults):
+                vals[name] = float(value)
+            else:
+                self._set_value(name, float(value))
 
     def _set_value(self, name: str, value: Any) -> None:
         if isinstance(value, float):

@@ -2,17 +2,8 @@
 
 Same algorithm, options and answers as :mod:`.casadi_sqp` (the interpreted solver), about
 five times faster per solve: CasADi emits the whole SQP loop, the QP solver and the
-derivative code as C (``Function.generate``), a C compiler turns it into a shared library,
-and ``casadi.external`` loads it.  The library is found, in order, in
-
-1. the directories of ``MICRORAPTOR_SOLVER_PATH`` (``os.pathsep``-separated, read-only),
-2. ``_compiled/`` next to the :mod:`microraptor.allocation` package (the FMU build puts its
-   libraries there, so an FMU needs no compiler where it runs),
-3. the user cache ``MICRORAPTOR_CACHE_DIR`` (default ``$XDG_CACHE_HOME/microraptor`` or
-   ``~/.cache/microraptor``), where it is compiled on first use (``$CC`` or ``cc``, ``-O2``).
-
-A library is named by a hash of its C source and compile flags, so a different CasADi
-version, problem or option set never loads a stale one.
+derivative code as C (``Function.generate``), and :mod:`microraptor.codegen` finds or
+compiles the library (named by a hash of the C source) and loads it.
 
 The generated solver reports no statistics, so the code is given one: at exit it writes
 its iteration count and the primal and dual infeasibilities it tested for convergence into
@@ -22,19 +13,14 @@ sqpmethod's own exit rules: converged (``Solve_Succeeded``), the iteration limit
 (``Search_Direction_Becomes_Too_Small``); an evaluation or QP failure leaves the marker
 unwritten and is reported as ``Solver_Failed``; a non-finite result is never a success
 (``Non_Finite_Result``): the generated code, unlike the interpreted solver, does not test for
-NaN itself (a NaN makes its infeasibility norms read 0).  When the C source does not have the
-expected shape (another CasADi version), no library is made and
-:func:`compiled_solver` raises :class:`CodegenUnavailable`.
+NaN itself (a NaN makes its infeasibility norms read 0).  When the C source does not have
+the expected shape (another CasADi version), no library is made and
+:class:`~microraptor.codegen.CodegenUnavailable` is raised.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
-import shlex
-import subprocess
-import tempfile
 import threading
 import time
 from collections.abc import Mapping
@@ -43,38 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_name, load
 from . import NLPDefinition, NLPSolution
+
+__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "compile_all", "generate_source", "library_for"]
 
 # sqpmethod's defaults for the options its exit test reads
 _SQP_DEFAULTS = {"max_iter": 50, "tol_pr": 1e-6, "tol_du": 1e-6}
-CFLAGS = ("-O2", "-fPIC", "-shared", "-DCASADI_MAX_NUM_THREADS=4")
-
-
-class CodegenUnavailable(RuntimeError):
-    """The compiled solver cannot be made or loaded here (the reason is the message)."""
-
-
-def cache_dir() -> Path:
-    """Directory where libraries compiled on first use are kept."""
-    env = os.environ.get("MICRORAPTOR_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "microraptor"
-
-
-def bundled_dir() -> Path:
-    """``_compiled/`` beside the allocation package (filled by the FMU build)."""
-    return Path(__file__).resolve().parent.parent / "_compiled"
-
-
-def search_dirs() -> list[Path]:
-    extra = [Path(p) for p in os.environ.get("MICRORAPTOR_SOLVER_PATH", "").split(os.pathsep) if p]
-    return [*extra, bundled_dir(), cache_dir()]
-
-
-def _compiler() -> list[str]:
-    return shlex.split(os.environ.get("CC", "cc"))
 
 
 def _marker(nlp: NLPDefinition) -> tuple[str, str]:
@@ -98,15 +59,7 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
         raise CodegenUnavailable(f"{nlp.name}: needs at least 3 parameters to carry the diagnostics")
     solver = ca.nlpsol(solver_name, "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                        dict(options))
-    with tempfile.TemporaryDirectory() as tmp:
-        # generate() writes into the working directory
-        cwd = os.getcwd()
-        try:
-            os.chdir(tmp)
-            solver.generate(f"{solver_name}.c", {"with_header": False})
-            src = Path(tmp, f"{solver_name}.c").read_text()
-        finally:
-            os.chdir(cwd)
+    src = generate_c(solver)
     anchor, patched = _marker(nlp)
     if src.count(anchor) != 1 or "casadi_int iter_count=0" not in src:
         raise CodegenUnavailable(
@@ -115,52 +68,12 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
     return src.replace(anchor, patched)
 
 
-def _library_name(solver_name: str, src: str) -> str:
-    h = hashlib.sha256()
-    h.update(src.encode())
-    h.update(" ".join(CFLAGS).encode())
-    return f"{solver_name}_{h.hexdigest()[:16]}.so"
-
-
-def _compile(src: str, target: Path) -> None:
-    """Compile ``src`` into ``target`` (written under a temporary name, then moved: never half-written)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-        c = Path(tmp, target.stem + ".c")
-        c.write_text(src)
-        so = Path(tmp, target.name)
-        cmd = [*_compiler(), *CFLAGS, str(c), "-o", str(so), "-lm"]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise CodegenUnavailable(f"C compiler '{cmd[0]}' did not run: {exc}") from exc
-        if proc.returncode != 0:
-            raise CodegenUnavailable(f"compiling {target.name} failed ({' '.join(cmd[:1])}):\n"
-                                     + proc.stderr[-2000:])
-        os.replace(so, target)
-
-
 def library_for(nlp: NLPDefinition, options: Mapping[str, Any], compile_into: Path | None = None
                 ) -> tuple[str, Path]:
-    """The solver's name and library file, found in :func:`search_dirs` or compiled into the cache.
-
-    With ``compile_into`` the library is compiled there (unless already present), whatever
-    the other directories hold: the FMU build uses it to bundle the libraries.
-    """
+    """The solver's name and library file (:func:`microraptor.codegen.find_or_compile`)."""
     solver_name = f"{nlp.name}_sqp_c"
     src = generate_source(nlp, solver_name, options)
-    lib = _library_name(solver_name, src)
-    if compile_into is not None:
-        path = compile_into / lib
-        if not path.exists():
-            _compile(src, path)
-        return solver_name, path
-    for d in search_dirs():
-        if (d / lib).exists():
-            return solver_name, d / lib
-    path = cache_dir() / lib
-    _compile(src, path)
-    return solver_name, path
+    return solver_name, find_or_compile(library_name(solver_name, src), lambda: src, compile_into)
 
 
 class CasadiCodegenBackend:
@@ -238,12 +151,7 @@ class _Loaded:
     _guard = threading.Lock()
 
     def __init__(self, solver_name: str, library: Path, nlp: NLPDefinition) -> None:
-        import casadi as ca
-
-        try:
-            f = ca.external(solver_name, str(library))
-        except RuntimeError as exc:
-            raise CodegenUnavailable(f"cannot load {library}: {exc}") from exc
+        f = load(solver_name, library)
         self.function = f
         self.lock = threading.Lock()
         self.inputs = {n: np.zeros(f.size1_in(i)) for i, n in enumerate(f.name_in())}
@@ -275,22 +183,3 @@ def compile_all(out: Path, options: Mapping[str, Any] | None = None) -> list[Pat
     opts = solver_options(default_config().casadi_options if options is None else options)
     return [library_for(nlp, opts, compile_into=out)[1]
             for nlp in (stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off())]
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Compile the allocation solvers (generated C) into a directory.")
-    ap.add_argument("--out", type=Path, default=cache_dir(), help="target directory (default: the user cache)")
-    args = ap.parse_args(argv)
-    try:
-        for p in compile_all(args.out):
-            print(p)
-    except CodegenUnavailable as exc:
-        print(f"error: {exc}")
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,208 @@
+"""CasADi functions as generated, compiled C: found, or compiled once, and loaded as libraries.
+
+The plant's communication step and the allocation's SQP solvers run about five times
+faster as C than in CasADi's virtual machine, with the same operations in the same order
+(``-ffp-contract=off``: no fused multiply-adds, so no rounding the interpreter does not do).
+A library is looked up, in order, in
+
+1. the directories of ``MICRORAPTOR_SOLVER_PATH`` (``os.pathsep``-separated, read-only),
+2. ``_compiled/`` inside this package (the FMU build fills it, so an FMU runs its
+   libraries where no C compiler exists),
+3. the user cache ``MICRORAPTOR_CACHE_DIR`` (default ``$XDG_CACHE_HOME/microraptor`` or
+   ``~/.cache/microraptor``), where it is compiled on first use with ``$CC`` (default ``cc``).
+
+Each library is named by a content hash (of its C source, or of this package's sources
+and data and the CasADi version), so a library never serves other code than its own.
+``MICRORAPTOR_CODEGEN`` (``auto``, ``always``, ``never``) sets the default for the plant.
+
+``python -m microraptor.codegen --out DIR`` compiles the default libraries into DIR.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shlex
+import subprocess
+import tempfile
+import threading
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+CFLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-DCASADI_MAX_NUM_THREADS=4")
+MODES = ("auto", "always", "never")
+PACKAGE = Path(__file__).resolve().parent
+
+_log = logging.getLogger(__name__)
+
+
+class CodegenUnavailable(RuntimeError):
+    """The compiled function cannot be made or loaded here (the reason is the message)."""
+
+
+def cache_dir() -> Path:
+    """Directory where libraries compiled on first use are kept."""
+    env = os.environ.get("MICRORAPTOR_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "microraptor"
+
+
+def bundled_dir() -> Path:
+    """``_compiled/`` inside the package (filled by the FMU build)."""
+    return PACKAGE / "_compiled"
+
+
+def search_dirs() -> list[Path]:
+    extra = [Path(p) for p in os.environ.get("MICRORAPTOR_SOLVER_PATH", "").split(os.pathsep) if p]
+    return [*extra, bundled_dir(), cache_dir()]
+
+
+def default_mode() -> str:
+    """``MICRORAPTOR_CODEGEN`` or ``auto``."""
+    mode = os.environ.get("MICRORAPTOR_CODEGEN", "auto")
+    if mode not in MODES:
+        raise CodegenUnavailable(f"MICRORAPTOR_CODEGEN = '{mode}': expected one of {MODES}")
+    return mode
+
+
+def compiler() -> list[str]:
+    return shlex.split(os.environ.get("CC", "cc"))
+
+
+@lru_cache(maxsize=1)
+def package_fingerprint() -> str:
+    """Hash of this package's Python sources and data files, the CasADi version and the flags."""
+    import casadi as ca
+
+    h = hashlib.sha256()
+    for p in sorted(PACKAGE.rglob("*")):
+        rel = p.relative_to(PACKAGE)
+        if (p.is_file() and p.suffix in (".py", ".toml") and "_compiled" not in rel.parts
+                and "__pycache__" not in rel.parts):
+            h.update(str(rel).encode())
+            h.update(p.read_bytes())
+    h.update(ca.__version__.encode())
+    h.update(" ".join(CFLAGS).encode())
+    return h.hexdigest()
+
+
+def library_name(stem: str, key: str) -> str:
+    """File name of the library of ``stem`` with content key ``key`` (any string)."""
+    return f"{stem}_{hashlib.sha256((key + ' '.join(CFLAGS)).encode()).hexdigest()[:16]}.so"
+
+
+def compile_c(src: str, target: Path) -> None:
+    """Compile ``src`` into ``target`` (written under a temporary name, then moved: never half-written)."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        c = Path(tmp, target.stem + ".c")
+        c.write_text(src)
+        so = Path(tmp, target.name)
+        cmd = [*compiler(), *CFLAGS, str(c), "-o", str(so), "-lm"]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise CodegenUnavailable(f"C compiler '{cmd[0]}' did not run: {exc}") from exc
+        if proc.returncode != 0:
+            raise CodegenUnavailable(f"compiling {target.name} with '{cmd[0]}' failed:\n{proc.stderr[-2000:]}")
+        os.replace(so, target)
+
+
+def generate_c(fn: Any) -> str:
+    """C source of the CasADi Function ``fn`` (no header, no main)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        try:  # generate() writes into the working directory
+            os.chdir(tmp)
+            fn.generate(f"{fn.name()}.c", {"with_header": False})
+            return Path(tmp, f"{fn.name()}.c").read_text()
+        finally:
+            os.chdir(cwd)
+
+
+def find_or_compile(lib: str, source: Callable[[], str], compile_into: Path | None = None) -> Path:
+    """The library file ``lib``: found in :func:`search_dirs`, else compiled from ``source()``.
+
+    With ``compile_into`` it is compiled there (unless present), whatever the other
+    directories hold: the FMU build uses it to bundle the libraries.
+    """
+    if compile_into is not None:
+        path = compile_into / lib
+        if not path.exists():
+            compile_c(source(), path)
+        return path
+    for d in search_dirs():
+        if (d / lib).exists():
+            return d / lib
+    path = cache_dir() / lib
+    compile_c(source(), path)
+    return path
+
+
+_LOADED: dict[Path, Any] = {}
+_LOAD_LOCK = threading.Lock()
+
+
+def load(name: str, path: Path) -> Any:
+    """``casadi.external(name, path)``, once per process and library file."""
+    import casadi as ca
+
+    with _LOAD_LOCK:
+        fn = _LOADED.get(path)
+        if fn is None:
+            try:
+                fn = _LOADED[path] = ca.external(name, str(path))
+            except RuntimeError as exc:
+                raise CodegenUnavailable(f"cannot load {path}: {exc}") from exc
+        return fn
+
+
+def compiled_or_none(mode: str, what: str, make: Callable[[], Any]) -> Any:
+    """``make()`` under ``mode``: its result, or None (interpreted) where it cannot be made.
+
+    ``never`` gives None; ``auto`` logs why and gives None; ``always`` raises.
+    """
+    if mode not in MODES:
+        raise CodegenUnavailable(f"{what}: codegen mode '{mode}' is not one of {MODES}")
+    if mode == "never":
+        return None
+    try:
+        return make()
+    except CodegenUnavailable as exc:
+        if mode == "always":
+            raise
+        _log.warning("%s: compiled code unavailable, interpreting instead: %s", what, exc)
+        return None
+
+
+def compile_defaults(out: Path) -> list[Path]:
+    """Compile the default libraries (plant step at the default substeps, allocation solvers) into ``out``."""
+    from .allocation.backends.casadi_codegen import compile_all
+    from .plant import plant_step_library
+
+    return [plant_step_library(5, compile_into=out), *compile_all(out)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m microraptor.codegen",
+                                 description="Compile the plant step and allocation solvers (generated C).")
+    ap.add_argument("--out", type=Path, default=cache_dir(), help="target directory (default: the user cache)")
+    args = ap.parse_args(argv)
+    try:
+        for p in compile_defaults(args.out):
+            print(p)
+    except CodegenUnavailable as exc:
+        print(f"error: {exc}")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
