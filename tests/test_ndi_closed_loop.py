@@ -20,19 +20,26 @@ from microraptor.scenario import EXAMPLE_1, EXAMPLE_2, HOVER_HOLD, Scenario
 
 RMS_LIMIT = 1.0        # m, issue 3
 MAX_LIMIT = 3.0        # m, issue 3
-DIST_RATIO = 3.0       # disturbed error within 3x the undisturbed one
-# Below this undisturbed error (m) a ratio says nothing about the controller: Example 2 is tracked
-# to about 1 cm without disturbance, so its ratio is taken against this floor.
-RATIO_FLOOR = 0.1
+DIST_RATIO = 3.0       # disturbed error within 3x the undisturbed one, issue 3
+# The acceleration observer's time constant is matched to the actuation it sits on: it must stay
+# slower than the achieved acceleration's response to the demand, or it reads the actuation lag as
+# a disturbance and fights it.  The ideal allocator achieves the demand at once, so with it the
+# observer can run at 0.03 s (Example 2: 1.1 cm RMS undisturbed, 2.2 cm disturbed); the data's
+# default, 0.15 s, is matched to the allocator, attitude loops and actuators of the FMU chain, where
+# 0.03 s makes the disturbed Example 1 worse (measured: 4.5 m RMS against 2.8 m).  With 0.15 s here,
+# Example 2 under disturbance stays within the limits but at 7x its 1 cm undisturbed error
+# (test_product_observer_with_ideal_allocator).
+IDEAL_DOB_TAU = 0.03   # s
 HOVER_SPEED_TOL = 0.1  # m/s around the 1 m/s of the reference at 188.5 s
 SEED = 2024
 
 
 @cache
-def run(scenario: int, disturbance: bool, theta_low_deg: float = 0.0, dob: bool = True) -> ClosedLoopResult:
+def run(scenario: int, disturbance: bool, theta_low_deg: float = 0.0, dob: bool = True,
+        dob_tau: float = IDEAL_DOB_TAU) -> ClosedLoopResult:
     cfg = ideal_config_replace(default_ideal_config(),
                                {"ideal_allocator.theta_low": math.radians(theta_low_deg)})
-    ctrl = NDIController(default_config().replace({"dob.enabled": 1.0 if dob else 0.0}))
+    ctrl = NDIController(default_config().replace({"dob.enabled": 1.0 if dob else 0.0, "dob.tau": dob_tau}))
     return simulate_ideal(Scenario(scenario, disturbance_on=disturbance, seed=SEED), controller=ctrl,
                           allocator=IdealAllocator(cfg))
 
@@ -52,12 +59,25 @@ def test_disturbance_bounded_and_within_ratio(scenario):
     assert dist.all_finite
     assert np.any(dist["F_xd"] != 0.0)
     assert dist.rms_error < RMS_LIMIT and dist.max_error < MAX_LIMIT
-    assert dist.rms_error <= DIST_RATIO * max(clean.rms_error, RATIO_FLOOR)
-    assert dist.max_error <= DIST_RATIO * max(clean.max_error, RATIO_FLOOR)
+    assert dist.rms_error <= DIST_RATIO * clean.rms_error
+    assert dist.max_error <= DIST_RATIO * clean.max_error
     # bounded: no growth, the last third is no worse than the whole run
     third = len(dist.t) // 3
     assert np.max(dist.position_error[-third:]) <= dist.max_error
     assert np.sqrt(np.mean(dist.position_error[-third:] ** 2)) <= 1.5 * dist.rms_error
+
+
+@pytest.mark.parametrize("scenario", [EXAMPLE_1, EXAMPLE_2])
+def test_product_observer_with_ideal_allocator(scenario):
+    """The data's observer (matched to the FMU chain) on the ideal allocator: within the limits, bounded."""
+    tau = default_config().dob.tau
+    assert tau > IDEAL_DOB_TAU
+    clean, dist = run(scenario, False, dob_tau=tau), run(scenario, True, dob_tau=tau)
+    for r in (clean, dist):
+        assert r.all_finite
+        assert r.rms_error < RMS_LIMIT and r.max_error < MAX_LIMIT
+    # a slower observer leaves more of the disturbance: the matched one rejects it better
+    assert dist.rms_error > run(scenario, True).rms_error
 
 
 @pytest.mark.parametrize("disturbance", [False, True])
