@@ -59,7 +59,8 @@ def main() -> int:
     if not (ssp / f"{a.variant}.ssp").exists():
         print("bench: build first (python -m fmus.build)", file=sys.stderr)
         return 2
-    names = ("in-process reference loop (baseline)", "four FMUs, our master (Gauss-Seidel)", "four FMUs, libcosim")
+    names = ("in-process reference loop (baseline)", "four FMUs, our master (Gauss-Seidel)",
+             "four FMUs, our master, streamed CSV", "four FMUs, libcosim")
     proc_s: dict[str, list[float]] = {n: [] for n in names}
     sim_s: dict[str, list[float]] = {n: [] for n in names}
     with tempfile.TemporaryDirectory() as tmp:
@@ -68,19 +69,23 @@ def main() -> int:
             proc_s[names[0]].append(w)
             sim_s[names[0]].append(float(out.strip().splitlines()[-1]))
             w, out = _run([sys.executable, "-m", "orchestration.cli", "run", str(ssp / f"{a.variant}.ssp"),
-                           "--stop-time", str(a.stop_time), "--output-file", f"{tmp}/fmu.parquet", "--no-progress"], tmp)
+                           "--stop-time", str(a.stop_time), "--output-file", f"{tmp}/fmu.parquet",
+                           "--no-progress"], tmp)
             proc_s[names[1]].append(w)
             sim_s[names[1]].append(float(_WALL.search(out).group(1)))  # type: ignore[union-attr]
+            w, out = _run([sys.executable, "-m", "orchestration.cli", "run", str(ssp / f"{a.variant}.ssp"),
+                           "--stop-time", str(a.stop_time), "--output-file", f"{tmp}/fmu.csv", "--no-progress"], tmp)
+            proc_s[names[2]].append(w)
+            sim_s[names[2]].append(float(_WALL.search(out).group(1)))  # type: ignore[union-attr]
             w, _ = _run([sys.executable, "-m", "orchestration.libcosim_run", str(ssp / a.variant), str(a.stop_time),
                          f"{tmp}/lc.npz", "Plant.x"], tmp)
-            proc_s[names[2]].append(w)
-            sim_s[names[2]].append(float(np.load(f"{tmp}/lc.npz")["wall"]))
+            proc_s[names[3]].append(w)
+            sim_s[names[3]].append(float(np.load(f"{tmp}/lc.npz")["wall"]))
     print(f"{a.variant}: {a.stop_time:g} s simulated at 100 Hz, {a.repeat} runs of each path, interleaved")
     print("process: the whole command (interpreter start-up, imports, set-up, run, results);")
     print("simulation: the tool's own clock (in-process: loop set-up and run; master: instantiation to end;")
-    print("libcosim: loading the SSP to end).  Every output of every FMU is recorded at each step (our master")
-    print("writes Parquet at the end; a streamed CSV costs about 80 us a step more).  Best of the runs, median in")
-    print("brackets.")
+    print("libcosim: loading the SSP to end).  Every output of every FMU is recorded at each step; our master")
+    print("writes Parquet at the end (or streams CSV: second row).  Best of the runs, median in brackets.")
     print(f"{'path':40s} {'process s':>16s} {'x real':>7s} {'x base':>7s} {'simulation s':>16s} {'x real':>7s} "
           f"{'x base':>7s}")
     b_p, b_s = min(proc_s[names[0]]), min(sim_s[names[0]])
