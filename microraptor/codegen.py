@@ -125,11 +125,14 @@ def generate_c(fn: Any) -> str:
             os.chdir(cwd)
 
 
-def find_or_compile(lib: str, source: Callable[[], str], compile_into: Path | None = None) -> Path:
+def find_or_compile(lib: str, source: Callable[[], str], compile_into: Path | None = None,
+                    name: str | None = None) -> Path:
     """The library file ``lib``: found in :func:`search_dirs`, else compiled from ``source()``.
 
-    With ``compile_into`` it is compiled there (unless present), whatever the other
-    directories hold: the FMU build uses it to bundle the libraries.
+    With ``name`` (the function's name), a library found but not loadable here (another
+    platform's, or damaged) is passed over, and the one in the cache compiled anew.  With
+    ``compile_into`` it is compiled there (unless present), whatever the other directories
+    hold: the FMU build uses it to bundle the libraries.
     """
     if compile_into is not None:
         path = compile_into / lib
@@ -137,8 +140,15 @@ def find_or_compile(lib: str, source: Callable[[], str], compile_into: Path | No
             compile_c(source(), path)
         return path
     for d in search_dirs():
-        if (d / lib).exists():
-            return d / lib
+        path = d / lib
+        if path.exists():
+            if name is None:
+                return path
+            try:
+                load(name, path)
+                return path
+            except CodegenUnavailable as exc:
+                _log.warning("%s", exc)
     path = cache_dir() / lib
     compile_c(source(), path)
     return path

@@ -326,7 +326,7 @@ def plant_step_library(n: int, compile_into: Any = None) -> Any:
     """
     name = f"plant_step_{n}"
     lib = _codegen.library_name(name, _codegen.package_fingerprint() + name)
-    return _codegen.find_or_compile(lib, lambda: _codegen.generate_c(build_step_function(n)), compile_into)
+    return _codegen.find_or_compile(lib, lambda: _codegen.generate_c(build_step_function(n)), compile_into, name)
 
 
 def build_step_function(n: int, aero_factory: AeroFactory = default_aero) -> Any:

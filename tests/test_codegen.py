@@ -176,3 +176,23 @@ def test_plant_codegen_mode_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
         Plant(codegen="maybe")
     monkeypatch.setenv("MICRORAPTOR_CODEGEN", "never")
     assert Plant().codegen == "never"
+
+
+def test_unloadable_library_is_passed_over(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                           caplog: pytest.LogCaptureFixture) -> None:
+    """A library of the right name that does not load here (another platform's, damaged) is not used."""
+    import microraptor.codegen as cg
+
+    nlp = stage2_nlp_fan_on()
+    opts = solver_options(dict(CFG.casadi_options, tol_du=2e-9))  # a library no other test made
+    good = library_for(nlp, opts, compile_into=tmp_path / "ref")[1]
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / good.name).write_bytes(b"\x7fELF not really a library")
+    monkeypatch.setenv("MICRORAPTOR_SOLVER_PATH", str(bad))
+    monkeypatch.setenv("MICRORAPTOR_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(cg, "bundled_dir", lambda: tmp_path / "none")
+    with caplog.at_level(logging.WARNING):
+        be = CasadiCodegenBackend(nlp, opts)
+    assert be.library == tmp_path / "cache" / good.name
+    assert "cannot load" in caplog.text and str(bad) in caplog.text

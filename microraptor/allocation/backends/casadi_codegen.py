@@ -73,7 +73,7 @@ def library_for(nlp: NLPDefinition, options: Mapping[str, Any], compile_into: Pa
     """The solver's name and library file (:func:`microraptor.codegen.find_or_compile`)."""
     solver_name = f"{nlp.name}_sqp_c"
     src = generate_source(nlp, solver_name, options)
-    return solver_name, find_or_compile(library_name(solver_name, src), lambda: src, compile_into)
+    return solver_name, find_or_compile(library_name(solver_name, src), lambda: src, compile_into, solver_name)
 
 
 class CasadiCodegenBackend:
