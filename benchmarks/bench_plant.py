@@ -39,9 +39,9 @@ def _stats(ts: list[float]) -> tuple[float, float]:
     return float(np.median(a)), float(np.percentile(a, 99))
 
 
-def bench_core(backend: str, n: int) -> tuple[float, float]:
+def bench_core(backend: str, n: int, codegen: str = "auto") -> tuple[float, float]:
     tr = trim((20.0, 0.0, 0.0), fan_on=False)
-    p = Plant(backend=backend, state=tr.state.copy())
+    p = Plant(backend=backend, state=tr.state.copy(), codegen=codegen)
     p.step(_cmds(0), (0, 0, 0), DT)  # build outside the timing
     ts = []
     for k in range(n):
@@ -80,7 +80,8 @@ def main() -> int:
 
     rows = {}
     rows["core, pure Python reference (baseline)"] = bench_core("math", max(300, a.steps // 10))
-    rows["core, CasADi compiled step"] = bench_core("casadi", a.steps)
+    rows["core, CasADi step, interpreted (SX VM)"] = bench_core("casadi", a.steps, "never")
+    rows["core, CasADi step, generated C"] = bench_core("casadi", a.steps, "always")
     rows["FMU class in-process (pythonfmu API)"] = _drive(SlaveRunner(PlantSlave), a.steps)
     names_in = [s.name for s in PLANT_INPUTS]
     names_out = [s.name for s in PLANT_OUTPUTS]
