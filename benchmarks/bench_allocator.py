@@ -80,19 +80,25 @@ def main() -> None:
     ap.add_argument("--dt", type=float, default=0.01, help="control period given to the allocator (s)")
     ap.add_argument("--t-end", type=float, default=280.0, help="end of the trajectory (s)")
     ap.add_argument("--strategy", default="strategy1")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each back end, interleaved (best shown)")
     args = ap.parse_args()
     times = np.arange(0.0, args.t_end, args.stride)
-    res = {"slsqp": run("slsqp", times, args.dt, args.strategy),
-           "casadi-i": run("casadi", times, args.dt, args.strategy, codegen="never"),
-           "casadi-c": run("casadi", times, args.dt, args.strategy, codegen="always")}
+    runs: dict[str, list[dict[str, float]]] = {"slsqp": [], "casadi-i": [], "casadi-c": []}
+    for _ in range(args.repeat):  # interleaved: this machine's speed drifts by tens of per cent
+        runs["slsqp"].append(run("slsqp", times, args.dt, args.strategy))
+        runs["casadi-i"].append(run("casadi", times, args.dt, args.strategy, codegen="never"))
+        runs["casadi-c"].append(run("casadi", times, args.dt, args.strategy, codegen="always"))
+    # the run with the best median of each back end; the spread of the medians is shown beside it
+    res = {b: min(r, key=lambda x: x["median_us"]) for b, r in runs.items()}
+    spread = {b: (min(x["median_us"] for x in r), max(x["median_us"] for x in r)) for b, r in runs.items()}
     base = res["slsqp"]
-    print(f"{len(times)} cycles, stride {args.stride} s, dt {args.dt} s, {args.strategy}")
+    print(f"{len(times)} cycles, stride {args.stride} s, dt {args.dt} s, {args.strategy}, best of {args.repeat} runs")
     print(f"{'backend':8s} {'median us':>10s} {'p99 us':>10s} {'max us':>10s} {'it1':>5s} {'it2':>5s} "
-          f"{'fallb':>5s} {'median x':>9s} {'p99 x':>7s}")
+          f"{'fallb':>5s} {'median x':>9s} {'p99 x':>7s}  medians of the runs")
     for b, r in res.items():
         print(f"{b:8s} {r['median_us']:10.1f} {r['p99_us']:10.1f} {r['max_us']:10.1f} {r['it1']:5.2f} "
               f"{r['it2']:5.2f} {r['fallbacks']:5d} {base['median_us'] / r['median_us']:9.2f} "
-              f"{base['p99_us'] / r['p99_us']:7.2f}")
+              f"{base['p99_us'] / r['p99_us']:7.2f}  {spread[b][0]:.0f}..{spread[b][1]:.0f}")
 
 
 if __name__ == "__main__":
