@@ -85,6 +85,25 @@ class NLPBackend(Protocol):
 BACKENDS = ("casadi", "slsqp")
 
 
+def bind_buffer(f: Any, nlp: NLPDefinition) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], Any, Any]:
+    """Arrays bound once to every input and output of the nlpsol-shaped Function ``f``.
+
+    Returns ``(inputs, outputs, buffer, trigger)`` keyed by CasADi's names (``x0``, ``p``,
+    ``lbx`` ... ``x``, ``f``, ``g``, ``lam_x`` ...), with ``lbg``/``ubg`` set from ``nlp``:
+    a call is then the copies into ``inputs``, ``trigger()`` and reading ``outputs``.
+    """
+    inputs = {n: np.zeros(f.size1_in(i)) for i, n in enumerate(f.name_in())}
+    outputs = {n: np.zeros(f.size1_out(i)) for i, n in enumerate(f.name_out())}
+    buf, trigger = f.buffer()
+    for i, n in enumerate(f.name_in()):
+        buf.set_arg(i, memoryview(inputs[n]))
+    for i, n in enumerate(f.name_out()):
+        buf.set_res(i, memoryview(outputs[n]))
+    inputs["lbg"][:] = nlp.lbg
+    inputs["ubg"][:] = nlp.ubg
+    return inputs, outputs, buf, trigger
+
+
 def primal_violation(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> float:
     """Largest violation of the constraints and box bounds at ``sol.x`` (inf if not finite)."""
     if not (np.all(np.isfinite(sol.x)) and np.all(np.isfinite(sol.g))):
@@ -120,4 +139,5 @@ def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> N
     raise ParameterError(f"unknown allocation solver back end '{kind}' (have {BACKENDS})")
 
 
-__all__ = ["NLPDefinition", "NLPSolution", "NLPBackend", "BACKENDS", "make_backend", "primal_violation"]
+__all__ = ["NLPDefinition", "NLPSolution", "NLPBackend", "BACKENDS", "bind_buffer", "make_backend",
+           "primal_violation"]

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_name, load
-from . import NLPDefinition, NLPSolution
+from . import NLPDefinition, NLPSolution, bind_buffer
 
 __all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "compile_all", "generate_source", "library_for"]
 
@@ -154,15 +154,7 @@ class _Loaded:
         f = load(solver_name, library)
         self.function = f
         self.lock = threading.Lock()
-        self.inputs = {n: np.zeros(f.size1_in(i)) for i, n in enumerate(f.name_in())}
-        self.outputs = {n: np.zeros(f.size1_out(i)) for i, n in enumerate(f.name_out())}
-        self.buffer, self.trigger = f.buffer()
-        for i, n in enumerate(f.name_in()):
-            self.buffer.set_arg(i, memoryview(self.inputs[n]))
-        for i, n in enumerate(f.name_out()):
-            self.buffer.set_res(i, memoryview(self.outputs[n]))
-        self.inputs["lbg"][:] = nlp.lbg
-        self.inputs["ubg"][:] = nlp.ubg
+        self.inputs, self.outputs, self.buffer, self.trigger = bind_buffer(f, nlp)
 
     @classmethod
     def get(cls, solver_name: str, library: Path, nlp: NLPDefinition) -> _Loaded:

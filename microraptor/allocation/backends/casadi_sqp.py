@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from . import NLPDefinition, NLPSolution
+from . import NLPDefinition, NLPSolution, bind_buffer
 
 _QUIET = {
     "print_header": False, "print_iteration": False, "print_time": False, "print_status": False,
@@ -49,16 +49,7 @@ class CasadiSQPBackend:
         self.definition = nlp
         self.solver = ca.nlpsol(f"{nlp.name}_sqp", "sqpmethod",
                                 {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g}, solver_options(options))
-        s = self.solver
-        self._in = {n: np.zeros(s.size1_in(i)) for i, n in enumerate(s.name_in())}
-        self._out = {n: np.zeros(s.size1_out(i)) for i, n in enumerate(s.name_out())}
-        self._buf, self._trigger = s.buffer()
-        for i, n in enumerate(s.name_in()):
-            self._buf.set_arg(i, memoryview(self._in[n]))
-        for i, n in enumerate(s.name_out()):
-            self._buf.set_res(i, memoryview(self._out[n]))
-        self._in["lbg"][:] = nlp.lbg
-        self._in["ubg"][:] = nlp.ubg
+        self._in, self._out, self._buf, self._trigger = bind_buffer(self.solver, nlp)
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> NLPSolution:
