@@ -86,7 +86,7 @@ def package_fingerprint() -> str:
                 and "__pycache__" not in rel.parts):
             h.update(str(rel).encode())
             h.update(p.read_bytes())
-    h.update(ca.__version__.encode())
+    h.update(str(getattr(ca, "__version__", "?")).encode())
     h.update(" ".join(CFLAGS).encode())
     return h.hexdigest()
 

@@ -37,9 +37,9 @@ class BufferedFunction:
         self._out = [np.zeros(f.size1_out(i)) for i in range(f.n_out())]
         self._buf, self._trigger = f.buffer()
         for i, a in enumerate(self._in):
-            self._buf.set_arg(i, memoryview(a))
+            self._buf.set_arg(i, memoryview(a))  # type: ignore[arg-type]
         for i, a in enumerate(self._out):
-            self._buf.set_res(i, memoryview(a))
+            self._buf.set_res(i, memoryview(a))  # type: ignore[arg-type]
         self._free = [i for i in range(f.n_in()) if i not in (fixed or {})]
         for i, v in (fixed or {}).items():
             self.set_input(i, v)

@@ -96,9 +96,9 @@ def bind_buffer(f: Any, nlp: NLPDefinition) -> tuple[dict[str, np.ndarray], dict
     outputs = {n: np.zeros(f.size1_out(i)) for i, n in enumerate(f.name_out())}
     buf, trigger = f.buffer()
     for i, n in enumerate(f.name_in()):
-        buf.set_arg(i, memoryview(inputs[n]))
+        buf.set_arg(i, memoryview(inputs[n]))  # type: ignore[arg-type]
     for i, n in enumerate(f.name_out()):
-        buf.set_res(i, memoryview(outputs[n]))
+        buf.set_res(i, memoryview(outputs[n]))  # type: ignore[arg-type]
     inputs["lbg"][:] = nlp.lbg
     inputs["ubg"][:] = nlp.ubg
     return inputs, outputs, buf, trigger

@@ -63,8 +63,8 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
     anchor, patched = _marker(nlp)
     if src.count(anchor) != 1 or "casadi_int iter_count=0" not in src:
         raise CodegenUnavailable(
-            f"{nlp.name}: the C that CasADi {ca.__version__} generates for sqpmethod does not have the "
-            "expected exit block; use the interpreted solver")
+            f"{nlp.name}: the C that CasADi {getattr(ca, '__version__', '?')} generates for sqpmethod does not "
+            "have the expected exit block; use the interpreted solver")
     return src.replace(anchor, patched)
 
 
@@ -115,9 +115,10 @@ class CasadiCodegenBackend:
                 ret = -1
             elapsed = time.perf_counter() - t0
             it, pr_inf, du_inf = float(diag[0]), float(diag[1]), float(diag[2])
-            sol = [o["x"].copy(), o["g"].copy(), o["lam_x"].copy(), o["lam_g"].copy(), float(o["f"][0])]
+            x, g, lam_x, lam_g = o["x"].copy(), o["g"].copy(), o["lam_x"].copy(), o["lam_g"].copy()
+            f = float(o["f"][0])
         # one sum: finite exactly when every entry is (barring overflow, which is no answer either)
-        finite = math.isfinite(sol[0].sum() + sol[1].sum() + sol[2].sum() + sol[3].sum() + sol[4])
+        finite = math.isfinite(x.sum() + g.sum() + lam_x.sum() + lam_g.sum() + f)
         if ret != 0 or not math.isfinite(it):
             status, success, iterations = "Solver_Failed", False, -1
         else:
@@ -132,7 +133,7 @@ class CasadiCodegenBackend:
                 status = "Maximum_Iterations_Exceeded"
             else:
                 status = "Search_Direction_Becomes_Too_Small"
-        return NLPSolution(x=sol[0], g=sol[1], lam_x=sol[2], lam_g=sol[3], f=sol[4], success=success,
+        return NLPSolution(x=x, g=g, lam_x=lam_x, lam_g=lam_g, f=f, success=success,
                            status=status, iterations=iterations, solve_time=elapsed)
 
 
