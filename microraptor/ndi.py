@@ -160,6 +160,8 @@ class LowSpeed:
     V_min: float
     V_heading_hi: float
     V_heading_lo: float
+    V_course_hi: float
+    V_course_lo: float
 
 
 @dataclass(frozen=True)
@@ -222,6 +224,8 @@ class ControllerConfig:
         ls = cfg.low_speed
         if not 0.0 <= ls.V_heading_lo < ls.V_heading_hi:
             raise ParameterError("low_speed.V_heading_lo must be in [0, low_speed.V_heading_hi)")
+        if not 0.0 <= ls.V_course_lo < ls.V_course_hi:
+            raise ParameterError("low_speed.V_course_lo must be in [0, low_speed.V_course_hi)")
         return cfg
 
     def time_constants(self) -> dict[str, Vec3]:
@@ -364,16 +368,21 @@ def path_frame(V: float, gamma: float, chi: float, psi: float, ls: LowSpeed) -> 
     The course chi is ill defined when the *horizontal* speed V cos(gamma) is
     small (hover, and also a vertical climb at any speed), gamma when V itself
     is: each is blended linearly, continuous in the speeds, from the measured
-    value above ``V_heading_hi`` to the fallback below ``V_heading_lo`` (chi to
-    the heading psi, gamma to 0).  The allocator's stage 1 receives this frame
-    with the demand, so both sides read alpha_c, beta_c, mu_c in one frame.
+    value to its fallback (chi to ``psi``, the held course or heading; gamma to
+    0): gamma between ``V_heading_hi`` and ``V_heading_lo`` of V, chi between
+    ``V_course_hi`` and ``V_course_lo`` of V cos(gamma).  The course band is the
+    wider one: at a few m/s a side gust turns the measured course by tens of
+    degrees, and an attitude command that followed it would ask for yawing
+    moments far beyond the hover yaw authority.  The allocator's stage 1
+    receives this frame with the demand, so both sides read alpha_c, beta_c,
+    mu_c in one frame.
     """
-    span = ls.V_heading_hi - ls.V_heading_lo
 
-    def weight(speed: float) -> float:
-        return min(max((speed - ls.V_heading_lo) / span, 0.0), 1.0)
+    def weight(speed: float, lo: float, hi: float) -> float:
+        return min(max((speed - lo) / (hi - lo), 0.0), 1.0)
 
-    wg, wc = weight(V), weight(V * math.cos(gamma))
+    wg = weight(V, ls.V_heading_lo, ls.V_heading_hi)
+    wc = weight(V * math.cos(gamma), ls.V_course_lo, ls.V_course_hi)
     return wg * gamma, chi if wc >= 1.0 else psi + wc * _wrap(chi - psi)
 
 

@@ -306,20 +306,29 @@ def test_low_speed_outputs_are_finite():
 
 
 def test_path_frame_falls_back_to_heading_continuously():
-    # gamma blends on the speed V, chi on the horizontal speed V cos(gamma)
+    # gamma blends on the speed V (V_heading band), chi on the horizontal speed V cos(gamma) (V_course band)
     ls = CFG.low_speed
+    assert ls.V_course_lo >= ls.V_heading_hi  # the course band is the wider, slower one
     psi, gam, chi = 0.4, 0.3, 1.2
-    V_full = ls.V_heading_hi / math.cos(gam)
+    V_full = ls.V_course_hi / math.cos(gam)
     assert path_frame(V_full, gam, chi, psi, ls) == pytest.approx((gam, chi), abs=1e-12)
     assert path_frame(0.0, gam, chi, psi, ls) == (0.0, psi)
     eps = 1e-9
-    a = path_frame(V_full - eps, gam, chi, psi, ls)
-    assert a == pytest.approx((gam, chi), abs=1e-6)
-    a = path_frame(ls.V_heading_lo + eps, gam, chi, psi, ls)
-    assert a == pytest.approx((0.0, psi), abs=1e-6)
+    assert path_frame(V_full - eps, gam, chi, psi, ls) == pytest.approx((gam, chi), abs=1e-6)
+    # halfway through the course band: gamma measured, chi halfway to psi
+    V_mid = 0.5 * (ls.V_course_lo + ls.V_course_hi) / math.cos(gam)
+    assert path_frame(V_mid, gam, chi, psi, ls) == pytest.approx((gam, 0.5 * (chi + psi)), abs=1e-9)
+    # below the course band, above the gamma band: gamma measured, chi = psi
+    V_low = 0.5 * (ls.V_heading_hi + ls.V_course_lo / math.cos(gam))
+    assert path_frame(V_low, gam, chi, psi, ls) == pytest.approx((gam, psi), abs=1e-12)
+    # gamma band: continuous down to its fallback
+    assert path_frame(ls.V_heading_hi + eps, gam, chi, psi, ls)[0] == pytest.approx(gam, abs=1e-6)
+    assert path_frame(ls.V_heading_lo + eps, gam, chi, psi, ls) == pytest.approx((0.0, psi), abs=1e-6)
     # a vertical climb: gamma is well defined, the course is not
     g, c = path_frame(5.0, math.pi / 2 - 1e-3, chi, psi, ls)
     assert g == pytest.approx(math.pi / 2 - 1e-3) and c == pytest.approx(psi)
+    with pytest.raises(ParameterError, match="V_course_lo"):
+        CFG.replace({"low_speed.V_course_lo": 6.0})
 
 
 def test_non_finite_inputs_raise():

@@ -30,8 +30,7 @@ RATE_TOL = 1e-9
 # at the edge of stability: a 1e-9 change of the initial trim was seen to flip strategy 2 between
 # tracking (0.43 m RMS) and diverging, so an XPASS is reported, not treated as an error.
 KNOWN_SHORT = {
-    "example1_strategy1": "disturbed strategy 1 leaves the path while decelerating (~150 s): 2.8/18.8 m",
-    "example1_strategy2": "strategy 2 near the edge of stability (hover 160-240 s); disturbed it diverges",
+    "example1_strategy2": "disturbed strategy 2 loses the path in the low-speed climb (25 m at 11.7 s): 4.0/25 m",
     "example2": "stage 1 cannot fully meet the deceleration demanded at ~19 m/s (~13 s): 2.2/5.4 m",
     "strategy2_runs": "needs the strategy-2 run to reach 193.3 s, which it does not reliably",
     "C9_example1_strategy1": "T_L/T_R split at 153 s differs from 224 s by more than the paper's own",
@@ -66,8 +65,8 @@ def paper(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactor
 def test_tracking_with_and_without_disturbance(paper, base):
     clean, dist = tracking(paper[base]), tracking(paper[f"{base}_disturbed"])
     assert clean["rms"] < TRACK_RMS and clean["max"] < TRACK_MAX, clean
-    assert dist["max"] < DISTURBED_FACTOR * max(clean["max"], TRACK_MAX / DISTURBED_FACTOR), dist
-    assert dist["rms"] < DISTURBED_FACTOR * max(clean["rms"], TRACK_RMS / DISTURBED_FACTOR), dist
+    assert dist["max"] < DISTURBED_FACTOR * clean["max"], (dist, clean)
+    assert dist["rms"] < DISTURBED_FACTOR * clean["rms"], (dist, clean)
 
 
 @pytest.mark.slow
