@@ -462,10 +462,13 @@ position and rate limits in every run.
 What does not. The split between left and right engine and the vane angle differ most: the
 allocation is nearly indifferent to them in this model, and strategy 2 yaws with differential
 thrust where the paper's vehicle shows small splits. The nozzles at cruise sit a few degrees up
-instead of slightly down, to balance the idling fan's pitching moment at the nose. With the Eq. 22
-disturbance, and in Example 2, the runs stay bounded but miss the 1 m RMS / 3 m bound the paper's
-plots suggest (strategy 2 disturbed leaves the path in the deceleration): the closed loop is
-still close to its stability margin in the low-speed transition.
+instead of slightly down, to balance the idling fan's pitching moment at the nose. Strategy 1
+rejects the Eq. 22 disturbance within the bound (the run table above); strategy 2 with it loses
+the path in the low-speed climb of the first seconds, where the flight-path angle of the attitude
+command still follows a gust-driven velocity. Example 2 misses the 1 m RMS / 3 m bound between
+13 and 17 s: its path asks for about 2.2-2.5 m/s^2 of deceleration at 14-19 m/s, and with engines
+that cannot push backwards the airframe's drag gives at most about 1.5 m/s^2 at the lift it needs
+(a stage-1 re-solve at 14.5 s misses at least 25 N along the track at any alpha).
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
