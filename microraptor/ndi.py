@@ -557,13 +557,12 @@ class NDIController:
             return self._d_hat
         ob = self.config.dob
         k = 1.0 - math.exp(-self.dt / ob.tau)
-        d = self._d_hat
-        d = tuple(d[i] + k * ((vel[i] - self._v_prev[i]) / self.dt - self._a_prev[i] - d[i])
-                  for i in range(3))
+        d0 = self._d_hat
+        d = [d0[i] + k * ((vel[i] - self._v_prev[i]) / self.dt - self._a_prev[i] - d0[i]) for i in range(3)]
         n = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
         if n > ob.a_max:
-            d = tuple(x * ob.a_max / n for x in d)
-        self._d_hat = d  # type: ignore[assignment]
+            d = [x * ob.a_max / n for x in d]
+        self._d_hat = (d[0], d[1], d[2])
         return self._d_hat
 
     # ---- loops 3 and 4

@@ -134,7 +134,7 @@ class VehicleParams:
     surfaces: Surfaces
 
     @property
-    def inertia(self) -> tuple[tuple[float, float, float], ...]:
+    def inertia(self) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
         """Inertia tensor about the centre of mass, body FRD axes (kg m^2)."""
         m = self.mass
         return ((m.Ixx, 0.0, m.Ixz), (0.0, m.Iyy, 0.0), (m.Ixz, 0.0, m.Izz))

@@ -286,7 +286,7 @@ class Plant:
 
 # Compiled steps shared by every Plant of the process, per (substeps, aero model factory, codegen):
 # building one takes about 0.4 s, and a buffer holds no state between calls.
-_STEP_CACHE: dict[tuple[int, Any], _StepBuffer] = {}
+_STEP_CACHE: dict[tuple[Any, ...], _StepBuffer] = {}
 
 
 class _StepBuffer:
@@ -304,8 +304,8 @@ class _StepBuffer:
         self.z = np.zeros(fn.size1_in(0))
         self.res = np.zeros(fn.size1_out(0))
         self.buf, self.trigger = fn.buffer()
-        self.buf.set_arg(0, memoryview(self.z))
-        self.buf.set_res(0, memoryview(self.res))
+        self.buf.set_arg(0, memoryview(self.z))  # type: ignore[arg-type]
+        self.buf.set_res(0, memoryview(self.res))  # type: ignore[arg-type]
 
     def run(self, x: Sequence[float], a: Sequence[float], u: Sequence[float], d: Sequence[float],
             h: float, p: Sequence[float]) -> tuple[list[float], list[float], list[float]]:

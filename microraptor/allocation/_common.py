@@ -32,7 +32,7 @@ class BufferedFunction:
     them; each call passes the other inputs in order and gets a copy of output 0.
     """
 
-    def __init__(self, f: Any, fixed: Mapping[int, np.ndarray] | None = None) -> None:
+    def __init__(self, f: Any, fixed: Mapping[int, np.ndarray | float] | None = None) -> None:
         self._in = [np.zeros(f.size1_in(i)) for i in range(f.n_in())]
         self._out = [np.zeros(f.size1_out(i)) for i in range(f.n_out())]
         self._buf, self._trigger = f.buffer()

@@ -29,32 +29,37 @@ import numpy as np
 from ..errors import ParameterError
 from .config import TASKS, ExpertRules, SelfCorrection, Strategy, VariableRange
 
-# Saaty's random consistency index by matrix order.
 # Log-multipliers below this are dropped: the correction has relaxed back to the nominal.
 RELAX_FLOOR = 1e-9
+# Saaty's random consistency index by matrix order.
 RANDOM_INDEX = {1: 0.0, 2: 0.0, 3: 0.58, 4: 0.90, 5: 1.12, 6: 1.24, 7: 1.32, 8: 1.41, 9: 1.45}
 
 
-def _as_matrix(m: Sequence[Sequence[float]]) -> np.ndarray:
+# a judgement matrix: nested sequences or a 2-D array
+Matrix = Sequence[Sequence[float]] | np.ndarray
+
+
+def _as_matrix(m: Matrix) -> np.ndarray:
     a = np.asarray(m, dtype=float)
     if a.ndim != 2 or a.shape[0] != a.shape[1] or not np.all(np.isfinite(a)) or np.any(a <= 0):
         raise ParameterError("a judgement matrix must be square with positive finite entries")
     return a
 
 
-def row_geometric_means(m: Sequence[Sequence[float]]) -> np.ndarray:
+
+def row_geometric_means(m: Matrix) -> np.ndarray:
     """Eq. 10 / 12: ``a_i = (prod_j a_ij)^(1/n)``."""
     a = _as_matrix(m)
     return np.exp(np.log(a).mean(axis=1))
 
 
-def priority_vector(m: Sequence[Sequence[float]]) -> np.ndarray:
+def priority_vector(m: Matrix) -> np.ndarray:
     """Eq. 12: normalised row geometric means (sums to 1)."""
     g = row_geometric_means(m)
     return g / g.sum()
 
 
-def consistency_ratio(m: Sequence[Sequence[float]]) -> float:
+def consistency_ratio(m: Matrix) -> float:
     """Saaty's CR = CI / RI with CI = (lambda_max - n) / (n - 1); 0 for a consistent matrix."""
     a = _as_matrix(m)
     n = a.shape[0]
@@ -72,7 +77,7 @@ def consistent_matrix(priorities: Sequence[float]) -> np.ndarray:
     return w[:, None] / w[None, :]
 
 
-def group_priorities(m: Sequence[Sequence[float]], correction: Sequence[float]) -> np.ndarray:
+def group_priorities(m: Matrix, correction: Sequence[float]) -> np.ndarray:
     """Eq. 11: ``A_i = c_i a_i / sum_j a_j`` with the unit correction factors ``c``."""
     g = row_geometric_means(m)
     c = np.asarray(correction, dtype=float)
@@ -81,7 +86,7 @@ def group_priorities(m: Sequence[Sequence[float]], correction: Sequence[float]) 
     return c * g / g.sum()
 
 
-def hierarchy_weights(group: Sequence[Sequence[float]], subs: Sequence[Sequence[Sequence[float]]],
+def hierarchy_weights(group: Matrix, subs: Sequence[Matrix],
                       correction: Sequence[float]) -> np.ndarray:
     """Eq. 13: flat weight vector ``[A_1 B, A_2 C, A_3 D]`` (group by group)."""
     A = group_priorities(group, correction)
@@ -232,7 +237,7 @@ class TaskSchedule:
         edges = np.cumsum([0] + [s.shape[1] for s in self.subs])
         self._blocks = list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
 
-    def weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
+    def weights(self, memberships: Sequence[float] | np.ndarray, sc: SelfCorrectingAHP) -> np.ndarray:
         key = tuple(memberships)
         if not sc.corrected and self._last is not None and self._last[0] == key:
             return self._last[1]

@@ -336,11 +336,11 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     for k, (g, v) in enumerate(zip(("thrusts", "deflections"), cfg.stage2.correction, strict=True)):
         out.append(FlatParam(f"stage2.correction.{g}", v, "1", f"stage-2 correction factor of group {k + 1}"))
     for stage, ranges in (("stage1", cfg.stage1.ranges), ("stage2", cfg.stage2.ranges)):
-        for r in ranges:
-            u = _range_unit(r.name)
-            for end, v in (("lo", r.lo), ("hi", r.hi)):
-                out.append(FlatParam(f"{stage}.range.{r.name}.{end}", v, u,
-                                     f"self-correction range of {r.name} ({end})"))
+        for vr in ranges:
+            u = _range_unit(vr.name)
+            for end, v in (("lo", vr.lo), ("hi", vr.hi)):
+                out.append(FlatParam(f"{stage}.range.{vr.name}.{end}", v, u,
+                                     f"self-correction range of {vr.name} ({end})"))
     sc = cfg.self_correction
     out += [FlatParam("self_correction.factor", sc.factor, "1", "judgement step when out of range"),
             FlatParam("self_correction.cap", sc.cap, "1", "largest correction against the nominal"),

@@ -122,7 +122,7 @@ class Stage1Allocator:
         self._last_demand: tuple[TranslationalDemand, FlightState, tuple[float, ...]] | None = None
         self.sc.reset()
 
-    def weights(self, memberships: Sequence[float]) -> np.ndarray:
+    def weights(self, memberships: Sequence[float] | np.ndarray) -> np.ndarray:
         """Current Eq. 7 weights (9) from the scheduled and self-corrected judgement matrices."""
         return self._schedule.weights(memberships, self.sc)
 
@@ -189,7 +189,7 @@ class Stage1Allocator:
         ubx = np.array([*s_hi, *hi, *(INF,) * STAGE1_NSLACK])
         return lbx, ubx
 
-    def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float],
+    def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None) -> NLPSolution:
@@ -220,7 +220,7 @@ class Stage1Allocator:
         return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
 
     def eq2_miss(self, demand: TranslationalDemand, state: FlightState,
-                 x: Sequence[float]) -> tuple[float, float, float]:
+                 x: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
         """Eq. 2 residual (N, flight-path frame) of ``x = (alpha, beta, mu, Tx, Ty, Tz)``: the missed force.
 
         Parameters
@@ -248,7 +248,7 @@ class Stage1Allocator:
                 and primal_violation(self._nlp, sol, lbx, ubx) <= FEAS_TOL)
 
     def steady_optimum(self, demand: TranslationalDemand, state: FlightState,
-                       memberships: Sequence[float] | None = None, fan_active: bool = True
+                       memberships: Sequence[float] | np.ndarray | None = None, fan_active: bool = True
                        ) -> NLPSolution:
         """Fixed point of the cycle-to-cycle iteration: Eq. 7 without the S1 (change) term.
 

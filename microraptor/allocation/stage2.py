@@ -155,7 +155,8 @@ class Stage2Allocator:
             cand[2] = 0.0
         # Eq. 19: final position/rate clamp of the engine and fan commands.
         cmd = [wins[i].clamp(cand[i]) for i in range(6)]
-        Tx, Ty, Tz, l_T, m_T, n_T = (float(v) for v in effector_wrench(*cmd, vp.geometry, MATH))
+        Tx, Ty, Tz, l_T, m_T, n_T = (float(v) for v in effector_wrench(cmd[0], cmd[1], cmd[2], cmd[3], cmd[4],
+                                                                        cmd[5], vp.geometry, MATH))
         # Eq. 20: residual moments to the surfaces, within their windows.
         da, de = surface_handoff(l_c - l_T, m_c - m_T, k_l, k_m, wins[6], wins[7], cfg.gain_eps)
         cmd += [da, de]
@@ -220,7 +221,7 @@ class Stage2Allocator:
             if warm is not None:
                 yield warm
                 guess = self._component_guess(p, fan_active, nslack)
-            yield guess, None, None
+            yield (guess if guess is not None else self._component_guess(p, fan_active, nslack)), None, None
             yield np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None
             yield 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx)), None, None
 
@@ -247,7 +248,8 @@ class Stage2Allocator:
             # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
-                r = rescue.solve(np.clip(guess, lbx, ubx), p, lbx, ubx)
+                start = guess if guess is not None else self._component_guess(p, fan_active, nslack)
+                r = rescue.solve(np.clip(start, lbx, ubx), p, lbx, ubx)
                 total_time += r.solve_time
                 total_iter += max(r.iterations, 0)
                 if best is None or (_acceptable(rescue, r, lbx, ubx) and r.f < best.f):
