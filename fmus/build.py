@@ -183,6 +183,12 @@ non-finite input is refused with a message naming it; a bad parameter fails
 initialisation (fmi2Fatal) with a message naming it. All FMUs of one process
 must come from one build (build id below): pythonfmu FMUs in one process share
 one interpreter and one set of imported modules.
+
+Compiled code: resources/microraptor/_compiled/ holds the plant step and the
+allocation solvers as C libraries for the platform the FMU was built on.
+Elsewhere the FMU compiles them at first use with cc into ~/.cache/microraptor
+(MICRORAPTOR_CACHE_DIR), or runs the same code interpreted (slower, with a
+logged warning); the answers are the same.
 """
 
 
