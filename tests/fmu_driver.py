@@ -219,7 +219,8 @@ def isolated(fn: Any, *args: Any, timeout: float = 600.0, **kwargs: Any) -> Any:
         proc = subprocess.run([sys.executable, "-c", _BOOT, here, str(req), str(res)], cwd=tmp, env=fresh_env(),
                               capture_output=True, text=True, timeout=timeout)
         if proc.returncode != 0 or not res.exists():
-            raise RuntimeError(f"isolated {fn.__name__} failed (exit {proc.returncode}):\n{proc.stderr[-4000:]}")
+            raise RuntimeError(f"isolated {fn.__name__} failed (exit {proc.returncode}, result "
+                               f"{'written' if res.exists() else 'not written'}):\n{proc.stderr[-4000:]}")
         return pickle.loads(res.read_bytes())
 
 
