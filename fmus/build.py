@@ -99,6 +99,13 @@ def _stage(src: FmuSource, bid: str, stage: Path, compiled: Path | None = None) 
     return script
 
 
+def _staged_env(stage: Path) -> dict[str, str]:
+    """This environment with only the staged copies of the packages on the import path."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(stage)
+    return env
+
+
 def compile_libraries(bid: str, out: Path) -> Path | None:
     """Compile the core's generated C (plant step, allocation solvers) for the staged core of build ``bid``.
 
@@ -110,8 +117,7 @@ def compile_libraries(bid: str, out: Path) -> Path | None:
     """
     with tempfile.TemporaryDirectory(prefix="mr_core_") as tmp:
         _stage_packages(bid, Path(tmp))
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        env["PYTHONPATH"] = tmp
+        env = _staged_env(Path(tmp))
         proc = subprocess.run([sys.executable, "-m", "microraptor.codegen", "--out", str(out)],
                               cwd=tmp, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
@@ -221,8 +227,7 @@ def build_one(src: FmuSource, out: Path, bid: str, compiled: Path | None = None)
     with tempfile.TemporaryDirectory(prefix="mr_fmu_") as tmp:
         stage = Path(tmp)
         script = _stage(src, bid, stage, compiled)
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        env["PYTHONPATH"] = str(stage)
+        env = _staged_env(stage)
         args = [sys.executable, "-c", _BUILDER, str(script), str(out / f"{src.name}.fmu"),
                 str(stage / "documentation"), *(str(stage / p.name) for p in _PACKAGES)]
         proc = subprocess.run(args, cwd=stage, env=env, capture_output=True, text=True)

@@ -154,6 +154,24 @@ def find_or_compile(lib: str, source: Callable[[], str], compile_into: Path | No
     return path
 
 
+def bind(f: Any) -> tuple[list[Any], list[Any], Any, Any]:
+    """Arrays bound once to every input and output of the CasADi Function ``f``, through its buffer.
+
+    Returns ``(inputs, outputs, buffer, trigger)``: a call is the copies into ``inputs``,
+    ``trigger()`` and reading ``outputs`` (no conversion on either side).
+    """
+    import numpy as np
+
+    inputs = [np.zeros(f.size1_in(i)) for i in range(f.n_in())]
+    outputs = [np.zeros(f.size1_out(i)) for i in range(f.n_out())]
+    buf, trigger = f.buffer()
+    for i, a in enumerate(inputs):
+        buf.set_arg(i, memoryview(a))  # type: ignore[arg-type]
+    for i, a in enumerate(outputs):
+        buf.set_res(i, memoryview(a))  # type: ignore[arg-type]
+    return inputs, outputs, buf, trigger
+
+
 _LOADED: dict[Path, Any] = {}
 _LOAD_LOCK = threading.Lock()
 

@@ -298,14 +298,8 @@ class _StepBuffer:
     """
 
     def __init__(self, fn: Any) -> None:
-        import numpy as np
-
         self.fn = fn
-        self.z = np.zeros(fn.size1_in(0))
-        self.res = np.zeros(fn.size1_out(0))
-        self.buf, self.trigger = fn.buffer()
-        self.buf.set_arg(0, memoryview(self.z))  # type: ignore[arg-type]
-        self.buf.set_res(0, memoryview(self.res))  # type: ignore[arg-type]
+        (self.z,), (self.res,), self.buf, self.trigger = _codegen.bind(fn)
 
     def run(self, x: Sequence[float], a: Sequence[float], u: Sequence[float], d: Sequence[float],
             h: float, p: Sequence[float]) -> tuple[list[float], list[float], list[float]]:

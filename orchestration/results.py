@@ -110,7 +110,7 @@ class TimeSeriesObserver:
             if self._bool_cols:
                 text = list(map(str, row))
                 for k in self._bool_cols:
-                    text[k] = "1" if row[k] else "0"
+                    text[k] = _csv_literal(row[k])
                 self._csv.write(f"{t},{','.join(text)}\n")
             else:
                 self._csv.write(f"{t},{','.join(map(str, row))}\n")

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from ..codegen import bind
 from .backends import NLPBackend, NLPDefinition, make_backend
 from .config import AllocationConfig
 
@@ -33,13 +34,7 @@ class BufferedFunction:
     """
 
     def __init__(self, f: Any, fixed: Mapping[int, np.ndarray | float] | None = None) -> None:
-        self._in = [np.zeros(f.size1_in(i)) for i in range(f.n_in())]
-        self._out = [np.zeros(f.size1_out(i)) for i in range(f.n_out())]
-        self._buf, self._trigger = f.buffer()
-        for i, a in enumerate(self._in):
-            self._buf.set_arg(i, memoryview(a))  # type: ignore[arg-type]
-        for i, a in enumerate(self._out):
-            self._buf.set_res(i, memoryview(a))  # type: ignore[arg-type]
+        self._in, self._out, self._buf, self._trigger = bind(f)
         self._free = [i for i in range(f.n_in()) if i not in (fixed or {})]
         for i, v in (fixed or {}).items():
             self.set_input(i, v)

@@ -192,13 +192,16 @@ class Stage1Allocator:
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
-                  lam_g0: np.ndarray | None = None, dt: float | None = None) -> NLPSolution:
+                  lam_g0: np.ndarray | None = None, dt: float | None = None, *,
+                  bounds: tuple[np.ndarray, np.ndarray] | None = None) -> NLPSolution:
         """One solve of Eq. 7 s.t. elastic Eq. 2 with explicit weights and alpha_0, beta_0, mu_0.
 
         No state change.  With ``dt`` (s) the wind angles stay within their rate window
         about ``angles0`` (``stage1.angle_rate``, hard bounds): the S1 term of Eq. 7 prices
         a change, the window bounds it.  ``x0`` may hold the six allocation variables
         only; the slacks then start at the Eq. 2 residual there (a feasible start).
+        ``bounds``: these box bounds, when the caller already has them (:meth:`_bounds`
+        of the same ``fan_active``, frame, ``angles0`` and ``dt``).
         """
         demand_p = self._demand_p(demand, state)
         gk = demand_p[1]
@@ -206,7 +209,8 @@ class Stage1Allocator:
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
                             self._coupling(), [self.config.stage1.w_slack], self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
-        lbx, ubx = self._bounds(fan_active, gk, None if dt is None else (angles0, dt))
+        lbx, ubx = bounds if bounds is not None else self._bounds(fan_active, gk,
+                                                                   None if dt is None else (angles0, dt))
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
@@ -286,13 +290,15 @@ class Stage1Allocator:
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
         window = self._bounds(fan_active, gk, (angles0, dt))
-        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt)
+        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
+                             bounds=window)
         ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
             # The elastic problem is feasible inside the window whatever the demand, so a failed
             # warm-started solve is retried cold from the previous command (no multipliers).
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
-            sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt)
+            sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt,
+                                 bounds=window if (a, b, m) == angles0 else None)
             ok = self._acceptable(sol, *window)
         if ok:
             x = sol.x[:6].copy()

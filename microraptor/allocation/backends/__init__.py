@@ -15,7 +15,6 @@ library can be found or compiled), ``"always"`` (an error instead) or ``"never"`
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -23,8 +22,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from ...errors import ParameterError
-
-_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -92,13 +89,10 @@ def bind_buffer(f: Any, nlp: NLPDefinition) -> tuple[dict[str, np.ndarray], dict
     ``lbx`` ... ``x``, ``f``, ``g``, ``lam_x`` ...), with ``lbg``/``ubg`` set from ``nlp``:
     a call is then the copies into ``inputs``, ``trigger()`` and reading ``outputs``.
     """
-    inputs = {n: np.zeros(f.size1_in(i)) for i, n in enumerate(f.name_in())}
-    outputs = {n: np.zeros(f.size1_out(i)) for i, n in enumerate(f.name_out())}
-    buf, trigger = f.buffer()
-    for i, n in enumerate(f.name_in()):
-        buf.set_arg(i, memoryview(inputs[n]))  # type: ignore[arg-type]
-    for i, n in enumerate(f.name_out()):
-        buf.set_res(i, memoryview(outputs[n]))  # type: ignore[arg-type]
+    from ...codegen import bind
+
+    ins, outs, buf, trigger = bind(f)
+    inputs, outputs = dict(zip(f.name_in(), ins, strict=True)), dict(zip(f.name_out(), outs, strict=True))
     inputs["lbg"][:] = nlp.lbg
     inputs["ubg"][:] = nlp.ubg
     return inputs, outputs, buf, trigger
@@ -117,21 +111,19 @@ def primal_violation(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx:
 def make_backend(kind: str, nlp: NLPDefinition, options: Mapping[str, Any]) -> NLPBackend:
     """Build the back end ``kind`` (one of :data:`BACKENDS`) for ``nlp``."""
     if kind == "casadi":
-        from .casadi_sqp import CODEGEN, CasadiSQPBackend, solver_options
+        from ...codegen import MODES, CodegenUnavailable, compiled_or_none
+        from .casadi_codegen import CasadiCodegenBackend
+        from .casadi_sqp import CasadiSQPBackend, solver_options
 
         mode = str(options.get("codegen", "auto"))
-        if mode not in CODEGEN:
-            raise ParameterError(f"solver.casadi.codegen = '{mode}': expected one of {CODEGEN}")
-        if mode != "never":
-            from .casadi_codegen import CasadiCodegenBackend, CodegenUnavailable
-
-            try:
-                return CasadiCodegenBackend(nlp, solver_options(options))
-            except CodegenUnavailable as exc:
-                if mode == "always":
-                    raise ParameterError(f"{nlp.name}: compiled solver unavailable: {exc}") from exc
-                _log.warning("%s: compiled solver unavailable, using the interpreted one: %s", nlp.name, exc)
-        return CasadiSQPBackend(nlp, options)
+        if mode not in MODES:
+            raise ParameterError(f"solver.casadi.codegen = '{mode}': expected one of {MODES}")
+        try:
+            compiled = compiled_or_none(mode, f"{nlp.name} solver",
+                                        lambda: CasadiCodegenBackend(nlp, solver_options(options)))
+        except CodegenUnavailable as exc:  # mode "always"
+            raise ParameterError(f"{nlp.name}: compiled solver unavailable: {exc}") from exc
+        return compiled if compiled is not None else CasadiSQPBackend(nlp, options)
     if kind == "slsqp":
         from .slsqp import SlsqpBackend
 

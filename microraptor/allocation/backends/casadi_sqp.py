@@ -25,7 +25,6 @@ _QP_QUIET = {"print_iter": False, "print_header": False, "print_info": False, "e
 
 # options of this project's, not CasADi's
 PROJECT_OPTIONS = ("codegen",)
-CODEGEN = ("auto", "always", "never")
 
 
 def solver_options(options: Mapping[str, Any]) -> dict[str, Any]:
