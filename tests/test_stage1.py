@@ -116,8 +116,9 @@ def _with_stage1(**changes: object) -> AllocationConfig:
 
 def test_self_correction_from_out_of_range_side_thrust() -> None:
     # strong lateral demand at low speed: the cheap vane side force leaves its 7.8 N range; while
-    # the bank ramps in the demand is missed (elastic Eq. 2, Ty on its cone), then met exactly
-    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE))
+    # the bank ramps in the demand is missed (elastic Eq. 2, Ty on its cone), then met exactly.
+    # The yaw balance (|Ty| <= d_yt Tx / d_xf) would keep Ty far inside the range: off here.
+    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE, yaw_balance=0.0))
     state, demand = FlightState(6.0, 0.0, 0.0, 0.0, 0.0, 0.0), TranslationalDemand(0.0, 1.5, 0.0)
     w0 = None
     for _ in range(1000):
@@ -131,6 +132,28 @@ def test_self_correction_from_out_of_range_side_thrust() -> None:
     assert r2.weights[7] / r2.weights[6] > w0[7] / w0[6]  # w_Ty against w_Tx
     assert r2.weights[7] / r2.weights[3] > w0[7] / w0[3]  # the thrust group against S2
     assert abs(r2.Ty_c) < abs(r.Ty_c)
+
+
+YAW_TOL = 1e-7  # N: the yaw-balance rows of a converged solve
+
+
+@pytest.mark.parametrize("V", [2.0, 6.0, 12.0])
+def test_vane_side_force_within_the_engines_yaw_balance(V: float) -> None:
+    # a lateral demand at low forward thrust: the vane would give the side force cheaply, but its
+    # yawing moment (d_xf ahead) can only be held by the engines' forward thrust (d_yt out)
+    # 1.5 m/s^2 of lateral acceleration (chidot = a / V)
+    state, demand = FlightState(V, 0.0, 0.0, 0.0, 0.0, 0.0), TranslationalDemand(0.0, 1.5 / V, 0.0)
+    g = VP.geometry
+    on, off = Stage1Allocator(strategy="strategy1"), Stage1Allocator(strategy="strategy1",
+                                                                     config=_with_stage1(yaw_balance=0.0))
+    assert on.config.stage1.yaw_balance == 1.0  # the data's default
+    for _ in range(300):  # 3 s: the bank ramps in at its rate window
+        r_on, r_off = on.solve(demand, state), off.solve(demand, state)
+        assert g.d_xf * abs(r_on.Ty_c) <= g.d_yt * r_on.Tx_c + YAW_TOL
+    assert r_on.info.success and r_on.residual <= RESIDUAL_TOL  # still met (bank and sideslip)
+    # without the bound: a side force the engines cannot hold in yaw (by 10 % at 12 m/s, where the
+    # drag needs forward thrust, by far more at low speed)
+    assert g.d_xf * abs(r_off.Ty_c) > 1.05 * g.d_yt * r_off.Tx_c
 
 
 RATE_TOL = 1e-9  # rad: round-off on the rate window
@@ -211,8 +234,8 @@ SMALL_ANGLE_DEG = 5.0  # largest |beta_c|, |mu_c| of the graceful answer
 LARGE_ANGLE_DEG = 30.0  # sideslip or bank an over-priced miss buys
 
 
-def _decelerate(w_slack: float | None) -> list[Stage1Result]:
-    extra = {} if w_slack is None else {"w_slack": w_slack}
+def _decelerate(w_slack: float | None, **more: float) -> list[Stage1Result]:
+    extra = ({} if w_slack is None else {"w_slack": w_slack}) | more
     s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE, **extra))
     state = FlightState(DECEL_V, 0.0, 0.0, math.radians(5.0), math.radians(2.0), 0.0)
     demand = TranslationalDemand(DECEL_VD, 0.0, 0.0)
@@ -225,15 +248,19 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     Every cycle is an optimiser answer inside the thrust box (no fallback), reported inexact;
     the wind angles stay small; the force is missed by less than doing nothing (m |Vdot|) and
     is really missed (the demand is not attainable at small angles).  The same demand with the
-    miss priced at 1 per N buys it back with a large sideslip and bank: the price decides.
+    miss priced at 1 per N and the yaw balance off buys it back with a large sideslip and bank
+    held by the vane's side force: the price decides.  With the yaw balance on, that side force
+    (with no forward thrust to hold its yawing moment) is not on offer at any price.
     """
     rs = _decelerate(None)
     assert all(not r.info.fallback and not r.info.success for r in rs)  # usable, and inexact
-    assert all(r.Tx_c >= 0.0 for r in rs)
+    assert all(r.Tx_c >= -1e-12 for r in rs)  # N: never backwards (round-off of the yaw-balance rows)
     worst = max(max(abs(r.beta_c), abs(r.mu_c)) for r in rs)
     assert math.degrees(worst) < SMALL_ANGLE_DEG
     miss = rs[-1].residual
     assert RESIDUAL_TOL < miss < VP.mass.m * abs(DECEL_VD)
     assert miss <= rs[0].residual + RESIDUAL_TOL  # the flare only reduces the miss
-    dear = _decelerate(1.0)[-1]
+    dear = _decelerate(1.0, yaw_balance=0.0)[-1]
     assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG
+    held = _decelerate(1.0)[-1]
+    assert math.degrees(max(abs(held.beta_c), abs(held.mu_c))) < SMALL_ANGLE_DEG

@@ -22,7 +22,7 @@ from .backends import NLPDefinition
 # Stage 1 parameters before the vehicle data.
 STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
-            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack")
+            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack", "yaw_balance")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
 STAGE1_NSLACK = 2 * 3
 
@@ -82,6 +82,11 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     force with the least L1 miss otherwise.  Two more rows (hard) keep the thrust
     inside the cone Eq. 14 can make with the nozzles up to ``atan(tan_nozzle)`` and
     the vane within ``atan(1 / cot_vane)``: ``Tz -+ cot_vane Ty - tan_nozzle Tx <= 0`` (N).
+    Two more (hard, with ``yaw_balance`` = 1) keep the vane's side force within what the
+    engines can hold in yaw: the side force acts ``d_xf`` ahead of the centre of mass and
+    only the engines' forward components, ``d_yt`` out, can oppose it (both are >= 0 with the
+    nozzles in [-90, +15] deg), so ``d_xf |Ty| <= d_yt Tx``.  ``yaw_balance`` = 0 leaves
+    ``Tx >= 0``, which the box holds anyway.
     """
     import casadi as ca
 
@@ -96,17 +101,19 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     alpha, beta, mu, Tx, Ty, Tz = x
     a0, b0, m0, abal = pr[6:10]
     w = pr[10:19]
-    tan_n, cot_v, w_slack = pr[19:22]
+    tan_n, cot_v, w_slack, yaw_bal = pr[19:23]
     ep, en = [E[i] for i in range(3)], [E[3 + i] for i in range(3)]
     f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
          + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
          + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2
          + w_slack * sum(ep[i] + en[i] for i in range(3)))
-    cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx]
+    geo = vp.geometry
+    cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx,
+            yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx, -yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx]
     eq2 = [r - a + b for r, a, b in zip(eq2_residual(x, pr, vp, aero, ops), ep, en, strict=True)]
     g = ca.vertcat(*eq2, *cone)
     return NLPDefinition("stage1", ca.vertcat(X, E), ca.vertcat(P, *psyms), f, g,
-                         (0.0,) * 3 + (-INF,) * 2, (0.0,) * 5)
+                         (0.0,) * 3 + (-INF,) * 4, (0.0,) * 7)
 
 
 def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:

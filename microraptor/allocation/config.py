@@ -108,6 +108,9 @@ class Stage1Config:
     # Exact L1 penalty (per N) on the elastic slacks of Eq. 2: the missed force of an
     # unattainable demand; zero slack whenever the demand is attainable (larger than the multipliers).
     w_slack: float = 1.0
+    # 1: the vane's side force is limited to what the engines' forward thrust holds in yaw,
+    # d_xf |Ty| <= d_yt Tx; 0: no such bound.
+    yaw_balance: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -213,6 +216,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             pitch_referenced=1.0 if bool(s1["pitch_referenced"]) else 0.0,
             coupling_angles=tuple(float(v) * _DEG for v in s1.get("coupling_angles_deg", [90.0, 90.0])),  # type: ignore[arg-type]
             w_slack=float(s1["w_slack"]),
+            yaw_balance=1.0 if bool(s1.get("yaw_balance", False)) else 0.0,
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -330,6 +334,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                              f"usable {name} angle of the stage-1 thrust coupling (pi/2: no bound)"))
     out.append(FlatParam("stage1.w_slack", cfg.stage1.w_slack, "1",
                          "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"))
+    out.append(FlatParam("stage1.yaw_balance", cfg.stage1.yaw_balance, "1",
+                         "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx"))
     for k, v in enumerate(cfg.stage1.correction):
         out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
                              f"Eq. 11 correction factor of group S{k + 1}"))
@@ -410,7 +416,8 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0,
         coupling_angles=(get("stage1.coupling.nozzle", s1.coupling_angles[0]),
                          get("stage1.coupling.vane", s1.coupling_angles[1])),
-        w_slack=get("stage1.w_slack", s1.w_slack))
+        w_slack=get("stage1.w_slack", s1.w_slack),
+        yaw_balance=1.0 if get("stage1.yaw_balance", s1.yaw_balance) > 0.5 else 0.0)
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

@@ -158,6 +158,9 @@ class Stage1Allocator:
             Ty, Tz = 0.0, tan_n * Tx
         elif cot_v * abs(Ty) > room:
             Ty = math.copysign(room / cot_v, Ty)
+        g = self.params.geometry
+        if self.config.stage1.yaw_balance and g.d_xf * abs(Ty) > g.d_yt * Tx:
+            Ty = math.copysign(g.d_yt * max(Tx, 0.0) / g.d_xf, Ty)
         out = x.copy()
         out[3:6] = (Tx, Ty, Tz)
         return out
@@ -207,7 +210,8 @@ class Stage1Allocator:
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
-                            self._coupling(), [self.config.stage1.w_slack], self._pvec])
+                            self._coupling(), [self.config.stage1.w_slack, self.config.stage1.yaw_balance],
+                            self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
         lbx, ubx = bounds if bounds is not None else self._bounds(fan_active, gk,
                                                                    None if dt is None else (angles0, dt))
