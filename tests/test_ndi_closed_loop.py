@@ -25,10 +25,10 @@ DIST_RATIO = 3.0       # disturbed error within 3x the undisturbed one, issue 3
 # slower than the achieved acceleration's response to the demand, or it reads the actuation lag as
 # a disturbance and fights it.  The ideal allocator achieves the demand at once, so with it the
 # observer can run at 0.03 s (Example 2: 1.1 cm RMS undisturbed, 2.2 cm disturbed); the data's
-# default, 0.15 s, is matched to the allocator, attitude loops and actuators of the FMU chain, where
-# 0.03 s makes the disturbed Example 1 worse (measured: 4.5 m RMS against 2.8 m).  With 0.15 s here,
-# Example 2 under disturbance stays within the limits but at 7x its 1 cm undisturbed error
-# (test_product_observer_with_ideal_allocator).
+# default, 0.5 s, is matched to the allocator, attitude loops and actuators of the FMU chain (the
+# slowest of them: sideslip in fan-off cruise), where 0.03 s makes the disturbed Example 1 worse.
+# With the default here, Example 2 under disturbance stays within the limits but at several times
+# its 1 cm undisturbed error (test_product_observer_with_ideal_allocator).
 IDEAL_DOB_TAU = 0.03   # s
 HOVER_SPEED_TOL = 0.1  # m/s around the 1 m/s of the reference at 188.5 s
 SEED = 2024

@@ -30,11 +30,11 @@ RATE_TOL = 1e-9
 # at the edge of stability: a 1e-9 change of the initial trim was seen to flip strategy 2 between
 # tracking (0.43 m RMS) and diverging, so an XPASS is reported, not treated as an error.
 KNOWN_SHORT = {
-    "example1_strategy2": "disturbed strategy 2 loses the path in the low-speed climb (25 m at 11.7 s): 4.0/25 m",
-    "example2": "stage 1 cannot fully meet the deceleration demanded at ~19 m/s (~13 s): 2.2/5.4 m",
-    "strategy2_runs": "needs the strategy-2 run to reach 193.3 s, which it does not reliably",
-    "C9_example1_strategy1": "T_L/T_R split at 153 s differs from 224 s by more than the paper's own",
-    "C9_example1_strategy2": "strategy 2 alternates T_L/T_R for yaw in cruise (0.7 Hz lateral oscillation)",
+    "C9_example1_strategy1": "117 s decelerates and 260.2 s accelerates at 0.34 m/s^2 on the Eq. 21 path: the "
+                             "thrust differs by m a = 3.4 N (1.75 N an engine, the paper shows 0.72 N); and a "
+                             "T_L/T_R split at 153 s (yaw) that 224 s does not have",
+    "C9_example1_strategy2": "117 s decelerates and 260.2 s accelerates at 0.34 m/s^2 on the Eq. 21 path: the "
+                             "thrust differs by m a = 3.4 N (1.75 N an engine, the paper shows 0.75 N)",
 }
 
 
@@ -127,6 +127,23 @@ def test_strategy2_raises_alpha_and_keeps_the_fan_off(paper, base):
     off = (t2 > 61.0) & (t2 < 130.0)  # the fan is off from 60 s; its thrust decays with its lag
     assert np.max(np.asarray(s2["Plant.T_F"])[off]) < 1e-3
     assert np.max(np.abs(np.asarray(s2["Plant.delta_F"])[off])) < 1e-9
+
+
+CRUISE_SPLIT_TOL = 0.5  # N: mean |T_L - T_R| in fan-off cruise (Table 3 at 117 s: 0.04 N)
+CRUISE_BETA_STD_DEG = 0.5  # deg
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_strategy2_cruises_on_both_engines(paper):
+    """Fan-off cruise yaws only with differential thrust: no limit cycle of the engines taking turns
+    (with the observer at 0.15 s: 9.7 N mean split and 2.5 deg of sideslip wobble, 0.8 Hz)."""
+    s2 = paper["example1_strategy2"]
+    t = np.asarray(s2["time"])
+    cruise = (t > 100.0) & (t < 118.0)
+    split = np.abs(np.asarray(s2["Plant.T_L"]) - np.asarray(s2["Plant.T_R"]))[cruise]
+    assert split.mean() < CRUISE_SPLIT_TOL, split.mean()
+    assert np.std(np.asarray(s2["Plant.beta"])[cruise]) < CRUISE_BETA_STD_DEG * DEG
 
 
 def _pair_diff(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:
