@@ -450,25 +450,33 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
 
 
 COMPARISON_TEXT = """\
-What matches. The balances: at 193.3 s both strategies hold the weight with the thrust system
+What matches. Every run tracks its path within 1 m RMS and 3 m maximum, and the Eq. 22
+disturbance (seed 2024) leaves both strategies within 3x of their undisturbed error (the run
+table above). The balances: at 193.3 s both strategies hold the weight with the thrust system
 (C1: about 48.9-49.0 N up against the paper's 48.8 N, the rest aerodynamic lift), strategy 1 with
 the nozzles turned down near -88 deg and the fan carrying half the weight (C2), strategy 2 standing
-at alpha near 84 deg with the engines at 95-100 % of 25.5 N (C3). The trends of Tables 2 and 3: the
-strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-2 rows at 153 and
-193.3 s within about 1 deg in alpha; cruise rows (117 and 260.2 s) fly on the engines with
-alpha near 0; the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its
-position and rate limits in every run.
+at alpha near 84 deg with the engines at 95-96 % of 25.5 N (C3). The trends of Tables 2 and 3: the
+hover rows agree within about 0.2 N and 1 deg in alpha (strategy 2 at 193.3 s: 24.44 / 24.43 N
+against 24.51 / 24.22 N), the strategy-2 row at 153 s within about 1 deg in alpha; cruise rows
+(117 and 260.2 s) fly on both engines with alpha near 0; the fan is off in strategy 2 from 60 to
+130 s. Every effector stays inside its position and rate limits in every run.
 
 What does not. The split between left and right engine and the vane angle differ most: the
-allocation is nearly indifferent to them in this model, and strategy 2 yaws with differential
-thrust where the paper's vehicle shows small splits. The nozzles at cruise sit a few degrees up
-instead of slightly down, to balance the idling fan's pitching moment at the nose. Strategy 1
-rejects the Eq. 22 disturbance within the bound (the run table above); strategy 2 with it loses
-the path in the low-speed climb of the first seconds, where the flight-path angle of the attitude
-command still follows a gust-driven velocity. Example 2 misses the 1 m RMS / 3 m bound between
-13 and 17 s: its path asks for about 2.2-2.5 m/s^2 of deceleration at 14-19 m/s, and with engines
-that cannot push backwards the airframe's drag gives at most about 1.5 m/s^2 at the lift it needs
-(a stage-1 re-solve at 14.5 s misses at least 25 N along the track at any alpha).
+allocation is nearly indifferent to them in this model (strategy 1 wobbles in yaw between 150
+and 155 s, the engines trading a few newtons, which the 153 s row catches). The nozzles at cruise
+sit a few degrees up instead of slightly down, to balance the idling fan's pitching moment at the
+nose. The symmetry C9 holds for alpha (within the paper's own differences) but not for the cruise
+thrust: on the Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at
+0.34 m/s^2 at 260.2 s, so the thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's
+table shows 0.7 N; the nozzle and vane angles of the pairs differ by a few degrees more than the
+paper's too. Table 4
+differs most: the Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the
+reading's 8-12 m/s, chosen so that A w matches Table 4's +3 m/s^2); the paper's vehicle flies it
+with 21-25 deg of sideslip, ours with bank, and with a larger amplitude (10 m/s and up) the path
+asks for more deceleration along the track (2.45 m/s^2 at 15 s) than drag and tilted thrust give
+this model at 14-19 m/s. Under other disturbance draws strategy 2 can lose yaw control where both
+engines idle in the deceleration at 20 m/s (seed 1: from 133 s): the airframe has no fin, and the
+engines' differential thrust is its only yawing moment in fan-off flight.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
