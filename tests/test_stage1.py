@@ -156,6 +156,24 @@ def test_vane_side_force_within_the_engines_yaw_balance(V: float) -> None:
     assert g.d_xf * abs(r_off.Ty_c) > 1.05 * g.d_yt * r_off.Tx_c
 
 
+def test_yaw_reserve_keeps_forward_thrust_in_a_drag_deceleration() -> None:
+    # 20 m/s, a deceleration beyond what drag gives: with the reserve off both engines go to rest
+    # (no yawing moment left); with it, Tx stays at the reserve, q S b |Cn_beta| sin(5 deg) / d_yt
+    state, demand = FlightState(20.0, 0.0, 0.0, math.radians(5.0), 0.0, 0.0), TranslationalDemand(-2.0, 0.0, 0.0)
+    on = Stage1Allocator(strategy="strategy1", config=_with_stage1(yaw_reserve_beta=math.radians(5.0)))
+    off = Stage1Allocator(strategy="strategy1")
+    assert off.config.stage1.yaw_reserve_beta == 0.0 and off.yaw_reserve(20.0) == 0.0  # the data's default
+    g, a = VP.geometry, VP.aero
+    want = 0.5 * VP.environment.rho * 20.0**2 * g.S * g.b * abs(a.Cn_beta) * math.sin(math.radians(5.0)) / g.d_yt
+    assert on.yaw_reserve(20.0) == pytest.approx(want, rel=1e-12)
+    assert on.yaw_reserve(0.0) == 0.0  # nothing in hover
+    for _ in range(100):
+        r_on, r_off = on.solve(demand, state), off.solve(demand, state)
+    assert r_off.Tx_c < 1e-6
+    assert r_on.Tx_c == pytest.approx(want, abs=1e-6)
+    assert not r_on.info.fallback and r_on.residual > r_off.residual  # the deceleration missed by more
+
+
 RATE_TOL = 1e-9  # rad: round-off on the rate window
 STEADY_TOL_DEG = 0.05
 

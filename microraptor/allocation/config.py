@@ -111,6 +111,9 @@ class Stage1Config:
     # 1: the vane's side force is limited to what the engines' forward thrust holds in yaw,
     # d_xf |Ty| <= d_yt Tx; 0: no such bound.
     yaw_balance: float = 0.0
+    # Yaw reserve (rad): stage 1 keeps Tx >= q S b |Cn_beta| beta / d_yt, the forward thrust whose
+    # differential holds this much sideslip against the airframe's directional moment; 0: none.
+    yaw_reserve_beta: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,7 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             coupling_angles=tuple(float(v) * _DEG for v in s1.get("coupling_angles_deg", [90.0, 90.0])),  # type: ignore[arg-type]
             w_slack=float(s1["w_slack"]),
             yaw_balance=1.0 if bool(s1.get("yaw_balance", False)) else 0.0,
+            yaw_reserve_beta=float(s1.get("yaw_reserve_beta_deg", 0.0)) * _DEG,
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -334,6 +338,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                              f"usable {name} angle of the stage-1 thrust coupling (pi/2: no bound)"))
     out.append(FlatParam("stage1.w_slack", cfg.stage1.w_slack, "1",
                          "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"))
+    out.append(FlatParam("stage1.yaw_reserve_beta", cfg.stage1.yaw_reserve_beta, "rad",
+                         "sideslip the engines' forward-thrust reserve holds in yaw (0: no reserve)"))
     out.append(FlatParam("stage1.yaw_balance", cfg.stage1.yaw_balance, "1",
                          "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx"))
     for k, v in enumerate(cfg.stage1.correction):
@@ -417,7 +423,8 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         coupling_angles=(get("stage1.coupling.nozzle", s1.coupling_angles[0]),
                          get("stage1.coupling.vane", s1.coupling_angles[1])),
         w_slack=get("stage1.w_slack", s1.w_slack),
-        yaw_balance=1.0 if get("stage1.yaw_balance", s1.yaw_balance) > 0.5 else 0.0)
+        yaw_balance=1.0 if get("stage1.yaw_balance", s1.yaw_balance) > 0.5 else 0.0,
+        yaw_reserve_beta=get("stage1.yaw_reserve_beta", s1.yaw_reserve_beta))
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

@@ -192,6 +192,29 @@ class Stage1Allocator:
         ubx = np.array([*s_hi, *hi, *(INF,) * STAGE1_NSLACK])
         return lbx, ubx
 
+    def yaw_reserve(self, V: float) -> float:
+        """Least forward thrust (N) whose differential holds ``stage1.yaw_reserve_beta`` of sideslip.
+
+        ``q S b |Cn_beta| sin(beta_r) / d_yt`` at airspeed ``V`` (m/s): the airframe's
+        directional moment at that sideslip over the engines' arm (0 with the reserve off).
+        """
+        vp, beta_r = self.params, self.config.stage1.yaw_reserve_beta
+        if beta_r <= 0.0 or not math.isfinite(V):
+            return 0.0
+        g = vp.geometry
+        q = 0.5 * vp.environment.rho * V * V
+        return q * g.S * g.b * abs(vp.aero.Cn_beta) * math.sin(beta_r) / g.d_yt
+
+    def _with_yaw_reserve(self, bounds: tuple[np.ndarray, np.ndarray], V: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        lbx, ubx = bounds
+        tx_min = min(self.yaw_reserve(V), float(ubx[3]))
+        if tx_min <= lbx[3]:
+            return bounds
+        lbx = lbx.copy()
+        lbx[3] = tx_min
+        return lbx, ubx
+
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -282,7 +305,8 @@ class Stage1Allocator:
         ``info.success`` reports an exact answer (converged, Eq. 2 met to ``EXACT_TOL``);
         ``info.fallback`` a cycle whose elastic solve failed even cold-started, so the
         previous angles are held with the box-clipped thrust that meets Eq. 2 there;
-        ``residual`` is the Eq. 2 miss (N) of the command in every case.
+        ``residual`` is the Eq. 2 miss (N) of the command in every case.  With
+        ``stage1.yaw_reserve_beta`` > 0, Tx stays at or above :meth:`yaw_reserve`.
         """
         mem = self.memberships(demand, state)
         w = self.weights(mem)
@@ -293,7 +317,7 @@ class Stage1Allocator:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
-        window = self._bounds(fan_active, gk, (angles0, dt))
+        window = self._with_yaw_reserve(self._bounds(fan_active, gk, (angles0, dt)), state.V)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
                              bounds=window)
         ok = self._acceptable(sol, *window, allow_stall=False)
