@@ -84,10 +84,10 @@ def test_iteration_limit_reported_like_sqpmethod() -> None:
     p = np.zeros(nlp.np)
     p[:3] = (12.0, 0.5, -30.0)  # Tx, Ty, Tz demand far from the start
     p[5:9] = (-1.0, 1.0, -1.0, 1.0)
-    p[9:17] = (1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 100.0, 500.0)
+    p[9:18] = (1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 100.0, 500.0, 1.0)  # weights, prices, pairing
     from microraptor.params import default_params
 
-    p[17:] = list(default_params().to_flat().values())
+    p[18:] = list(default_params().to_flat().values())
     lbx = np.array([0.0, 0.0, 0.0, -1.6, -1.6, -0.5] + [0.0] * (nlp.nx - 6))
     ubx = np.array([25.0, 25.0, 40.0, 0.3, 0.3, 0.5] + [math.inf] * (nlp.nx - 6))
     x0 = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0] + [0.0] * (nlp.nx - 6))

@@ -129,21 +129,27 @@ def test_strategy2_raises_alpha_and_keeps_the_fan_off(paper, base):
     assert np.max(np.abs(np.asarray(s2["Plant.delta_F"])[off])) < 1e-9
 
 
-CRUISE_SPLIT_TOL = 0.5  # N: mean |T_L - T_R| in fan-off cruise (Table 3 at 117 s: 0.04 N)
-CRUISE_BETA_STD_DEG = 0.5  # deg
+SPLIT_TOL = 1.0  # N: largest |T_L - T_R| where nothing asks for a split (Table 3 at 117 s: 0.04 N)
+BETA_STD_DEG = 0.5  # deg
 
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_strategy2_cruises_on_both_engines(paper):
-    """Fan-off cruise yaws only with differential thrust: no limit cycle of the engines taking turns
-    (with the observer at 0.15 s: 9.7 N mean split and 2.5 deg of sideslip wobble, 0.8 Hz)."""
-    s2 = paper["example1_strategy2"]
-    t = np.asarray(s2["time"])
-    cruise = (t > 100.0) & (t < 118.0)
-    split = np.abs(np.asarray(s2["Plant.T_L"]) - np.asarray(s2["Plant.T_R"]))[cruise]
-    assert split.mean() < CRUISE_SPLIT_TOL, split.mean()
-    assert np.std(np.asarray(s2["Plant.beta"])[cruise]) < CRUISE_BETA_STD_DEG * DEG
+@pytest.mark.parametrize(("base", "t0", "t1"), [
+    # fan-off cruise, yaw only from differential thrust (with the observer at 0.15 s: the engines
+    # took turns at zero thrust, 9.7 N mean split, 2.5 deg of sideslip wobble at 0.8 Hz)
+    ("example1_strategy2", 100.0, 118.0),
+    # deceleration into hover at 10-15 m/s (Eq. 18 alone: mirror-image splits every half second,
+    # up to 9.3 N and 42 deg between the nozzles)
+    ("example1_strategy1", 140.0, 160.0),
+])
+def test_engines_share_the_load(paper, base, t0, t1):
+    res = paper[base]
+    t = np.asarray(res["time"])
+    span = (t > t0) & (t < t1)
+    split = np.abs(np.asarray(res["Plant.T_L"]) - np.asarray(res["Plant.T_R"]))[span]
+    assert split.max() < SPLIT_TOL, split.max()
+    assert np.std(np.asarray(res["Plant.beta"])[span]) < BETA_STD_DEG * DEG
 
 
 def _pair_diff(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:

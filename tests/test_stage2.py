@@ -135,3 +135,18 @@ def test_fan_switch_hysteresis() -> None:
            (True, 0.3, False), (True, 0.5, True), (False, 0.5, False)]
     for enabled, T_F, want in seq:
         assert fs.update(enabled, T_F) is want
+
+
+def test_nozzle_pairing_fades_with_thrust() -> None:
+    """The pairing weight restores the curvature Eq. 18 lacks at low thrust (it falls as 1 / T^2)."""
+    from microraptor.allocation.config import config_with_flat, default_config
+
+    s2 = Stage2Allocator(strategy="strategy1")
+    k0, T0 = s2.config.stage2.nozzle_pairing, s2.config.stage2.nozzle_pairing_thrust
+    assert k0 > 0.0  # on in the data
+    assert s2.pairing((0.0, 0.0)) == pytest.approx(k0)
+    assert s2.pairing((T0, T0)) == pytest.approx(k0 / 2)
+    assert s2.pairing((24.4, 24.4)) < 0.1 * k0  # strategy-2 hover: the moments set the split
+    off = Stage2Allocator(config=config_with_flat(default_config(), {"stage2.nozzle_pairing": 0.0},
+                                                  strategy="strategy1"), strategy="custom")
+    assert off.pairing((0.0, 0.0)) == 0.0

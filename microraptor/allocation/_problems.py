@@ -28,7 +28,7 @@ STAGE1_NSLACK = 2 * 3
 
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
 STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
-            "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack", "w_slack_moment")
+            "w_TL", "w_TR", "w_TF", "w_dL", "w_dR", "w_dF", "w_slack", "w_slack_moment", "k_pair")
 STAGE2_U_ON = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
 STAGE2_U_OFF = ("T_L", "T_R", "delta_L", "delta_R")
 STAGE2_NSLACK_ON = 2 * 4 + 2
@@ -127,6 +127,20 @@ def _n_coupling(vp: Any, l_c: Any, l_T: Any) -> Any:
     return vp.aero.Cn_da / vp.aero.Cl_da * (l_c - l_T)
 
 
+def _pairing(pr: list[Any], w: list[Any], dL: Any, dR: Any) -> Any:
+    """Nozzle pairing ``k_pair (w_dL + w_dR) / 2 (delta_L - delta_R)^2`` (an addition to Eq. 18).
+
+    Per engine, Eq. 18 prices ``w_T T^2 + w_d delta^2``, which in the force components
+    ``(T cos delta, T sin delta)`` is not convex at low thrust (the angle's curvature grows
+    as 1 / T^2): there the symmetric split of a force between the two engines is a saddle,
+    and the optimum jumps between two mirror-image splits, one engine's nozzle swung further
+    than the other's (Example 1 at 145-155 s, 10-14 m/s: T_L and T_R trading 8 N, the nozzles
+    35 deg apart, every half second).  The pairing term restores the curvature across the pair;
+    the moments may still spread the nozzles (yaw in hover).
+    """
+    return pr[17] * 0.5 * (w[3] + w[4]) * (dL - dR) ** 2
+
+
 def _elastic(ca: Any, residuals: list[Any], ranged: list[tuple[Any, Any, Any]], effectors: list[Any],
              cost: Any, w_slack: Any, name: str, psyms: list[Any], P: Any,
              n_force: int = 0, w_moment: Any = None) -> NLPDefinition:
@@ -178,7 +192,7 @@ def stage2_nlp_fan_on() -> NLPDefinition:
     w = pr[9:17]
     Tx, Ty, Tz, lT, mT, nT = effector_wrench(TL, TR, TF, dL, dR, dF, vp.geometry, ops)
     f = (w[0] * TL ** 2 + w[1] * TR ** 2 + w[2] * TF ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
-         + w[5] * dF ** 2)
+         + w[5] * dF ** 2 + _pairing(pr, w, dL, dR))
     res = [Tx - Txd, Ty - Tyd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
     return _elastic(ca, res, [(lT, l_lo, l_hi), (mT, m_lo, m_hi)], [U[i] for i in range(6)], f, w[6],
                     "stage2_fan_on", psyms, P, n_force=3, w_moment=w[7])
@@ -201,7 +215,7 @@ def stage2_nlp_fan_off() -> NLPDefinition:
     Txd, _, Tzd, l_c, n_c, l_lo, l_hi = pr[:7]
     w = pr[9:17]
     Tx, _, Tz, lT, _, nT = effector_wrench_fan_off(TL, TR, dL, dR, vp.geometry, ops)
-    f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2
+    f = w[0] * TL ** 2 + w[1] * TR ** 2 + w[3] * dL ** 2 + w[4] * dR ** 2 + _pairing(pr, w, dL, dR)
     res = [Tx - Txd, Tz - Tzd, nT + _n_coupling(vp, l_c, lT) - n_c]
     return _elastic(ca, res, [(lT, l_lo, l_hi)], [U[i] for i in range(4)], f, w[6],
                     "stage2_fan_off", psyms, P, n_force=2, w_moment=w[7])

@@ -126,6 +126,10 @@ class Stage2Config:
     gain_eps: float
     rescue_backend: str
     ranges: tuple[VariableRange, ...]
+    # Weight of the nozzle-pairing term (delta_L - delta_R)^2, relative to the nozzle weights, at
+    # low thrust; it falls as 1 / (1 + (T / nozzle_pairing_thrust)^2) with the mean engine thrust T.
+    nozzle_pairing: float = 0.0
+    nozzle_pairing_thrust: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -231,6 +235,8 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             gain_eps=float(s2["gain_eps"]),
             rescue_backend=str(s2.get("rescue_backend", "")),
             ranges=_ranges(s2["ranges"]),
+            nozzle_pairing=float(s2.get("nozzle_pairing", 0.0)),
+            nozzle_pairing_thrust=float(s2.get("nozzle_pairing_thrust", 8.0)),
         )
         cfg = AllocationConfig(
             data_version=str(doc["meta"]["data_version"]),
@@ -260,6 +266,11 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("stage1: w_slack must be positive")
     if not (math.isfinite(stage2.w_slack) and stage2.w_slack > 0 and stage2.gain_eps > 0):
         raise ParameterError("stage2: w_slack and gain_eps must be positive")
+    if not (math.isfinite(stage2.nozzle_pairing) and stage2.nozzle_pairing >= 0.0
+            and math.isfinite(stage2.nozzle_pairing_thrust) and stage2.nozzle_pairing_thrust > 0.0):
+        raise ParameterError("stage2: nozzle_pairing must be >= 0 and nozzle_pairing_thrust > 0 N")
+    if not (math.isfinite(stage1.yaw_reserve_beta) and 0.0 <= stage1.yaw_reserve_beta < math.pi / 2):
+        raise ParameterError("stage1: yaw_reserve_beta must lie in [0, 90) deg")
     if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
         raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
     if any(not 0.0 < a <= math.pi / 2 for a in stage1.coupling_angles):
@@ -368,7 +379,11 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                       "price of a moment slack (per N m) over a force slack (per N)"),
             FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
             FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
-            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)")]
+            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)"),
+            FlatParam("stage2.nozzle_pairing", c2.nozzle_pairing, "1",
+                      "weight of (delta_L - delta_R)^2 over the nozzle weights (0: Eq. 18 alone)"),
+            FlatParam("stage2.nozzle_pairing_thrust", c2.nozzle_pairing_thrust, "N",
+                      "mean engine thrust at which the pairing weight has halved")]
     return tuple(out)
 
 
@@ -433,7 +448,9 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
         fan_on_threshold=get("stage2.fan_on_threshold", s2.fan_on_threshold),
         fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
         gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,
-        ranges=ranges("stage2", s2.ranges))
+        ranges=ranges("stage2", s2.ranges),
+        nozzle_pairing=get("stage2.nozzle_pairing", s2.nozzle_pairing),
+        nozzle_pairing_thrust=get("stage2.nozzle_pairing_thrust", s2.nozzle_pairing_thrust))
     pair = {k: (get(f"expert.{k}.lo", getattr(ex, k)[0]), get(f"expert.{k}.hi", getattr(ex, k)[1]))
             for k in ("V_hover", "V_cruise", "gamma_climb", "a_lateral")}
     new = replace(cfg, default_strategy=name, stage1=stage1, stage2=stage2,

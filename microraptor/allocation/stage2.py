@@ -135,7 +135,7 @@ class Stage2Allocator:
         mem = memberships if memberships is not None else (0.0, 0.0, 0.0, 1.0, 0.0)
         w = self.weights(mem)
         prices = [cfg.w_slack, cfg.w_slack * cfg.moment_priority]
-        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, prices, self._pvec])
+        p = np.concatenate([[Txd, Tyd, Tzd, l_c, n_c, *mr], w, prices, [self.pairing(prev_t)], self._pvec])
         assert p.size - self._pvec.size == len(STAGE2_P)
         idx = _ON_IDX if fan_active else _OFF_IDX
         nslack = STAGE2_NSLACK_ON if fan_active else STAGE2_NSLACK_OFF
@@ -174,6 +174,20 @@ class Stage2Allocator:
         return Stage2Result(commands, Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c), achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
 
+
+    def pairing(self, prev: Sequence[float]) -> float:
+        """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
+
+        ``stage2.nozzle_pairing / (1 + (T / T0)^2)`` with ``T`` the mean engine thrust of the
+        previous command and ``T0 = stage2.nozzle_pairing_thrust``: the curvature Eq. 18 lacks
+        across the pair falls as ``1 / T^2``, so the term fades where the engines thrust hard
+        (hover), leaving their split to the moments.
+        """
+        c = self.config.stage2
+        if c.nozzle_pairing <= 0.0:
+            return 0.0
+        T = 0.5 * (max(prev[0], 0.0) + max(prev[1], 0.0))
+        return c.nozzle_pairing / (1.0 + (T / c.nozzle_pairing_thrust) ** 2)
 
     def _component_guess(self, p: np.ndarray, fan_active: bool, nslack: int) -> np.ndarray:
         """Start point from Eq. 14/15 written in force components, where they are linear.
