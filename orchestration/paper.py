@@ -455,28 +455,31 @@ disturbance (seed 2024) leaves both strategies within 3x of their undisturbed er
 table above). The balances: at 193.3 s both strategies hold the weight with the thrust system
 (C1: about 48.9-49.0 N up against the paper's 48.8 N, the rest aerodynamic lift), strategy 1 with
 the nozzles turned down near -88 deg and the fan carrying half the weight (C2), strategy 2 standing
-at alpha near 84 deg with the engines at 95-96 % of 25.5 N (C3). The trends of Tables 2 and 3: the
-hover rows agree within about 0.2 N and 1 deg in alpha (strategy 2 at 193.3 s: 24.44 / 24.43 N
-against 24.51 / 24.22 N), the strategy-2 row at 153 s within about 1 deg in alpha; cruise rows
-(117 and 260.2 s) fly on both engines with alpha near 0; the fan is off in strategy 2 from 60 to
-130 s. Every effector stays inside its position and rate limits in every run.
+at alpha near 84 deg with the engines at 93-99 % of 25.5 N (C3). The trends of Tables 2 and 3: the
+strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-2 rows at 153 and
+193.3 s within about 1 deg in alpha; the strategy-2 hover holds its lateral position with the
+vane's side force and balances the vane's yawing moment with differential thrust, as the
+paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
+1.6 N between the engines; cruise rows (117 and 260.2 s) fly on both engines with alpha near 0;
+the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its position and rate
+limits in every run.
 
 What does not. The split between left and right engine and the vane angle differ most: the
-allocation is nearly indifferent to them in this model (strategy 1 wobbles in yaw between 150
-and 155 s, the engines trading a few newtons, which the 153 s row catches). The nozzles at cruise
-sit a few degrees up instead of slightly down, to balance the idling fan's pitching moment at the
-nose. The symmetry C9 holds for alpha (within the paper's own differences) but not for the cruise
-thrust: on the Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at
-0.34 m/s^2 at 260.2 s, so the thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's
-table shows 0.7 N; the nozzle and vane angles of the pairs differ by a few degrees more than the
-paper's too. Table 4
-differs most: the Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the
+allocation is nearly indifferent to them in this model. The nozzles at cruise sit a few degrees
+up instead of slightly down, to balance the idling fan's pitching moment at the nose. The
+symmetry C9 holds for alpha (within the paper's own differences) but not for the thrust: on the
+Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at 0.34 m/s^2 at
+260.2 s, so the cruise thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's table
+shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles differ by 11 deg
+where the paper shows 6.5 deg. Table 4 differs most: the Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the
 reading's 8-12 m/s, chosen so that A w matches Table 4's +3 m/s^2); the paper's vehicle flies it
 with 21-25 deg of sideslip, ours with bank, and with a larger amplitude (10 m/s and up) the path
 asks for more deceleration along the track (2.45 m/s^2 at 15 s) than drag and tilted thrust give
 this model at 14-19 m/s. Under other disturbance draws strategy 2 can lose yaw control where both
-engines idle in the deceleration at 20 m/s (seed 1: from 133 s): the airframe has no fin, and the
-engines' differential thrust is its only yawing moment in fan-off flight.
+engines idle in the deceleration at 20 m/s (seed 1: from 133 s): the airframe has no fin, and with
+the fan idle or off the engines' differential thrust is its only yawing moment. The allocation's
+optional yaw reserve (stage1.yaw_reserve_beta) keeps enough forward thrust for it and saves that
+draw, at the price of deceleration Example 2 needs; it is off in these runs.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
