@@ -163,11 +163,11 @@ ALLOCATOR_COMMANDS: tuple[Signal, ...] = PLANT_INPUTS[:8]
 
 # Per-stage solver diagnostics and what the commands achieve (allocator outputs).
 ALLOCATOR_DIAGNOSTICS: tuple[Signal, ...] = (
-    _s("stage1_success", "1", "stage-1 solver converged", "Boolean"),
+    _s("stage1_success", "1", "stage-1 answer exact (solver converged, Eq. 2 met)", "Boolean"),
     _s("stage1_fallback", "1", "stage-1 output is the last feasible one (solve failed)", "Boolean"),
     _s("stage1_iterations", "1", "stage-1 SQP iterations", "Integer"),
     _s("stage1_solve_time", "s", "stage-1 solve wall time"),
-    _s("stage2_success", "1", "stage-2 solver converged", "Boolean"),
+    _s("stage2_success", "1", "stage-2 demand met (solver converged, achieved wrench within 1e-7)", "Boolean"),
     _s("stage2_fallback", "1", "stage-2 commands are the last feasible ones (solve failed)", "Boolean"),
     _s("stage2_iterations", "1", "stage-2 SQP iterations (all restarts)", "Integer"),
     _s("stage2_solve_time", "s", "stage-2 solve wall time"),

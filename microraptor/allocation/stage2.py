@@ -41,6 +41,7 @@ INF = math.inf
 SAT_TOL = 1e-9
 FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
 SLACK_TOL = 1e-9  # N, N m: total elastic slack of an exact stage-2 answer
+EXACT_TOL = 1e-7  # N, N m: largest miss of the achieved wrench in a successful cycle
 STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 _ON_IDX = (0, 1, 2, 3, 4, 5)  # effector index of each fan-on decision variable
 _OFF_IDX = (0, 1, 3, 4)
@@ -170,7 +171,14 @@ class Stage2Allocator:
         bad = self.sc.update({n: cmd[i] for i, n in enumerate(names)}, dt)
         commands = EffectorState(*cmd)
         self.previous = commands
-        info = SolveInfo(self.backend, bool(sol.success), sol.status, sol.iterations, sol.solve_time, not ok)
+        # success: a converged answer that meets the whole demand (forces, and the moments with the
+        # surfaces' share) to EXACT_TOL, as in stage 1; an elastic answer that misses (a demand out of
+        # reach, or an idle-thrust corner where a nozzle's multiplier exceeds w_slack) is a usable
+        # command, not a success
+        demand_w = (Txd, Tyd, Tzd, l_c, m_c, n_c)
+        miss = max(abs(a - b) for a, b in zip(achieved.as_tuple(), demand_w, strict=True))
+        exact = ok and bool(sol.success) and miss <= EXACT_TOL
+        info = SolveInfo(self.backend, exact, sol.status, sol.iterations, sol.solve_time, not ok)
         return Stage2Result(commands, Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c), achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
 
