@@ -471,15 +471,16 @@ symmetry C9 holds for alpha (within the paper's own differences) but not for the
 Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at 0.34 m/s^2 at
 260.2 s, so the cruise thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's table
 shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles differ by 11 deg
-where the paper shows 6.5 deg. Table 4 differs most: the Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the
-reading's 8-12 m/s, chosen so that A w matches Table 4's +3 m/s^2); the paper's vehicle flies it
-with 21-25 deg of sideslip, ours with bank, and with a larger amplitude (10 m/s and up) the path
-asks for more deceleration along the track (2.45 m/s^2 at 15 s) than drag and tilted thrust give
-this model at 14-19 m/s. Under other disturbance draws strategy 2 can lose yaw control where both
-engines idle in the deceleration at 20 m/s (seed 1: from 133 s): the airframe has no fin, and with
-the fan idle or off the engines' differential thrust is its only yawing moment. The allocation's
-optional yaw reserve (stage1.yaw_reserve_beta) keeps enough forward thrust for it and saves that
-draw, at the price of deceleration Example 2 needs; it is off in these runs.
+where the paper shows 6.5 deg. Table 4 differs most: the Example 2 path is a reading of the
+paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s, chosen so that A w matches
+Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of sideslip, ours with bank, and
+with a larger amplitude (10 m/s and up) the path asks for more deceleration along the track
+(2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at 14-19 m/s. Under other
+disturbance draws strategy 2 can lose yaw control where both engines idle in the deceleration at
+20 m/s (seed 1: from 133 s): the airframe has no fin, and with the fan idle or off the engines'
+differential thrust is its only yawing moment. The allocation's optional yaw reserve
+(stage1.yaw_reserve_beta) keeps enough forward thrust for it and saves that draw, at the price
+of deceleration Example 2 needs; it is off in these runs.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
