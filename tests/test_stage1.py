@@ -158,13 +158,14 @@ def test_vane_side_force_within_the_engines_yaw_balance(V: float) -> None:
 
 def test_yaw_reserve_keeps_forward_thrust_in_a_drag_deceleration() -> None:
     # 20 m/s, a deceleration beyond what drag gives: with the reserve off both engines go to rest
-    # (no yawing moment left); with it, Tx stays at the reserve, q S b |Cn_beta| sin(5 deg) / d_yt
+    # (no yawing moment left); with it (the data's 4 deg), Tx stays at q S b |Cn_beta| sin(4 deg) / d_yt
     state, demand = FlightState(20.0, 0.0, 0.0, math.radians(5.0), 0.0, 0.0), TranslationalDemand(-2.0, 0.0, 0.0)
-    on = Stage1Allocator(strategy="strategy1", config=_with_stage1(yaw_reserve_beta=math.radians(5.0)))
-    off = Stage1Allocator(strategy="strategy1")
-    assert off.config.stage1.yaw_reserve_beta == 0.0 and off.yaw_reserve(20.0) == 0.0  # the data's default
+    on = Stage1Allocator(strategy="strategy1")
+    off = Stage1Allocator(strategy="strategy1", config=_with_stage1(yaw_reserve_beta=0.0))
+    assert on.config.stage1.yaw_reserve_beta == pytest.approx(math.radians(4.0))  # the data's default
+    assert off.yaw_reserve(20.0) == 0.0
     g, a = VP.geometry, VP.aero
-    want = 0.5 * VP.environment.rho * 20.0**2 * g.S * g.b * abs(a.Cn_beta) * math.sin(math.radians(5.0)) / g.d_yt
+    want = 0.5 * VP.environment.rho * 20.0**2 * g.S * g.b * abs(a.Cn_beta) * math.sin(math.radians(4.0)) / g.d_yt
     assert on.yaw_reserve(20.0) == pytest.approx(want, rel=1e-12)
     assert on.yaw_reserve(0.0) == 0.0  # nothing in hover
     for _ in range(100):
@@ -268,7 +269,7 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     is really missed (the demand is not attainable at small angles).  The same demand with the
     miss priced at 1 per N and the yaw balance off buys it back with a large sideslip and bank
     held by the vane's side force: the price decides.  With the yaw balance on, that side force
-    (with no forward thrust to hold its yawing moment) is not on offer at any price.
+    (with no forward thrust to hold its yawing moment, the yaw reserve off) is not on offer at any price.
     """
     rs = _decelerate(None)
     assert all(not r.info.fallback and not r.info.success for r in rs)  # usable, and inexact
@@ -280,5 +281,5 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     assert miss <= rs[0].residual + RESIDUAL_TOL  # the flare only reduces the miss
     dear = _decelerate(1.0, yaw_balance=0.0)[-1]
     assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG
-    held = _decelerate(1.0)[-1]
+    held = _decelerate(1.0, yaw_reserve_beta=0.0)[-1]  # no forward thrust kept: no side force at all
     assert math.degrees(max(abs(held.beta_c), abs(held.mu_c))) < SMALL_ANGLE_DEG
