@@ -475,12 +475,12 @@ where the paper shows 6.5 deg. Table 4 differs most: the Example 2 path is a rea
 paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s, chosen so that A w matches
 Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of sideslip, ours with bank, and
 with a larger amplitude (10 m/s and up) the path asks for more deceleration along the track
-(2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at 14-19 m/s. Under other
-disturbance draws strategy 2 can lose yaw control where both engines idle in the deceleration at
-20 m/s (seed 1: from 133 s): the airframe has no fin, and with the fan idle or off the engines'
-differential thrust is its only yawing moment. The allocation's optional yaw reserve
-(stage1.yaw_reserve_beta) keeps enough forward thrust for it and saves that draw, at the price
-of deceleration Example 2 needs; it is off in these runs.
+(2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at 14-19 m/s. The airframe has
+no fin: with the fan idle or off the engines' differential thrust is its only yawing moment, so
+the allocation keeps a small reserve of forward thrust (stage1.yaw_reserve_beta); without it,
+disturbed strategy 2 lost yaw control under some disturbance draws where drag alone decelerates
+and both engines came to rest, and with it Example 2, which needs every bit of deceleration,
+tracks with less margin.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
