@@ -321,3 +321,22 @@ def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: 
     assert p0["Plant.mass.m"] == p2["Plant.mass.m"] and p0["Scenario.seed"] == p2["Scenario.seed"]
     assert 0.9 * 5.0 <= p0["Plant.mass.m"] <= 1.1 * 5.0
     assert p2["Scenario.fan_schedule"] is True and "Scenario.fan_schedule" not in p0
+
+
+def test_shipped_seed_campaign_varies_only_the_disturbance_draw(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
+    """campaigns/example1_seeds.toml: nominal vehicle, both strategies, the same draw for both."""
+    import dataclasses
+
+    for n in w.CLOSED_LOOP_ORDER:
+        (tmp_path / f"{n}.fmu").write_bytes(built_fmus[n].read_bytes())
+    w.write_ssd(w.closed_loop_ssd("example1", {n: f"{n}.fmu" for n in w.CLOSED_LOOP_ORDER}),
+                tmp_path / "example1.ssd")
+    shipped = cp.load_campaign(ROOT / "campaigns" / "example1_seeds.toml")
+    assert [v.name for v in shipped.variants] == ["strategy1", "strategy2"]
+    camp = dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
+    specs = cp.plan(camp, runs=3)
+    assert len(specs) == 6
+    seeds = [dict(s.parameters)["Scenario.seed"] for s in specs]
+    assert seeds[:3] == seeds[3:] and len(set(seeds[:3])) == 3  # common draws, all different
+    assert all("Plant.mass.m" not in dict(s.parameters) for s in specs)  # the vehicle is nominal
+    assert all(dict(s.parameters)["Scenario.disturbance_on"] is True for s in specs)
