@@ -302,17 +302,22 @@ def test_plant_fmu_runs_on_worker_processes_run_after_run(tmp_path: Path, built_
 
 
 @pytest.mark.fmu
-def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
-    """Every parameter, SSV value and signal the shipped campaign names exists in the four FMUs."""
+def _shipped_on_built_fmus(name: str, tmp_path: Path, built_fmus: dict[str, Path]) -> cp.Campaign:
+    """The shipped campaign ``campaigns/<name>`` with its system replaced by the four built FMUs."""
     import dataclasses
 
     for n in w.CLOSED_LOOP_ORDER:
         (tmp_path / f"{n}.fmu").write_bytes(built_fmus[n].read_bytes())
     w.write_ssd(w.closed_loop_ssd("example1", {n: f"{n}.fmu" for n in w.CLOSED_LOOP_ORDER}),
                 tmp_path / "example1.ssd")
-    shipped = cp.load_campaign(ROOT / "campaigns" / "example1_strategies.toml")
+    shipped = cp.load_campaign(ROOT / "campaigns" / name)
     assert [v.name for v in shipped.variants] == ["strategy1", "strategy2"]
-    camp = dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
+    return dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
+
+
+def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
+    """Every parameter, SSV value and signal the shipped campaign names exists in the four FMUs."""
+    camp = _shipped_on_built_fmus("example1_strategies.toml", tmp_path, built_fmus)
     specs = cp.plan(camp, runs=2)
     assert len(specs) == 4 and all(s.ssv_parameters for s in specs)  # the strategy SSV files are bound
     s1, s2 = dict(specs[0].ssv_parameters), dict(specs[2].ssv_parameters)
@@ -325,16 +330,7 @@ def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: 
 
 def test_shipped_seed_campaign_varies_only_the_disturbance_draw(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
     """campaigns/example1_seeds.toml: nominal vehicle, both strategies, the same draw for both."""
-    import dataclasses
-
-    for n in w.CLOSED_LOOP_ORDER:
-        (tmp_path / f"{n}.fmu").write_bytes(built_fmus[n].read_bytes())
-    w.write_ssd(w.closed_loop_ssd("example1", {n: f"{n}.fmu" for n in w.CLOSED_LOOP_ORDER}),
-                tmp_path / "example1.ssd")
-    shipped = cp.load_campaign(ROOT / "campaigns" / "example1_seeds.toml")
-    assert [v.name for v in shipped.variants] == ["strategy1", "strategy2"]
-    camp = dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
-    specs = cp.plan(camp, runs=3)
+    specs = cp.plan(_shipped_on_built_fmus("example1_seeds.toml", tmp_path, built_fmus), runs=3)
     assert len(specs) == 6
     seeds = [dict(s.parameters)["Scenario.seed"] for s in specs]
     assert seeds[:3] == seeds[3:] and len(set(seeds[:3])) == 3  # common draws, all different

@@ -46,7 +46,6 @@ def _as_matrix(m: Matrix) -> np.ndarray:
     return a
 
 
-
 def row_geometric_means(m: Matrix) -> np.ndarray:
     """Eq. 10 / 12: ``a_i = (prod_j a_ij)^(1/n)``."""
     a = _as_matrix(m)

@@ -166,17 +166,19 @@ class Stage1Allocator:
         return out
 
     def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
-                window: tuple[tuple[float, float, float], float] | None = None
+                window: tuple[tuple[float, float, float], float] | None = None, V: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
 
         ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
         about the previous command (rad, s).  Where the window and the static bounds
         (pitch limit) do not meet, the static bound wins and the window collapses
-        onto its nearest end.
+        onto its nearest end.  At airspeed ``V`` (m/s) Tx starts at :meth:`yaw_reserve`
+        (within the thrust box).
         """
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
+        lo = (max(lo[0], min(self.yaw_reserve(V), hi[0])), lo[1], lo[2])
         # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
         s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
         s_hi = [min(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
@@ -205,16 +207,6 @@ class Stage1Allocator:
         q = 0.5 * vp.environment.rho * V * V
         return q * g.S * g.b * abs(vp.aero.Cn_beta) * math.sin(beta_r) / g.d_yt
 
-    def _with_yaw_reserve(self, bounds: tuple[np.ndarray, np.ndarray], V: float
-                          ) -> tuple[np.ndarray, np.ndarray]:
-        lbx, ubx = bounds
-        tx_min = min(self.yaw_reserve(V), float(ubx[3]))
-        if tx_min <= lbx[3]:
-            return bounds
-        lbx = lbx.copy()
-        lbx[3] = tx_min
-        return lbx, ubx
-
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
@@ -236,8 +228,8 @@ class Stage1Allocator:
                             self._coupling(), [self.config.stage1.w_slack, self.config.stage1.yaw_balance],
                             self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
-        lbx, ubx = bounds if bounds is not None else self._bounds(fan_active, gk,
-                                                                   None if dt is None else (angles0, dt))
+        lbx, ubx = bounds if bounds is not None else self._bounds(
+            fan_active, gk, None if dt is None else (angles0, dt), state.V)
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
@@ -317,7 +309,7 @@ class Stage1Allocator:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
-        window = self._with_yaw_reserve(self._bounds(fan_active, gk, (angles0, dt)), state.V)
+        window = self._bounds(fan_active, gk, (angles0, dt), state.V)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
                              bounds=window)
         ok = self._acceptable(sol, *window, allow_stall=False)

@@ -175,13 +175,12 @@ class Stage2Allocator:
         # surfaces' share) to EXACT_TOL, as in stage 1; an elastic answer that misses (a demand out of
         # reach, or an idle-thrust corner where a nozzle's multiplier exceeds w_slack) is a usable
         # command, not a success
-        demand_w = (Txd, Tyd, Tzd, l_c, m_c, n_c)
-        miss = max(abs(a - b) for a, b in zip(achieved.as_tuple(), demand_w, strict=True))
+        demand = Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c)
+        miss = max(abs(a - b) for a, b in zip(achieved.as_tuple(), demand.as_tuple(), strict=True))
         exact = ok and bool(sol.success) and miss <= EXACT_TOL
         info = SolveInfo(self.backend, exact, sol.status, sol.iterations, sol.solve_time, not ok)
-        return Stage2Result(commands, Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c), achieved, sat, mr,
+        return Stage2Result(commands, demand, achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
-
 
     def pairing(self, prev: Sequence[float]) -> float:
         """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
