@@ -670,9 +670,42 @@ _EXTRACTED: dict[tuple[str, str, int, int], str] = {}
 _CACHE_DIR: list[str] = []
 
 
+_CACHE_PREFIX = "mr_campaign_fmus_"
+
+
+def _process_gone(pid: int) -> bool:
+    """True when no process ``pid`` exists (POSIX; elsewhere never claimed)."""
+    if os.name != "posix" or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # it exists (another user's: EPERM)
+        return False
+    return False
+
+
+def _sweep_stale_cache_dirs(root: str) -> list[str]:
+    """Remove the FMU folders of worker processes that died without cleaning up (a crashed FMU).
+
+    A worker removes its folder at exit; one that an FMU killed cannot.  The folder name
+    carries the worker's process id, and a folder whose process is gone is removed by the
+    next worker that starts on this machine.  Returns the folders removed.
+    """
+    gone = []
+    for p in Path(root).glob(f"{_CACHE_PREFIX}*_*"):
+        pid = p.name[len(_CACHE_PREFIX):].split("_", 1)[0]
+        if pid.isdigit() and _process_gone(int(pid)):
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(str(p))
+    return gone
+
+
 def _cache_dir() -> str:
     if not _CACHE_DIR:
-        d = tempfile.mkdtemp(prefix="mr_campaign_fmus_")
+        _sweep_stale_cache_dirs(tempfile.gettempdir())
+        d = tempfile.mkdtemp(prefix=f"{_CACHE_PREFIX}{os.getpid()}_")
         _CACHE_DIR.append(d)
         atexit.register(shutil.rmtree, d, True)
     return _CACHE_DIR[0]

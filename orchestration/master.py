@@ -53,6 +53,7 @@ step.  Under Jacobi every connection has that one-step delay.
 
 from __future__ import annotations
 
+import atexit
 import collections
 import ctypes
 import logging
@@ -218,6 +219,21 @@ def feedthrough_of(md: Any) -> dict[str, tuple[str, ...] | None]:
 
 _ABANDONED: list[Any] = []
 """Instances that returned fmi2Fatal: never called again, never unloaded (see :meth:`FmuSlave.free`)."""
+_ABANDONED_DIRS: list[str] = []
+"""Their extraction folders, removed when the process ends (see :func:`_remove_abandoned_dirs`)."""
+
+
+def _remove_abandoned_dirs() -> None:
+    """At exit: delete the extraction folders of abandoned instances.
+
+    Their libraries stay loaded to the end, and a loaded library's file can be unlinked
+    (POSIX); where it cannot (Windows), the folder is left (ignore_errors).
+    """
+    while _ABANDONED_DIRS:
+        shutil.rmtree(_ABANDONED_DIRS.pop(), ignore_errors=True)
+
+
+atexit.register(_remove_abandoned_dirs)
 _LIVE_SLAVES: weakref.WeakValueDictionary[str, Any] = weakref.WeakValueDictionary()
 _SHARED_LOGGER: Any = None
 
@@ -470,6 +486,9 @@ class FmuSlave:
         """
         if self.failed_status == 4 and self._fmu is not None:
             _ABANDONED.append(self._fmu)
+            if self._tmp is not None:
+                _ABANDONED_DIRS.append(self._tmp)
+                self._tmp = None
             self._fmu = None
             self._state = "abandoned"
             log.warning("%s: returned fmi2Fatal; the instance is abandoned, not freed (FMI 2.0)", self.name)

@@ -11,6 +11,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -240,6 +241,26 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
     assert "KilledWorker" in res.rows[1]["error"] and math.isnan(res.rows[1]["peak_y"])
     assert res.rows[0]["peak_y"] == pytest.approx(1.0 - math.exp(-STOP / 0.5), rel=ROUNDOFF)  # tau = 0.5
     client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
+    # the killed worker could not remove its FMU folder; the next worker to start removes it
+    client.run(cp._cache_dir)
+    root = Path(tempfile.gettempdir())
+    stale = [p for p in root.glob(f"{cp._CACHE_PREFIX}*_*")
+             if p.name[len(cp._CACHE_PREFIX):].split("_", 1)[0].isdigit()
+             and cp._process_gone(int(p.name[len(cp._CACHE_PREFIX):].split("_", 1)[0]))]
+    assert not stale, stale
+
+
+@pytest.mark.skipif(os.name != "posix", reason="process liveness is read on POSIX only")
+def test_stale_worker_folders_are_swept_live_ones_kept(tmp_path: Path) -> None:
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    gone = tmp_path / f"{cp._CACHE_PREFIX}{int(dead.stdout)}_abc"
+    live = tmp_path / f"{cp._CACHE_PREFIX}{os.getpid()}_def"
+    other = tmp_path / f"{cp._CACHE_PREFIX}notapid"
+    for d in (gone, live, other):
+        (d / "binaries").mkdir(parents=True)
+    assert cp._sweep_stale_cache_dirs(str(tmp_path)) == [str(gone)]
+    assert not gone.exists() and live.is_dir() and other.is_dir()
 
 
 def test_campaign_on_an_existing_cluster_by_scheduler_address(system: Path, client) -> None:

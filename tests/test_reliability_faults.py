@@ -122,10 +122,21 @@ def test_fault_stops_the_run_keeps_results_and_frees_every_instance(
         healthy = name != element
         if fault == "step_fatal" and not healthy:  # FMI 2.0: no call at all after fmi2Fatal
             assert "free" not in seq and "terminate" not in seq, seq
+            _abandoned_folder_goes_at_exit(name)
             continue
         assert seq.count("free") == 1 and seq[-1] == "free", (name, seq)
         may_terminate = last_t is not None and (healthy or terminated)
         assert seq.count("terminate") == (1 if may_terminate else 0), (name, seq)
+
+
+def _abandoned_folder_goes_at_exit(name: str) -> None:
+    """The abandoned instance's extraction folder is kept while its library is loaded, removed at exit."""
+    from orchestration import master
+
+    mine = [d for d in master._ABANDONED_DIRS if Path(d).name.startswith(f"fmu_{name}_")]
+    assert mine and all(Path(d).is_dir() for d in mine), master._ABANDONED_DIRS
+    master._remove_abandoned_dirs()  # what the exit handler does
+    assert not any(Path(d).exists() for d in mine) and not master._ABANDONED_DIRS
 
 
 def test_failed_instantiation_frees_the_instances_already_made(tmp_path: Path, faulty: Path,
