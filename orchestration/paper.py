@@ -114,8 +114,14 @@ def table_rows(res: np.ndarray, times: list[float], columns: list[str]) -> list[
     return [[at(res, f"Plant.{c}", t) * (DEG if c in _DEG_COLS else 1.0) for c in columns] for t in times]
 
 
-def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
-    """SCENARIOS.md C1: upward thrust of T_L, T_R, T_F and aerodynamic lift (N) at time t, NED."""
+def force_balance(res: np.ndarray, t: float) -> dict[str, tuple[float, float, float]]:
+    """Newton's second law at time t, NED (N): thrust, aerodynamic force, weight and m a.
+
+    ``thrust`` is Eq. 14 of the recorded effector states, ``aero`` the airframe's lift, drag and
+    side force at the recorded V, alpha, beta, ``weight`` m g down, ``inertia`` the mass times
+    the central difference of the recorded NED velocity.  Without disturbance
+    thrust + aero + weight = inertia, up to the surfaces' forces and the difference quotient.
+    """
     from microraptor import frames
     from microraptor.aero import FullEnvelopeAero
     from microraptor.params import default_params
@@ -127,17 +133,26 @@ def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
     Tx, Ty, Tz, *_ = effector_wrench(g["T_L"], g["T_R"], g["T_F"], g["delta_L"], g["delta_R"], g["delta_F"],
                                      vp.geometry)
     L_gb = frames.transpose(frames.euler_to_dcm(g["phi"], g["theta"], g["psi"]))
-    thrust_up = -frames.matvec(L_gb, (Tx, Ty, Tz))[2]
     aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
     D, C, L = aero.forces(g["V"], g["alpha"], g["beta"])
     Fa_b = frames.matvec(frames.L_ba(g["alpha"], g["beta"]), (-D, C, -L))
-    aero_up = -frames.matvec(L_gb, Fa_b)[2]
-    weight = vp.mass.m * vp.environment.g
-    # m times the upward acceleration (central difference of the recorded NED velocity)
-    tt, vz = np.asarray(res["time"]), np.asarray(res["Plant.vz"])
+    tt = np.asarray(res["time"])
     i = min(max(int(np.argmin(np.abs(tt - t))), 1), tt.size - 2)
-    accel_up = -(vz[i + 1] - vz[i - 1]) / (tt[i + 1] - tt[i - 1])
-    return {"thrust_up": thrust_up, "aero_up": aero_up, "weight": weight, "inertia_up": vp.mass.m * accel_up}
+    dt = tt[i + 1] - tt[i - 1]
+    m = vp.mass.m
+    accel = tuple(float((np.asarray(res[f"Plant.{c}"])[i + 1] - np.asarray(res[f"Plant.{c}"])[i - 1]) / dt)
+                  for c in ("vx", "vy", "vz"))
+    return {"thrust": tuple(float(v) for v in frames.matvec(L_gb, (Tx, Ty, Tz))),
+            "aero": tuple(float(v) for v in frames.matvec(L_gb, Fa_b)),
+            "weight": (0.0, 0.0, m * vp.environment.g),
+            "inertia": tuple(m * a for a in accel)}
+
+
+def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
+    """SCENARIOS.md C1: upward thrust of T_L, T_R, T_F and aerodynamic lift (N) at time t, NED."""
+    f = force_balance(res, t)
+    return {"thrust_up": -f["thrust"][2], "aero_up": -f["aero"][2], "weight": f["weight"][2],
+            "inertia_up": -f["inertia"][2]}
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fmu_driver import fresh_env
 
-from orchestration.paper import analyse, at, load_results, tracking, vertical_balance
+from orchestration.paper import analyse, at, force_balance, load_results, tracking, vertical_balance
 from orchestration.variants import VARIANTS
 
 DEG = math.pi / 180
@@ -31,8 +31,8 @@ RATE_TOL = 1e-9
 # tracking (0.43 m RMS) and diverging, so an XPASS is reported, not treated as an error.
 KNOWN_SHORT = {
     "C9_example1_strategy1": "117 s decelerates and 260.2 s accelerates at 0.34 m/s^2 on the Eq. 21 path: the "
-                             "thrust differs by m a = 3.4 N (1.75 N an engine, the paper shows 0.72 N); and a "
-                             "T_L/T_R split at 153 s (yaw) that 224 s does not have",
+                             "thrust differs by m a = 3.4 N (1.75 N an engine, the paper shows 0.72 N); 153 s and "
+                             "224 s at -+0.46 m/s^2: 4.6 N, the nozzles 10.8 deg apart (the paper: 6.5 deg)",
     "C9_example1_strategy2": "117 s decelerates and 260.2 s accelerates at 0.34 m/s^2 on the Eq. 21 path: the "
                              "thrust differs by m a = 3.4 N (1.75 N an engine, the paper shows 0.75 N)",
 }
@@ -158,6 +158,38 @@ def _pair_diff(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:
         s = 1 / DEG if n in ("alpha", "delta_L", "delta_R", "delta_F") else 1.0
         out[n] = abs(at(res, f"Plant.{n}", t1) - at(res, f"Plant.{n}", t2)) * s
     return out
+
+
+PATH_ACCEL_REL = 0.05  # m a of the vehicle against m a_c of the Eq. 21 reference at the table times
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize(("base", "table"), [("example1_strategy1", "table2"), ("example1_strategy2", "table3")])
+def test_C9_mirror_times_differ_by_the_path_acceleration(paper, base, table):
+    """C9 with Newton's second law: the table pairs fly the same speed with opposite accelerations.
+
+    At each time thrust + aero + weight = m a closes; the vehicle's m a is the reference's; and
+    once the thrust that m a takes is set aside, the pair agrees to within the force differences
+    the paper's own pair shows: what differs between the mirror times is the path's acceleration.
+    """
+    from microraptor.params import default_params
+    from orchestration.paper import PAPER
+
+    m = default_params().mass.m
+    res = paper[base]
+    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
+    for t1, t2 in ((153.0, 224.0), (117.0, 260.2)):
+        fb = {t: force_balance(res, t) for t in (t1, t2)}
+        for t, f in fb.items():
+            miss = [f["thrust"][j] + f["aero"][j] + f["weight"][j] - f["inertia"][j] for j in range(3)]
+            assert max(abs(v) for v in miss) < C1_ACCOUNTED_TOL, (t, miss)
+        ref = m * (at(res, "Scenario.ax_c", t2) - at(res, "Scenario.ax_c", t1))
+        inertia = fb[t2]["inertia"][0] - fb[t1]["inertia"][0]
+        assert abs(ref) > 3.0 and inertia == pytest.approx(ref, rel=PATH_ACCEL_REL), (t1, t2, inertia, ref)
+        paper_frc = max(abs(rows[t1][k] - rows[t2][k]) for k in ("T_L", "T_R", "T_F"))
+        rest = (fb[t2]["thrust"][0] - fb[t1]["thrust"][0]) - inertia  # N: the thrust difference m a leaves
+        assert abs(rest) <= paper_frc, (t1, t2, rest, paper_frc)
 
 
 @pytest.mark.slow
