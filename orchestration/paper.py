@@ -456,12 +456,34 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
         if c1:
             lines += [f"C1 ({k}, t = 193.3 s): thrust up {c1['thrust_up']:.2f} N + aerodynamic up "
                       f"{c1['aero_up']:.2f} N against m g = {c1['weight']:.2f} N (paper: thrust 48.8 N).", ""]
+    for k, table in (("example1_strategy1", "table2"), ("example1_strategy2", "table3")):
+        if k in results:
+            lines += [f"C9 ({k}): {mirror_text(results[k], table)}", ""]
     lines += ["## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figs]
     lines += ["", "## What matches the paper and what does not", "", COMPARISON_TEXT]
     p = out / "report.md"
     p.write_text("\n".join(lines) + "\n")
     return p
+
+
+def mirror_text(res: np.ndarray, table: str) -> str:
+    """C9 in numbers: at each mirror pair, the thrust difference along x (NED), m times the
+    acceleration difference, and the engines' thrust difference in the paper's row pair."""
+    from microraptor.params import default_params
+
+    m = default_params().mass.m
+    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
+    parts = []
+    for t1, t2 in ((117.0, 260.2), (153.0, 224.0)):
+        f1, f2 = force_balance(res, t1), force_balance(res, t2)
+        dT = f2["thrust"][0] - f1["thrust"][0]
+        dma = f2["inertia"][0] - f1["inertia"][0]
+        paper = (rows[t2]["T_L"] + rows[t2]["T_R"]) - (rows[t1]["T_L"] + rows[t1]["T_R"])
+        ref = m * (at(res, "Scenario.ax_c", t2) - at(res, "Scenario.ax_c", t1))
+        parts.append(f"{t2:g} s less {t1:g} s: thrust along x {dT:+.2f} N, m a {dma:+.2f} N (the path's "
+                     f"{ref:+.2f} N), the rest {dT - dma:+.2f} N; the paper's T_L + T_R {paper:+.2f} N")
+    return "; ".join(parts) + "."
 
 
 COMPARISON_TEXT = """\
@@ -475,7 +497,8 @@ strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-
 193.3 s within about 1 deg in alpha; the strategy-2 hover holds its lateral position with the
 vane's side force and balances the vane's yawing moment with differential thrust, as the
 paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
-1.6 N between the engines; cruise rows (117 and 260.2 s) fly on both engines with alpha near 0;
+1.6 N between the engines (there stage 2 misses stage 1's side force, 1.24 N asked against the
+0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise rows (117 and 260.2 s) fly on both engines with alpha near 0;
 the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its position and rate
 limits in every run.
 
@@ -486,7 +509,10 @@ symmetry C9 holds for alpha (within the paper's own differences) but not for the
 Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at 0.34 m/s^2 at
 260.2 s, so the cruise thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's table
 shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles differ by 11 deg
-where the paper shows 6.5 deg. Table 4 differs most: the Example 2 path is a reading of the
+where the paper shows 6.5 deg. The C9 lines above show it: the thrust difference is the path's
+m a, and what is left agrees within the paper's pair differences; the paper's own cruise pair
+(nozzles within 3 deg of 0, so T_L + T_R is the forward thrust) differs by 1.4-1.5 N, less than half
+the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the Example 2 path is a reading of the
 paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s, chosen so that A w matches
 Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of sideslip, ours with bank, and
 with a larger amplitude (10 m/s and up) the path asks for more deceleration along the track
