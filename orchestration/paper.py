@@ -498,7 +498,8 @@ strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-
 vane's side force and balances the vane's yawing moment with differential thrust, as the
 paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
 1.6 N between the engines (there stage 2 misses stage 1's side force, 1.24 N asked against the
-0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise rows (117 and 260.2 s) fly on both engines with alpha near 0;
+0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise
+rows (117 and 260.2 s) fly on both engines with alpha near 0;
 the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its position and rate
 limits in every run.
 
@@ -512,7 +513,8 @@ shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles diff
 where the paper shows 6.5 deg. The C9 lines above show it: the thrust difference is the path's
 m a, and what is left agrees within the paper's pair differences; the paper's own cruise pair
 (nozzles within 3 deg of 0, so T_L + T_R is the forward thrust) differs by 1.4-1.5 N, less than half
-the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the Example 2 path is a reading of the
+the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the
+Example 2 path is a reading of the
 paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s, chosen so that A w matches
 Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of sideslip, ours with bank, and
 with a larger amplitude (10 m/s and up) the path asks for more deceleration along the track
