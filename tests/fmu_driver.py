@@ -38,6 +38,10 @@ class FmuRunner:
                  t0: float = 0.0, log: list[tuple[int, str]] | None = None) -> None:
         self.md = read_model_description(str(fmu))
         self.dir = extract(str(fmu), unzipdir=tempfile.mkdtemp(prefix="fmu_"))
+        # The interpreter keeps importing the FMU's modules from this folder (sys.modules and
+        # sys.path point there), so it is removed only when the process ends, however this
+        # instance ends (an instantiation that fails included).
+        atexit.register(shutil.rmtree, self.dir, True)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log: list[tuple[int, str]] = [] if log is None else log
 
@@ -113,9 +117,6 @@ class FmuRunner:
             self.fmu.terminate()
         finally:
             self.fmu.freeInstance()
-            # The interpreter keeps importing the FMU's modules from this folder (sys.modules
-            # and sys.path point there), so it is removed only when the process ends.
-            atexit.register(shutil.rmtree, self.dir, True)
 
 
 class SlaveRunner:
