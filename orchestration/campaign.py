@@ -686,16 +686,23 @@ def _process_gone(pid: int) -> bool:
     return False
 
 
+def _cache_tag() -> str:
+    """``<host>_<pid>_`` of this process: the host as a CRC-32 of its name (hex)."""
+    return f"{zlib.crc32(socket.gethostname().encode()):08x}_{os.getpid()}_"
+
+
 def _sweep_stale_cache_dirs(root: str) -> list[str]:
     """Remove the FMU folders of worker processes that died without cleaning up (a crashed FMU).
 
     A worker removes its folder at exit; one that an FMU killed cannot.  The folder name
-    carries the worker's process id, and a folder whose process is gone is removed by the
-    next worker that starts on this machine.  Returns the folders removed.
+    carries the worker's host and process id, and a folder of this host whose process is gone
+    is removed by the next worker that starts here (folders of other hosts sharing the
+    folder are left alone).  Returns the folders removed.
     """
+    host = _cache_tag().split("_", 1)[0]
     gone = []
-    for p in Path(root).glob(f"{_CACHE_PREFIX}*_*"):
-        pid = p.name[len(_CACHE_PREFIX):].split("_", 1)[0]
+    for p in Path(root).glob(f"{_CACHE_PREFIX}{host}_*_*"):
+        pid = p.name[len(_CACHE_PREFIX) + len(host) + 1:].split("_", 1)[0]
         if pid.isdigit() and _process_gone(int(pid)):
             shutil.rmtree(p, ignore_errors=True)
             gone.append(str(p))
@@ -705,7 +712,7 @@ def _sweep_stale_cache_dirs(root: str) -> list[str]:
 def _cache_dir() -> str:
     if not _CACHE_DIR:
         _sweep_stale_cache_dirs(tempfile.gettempdir())
-        d = tempfile.mkdtemp(prefix=f"{_CACHE_PREFIX}{os.getpid()}_")
+        d = tempfile.mkdtemp(prefix=f"{_CACHE_PREFIX}{_cache_tag()}")
         _CACHE_DIR.append(d)
         atexit.register(shutil.rmtree, d, True)
     return _CACHE_DIR[0]

@@ -243,24 +243,25 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
     client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
     # the killed worker could not remove its FMU folder; the next worker to start removes it
     client.run(cp._cache_dir)
-    root = Path(tempfile.gettempdir())
-    stale = [p for p in root.glob(f"{cp._CACHE_PREFIX}*_*")
-             if p.name[len(cp._CACHE_PREFIX):].split("_", 1)[0].isdigit()
-             and cp._process_gone(int(p.name[len(cp._CACHE_PREFIX):].split("_", 1)[0]))]
-    assert not stale, stale
+    host = cp._cache_tag().split("_", 1)[0]
+    mine = list(Path(tempfile.gettempdir()).glob(f"{cp._CACHE_PREFIX}{host}_*_*"))
+    stale = [p for p in mine if cp._process_gone(int(p.name.split("_")[4]))]
+    assert mine and not stale, stale  # the live workers' folders, none of the killed one
 
 
 @pytest.mark.skipif(os.name != "posix", reason="process liveness is read on POSIX only")
 def test_stale_worker_folders_are_swept_live_ones_kept(tmp_path: Path) -> None:
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True)
-    gone = tmp_path / f"{cp._CACHE_PREFIX}{int(dead.stdout)}_abc"
-    live = tmp_path / f"{cp._CACHE_PREFIX}{os.getpid()}_def"
+    host = cp._cache_tag().split("_", 1)[0]
+    gone = tmp_path / f"{cp._CACHE_PREFIX}{host}_{int(dead.stdout)}_abc"
+    live = tmp_path / f"{cp._CACHE_PREFIX}{cp._cache_tag()}def"
+    elsewhere = tmp_path / f"{cp._CACHE_PREFIX}{'0' * 8 if host != '0' * 8 else '1' * 8}_{int(dead.stdout)}_ghi"
     other = tmp_path / f"{cp._CACHE_PREFIX}notapid"
-    for d in (gone, live, other):
+    for d in (gone, live, elsewhere, other):
         (d / "binaries").mkdir(parents=True)
     assert cp._sweep_stale_cache_dirs(str(tmp_path)) == [str(gone)]
-    assert not gone.exists() and live.is_dir() and other.is_dir()
+    assert not gone.exists() and live.is_dir() and elsewhere.is_dir() and other.is_dir()
 
 
 def test_campaign_on_an_existing_cluster_by_scheduler_address(system: Path, client) -> None:
