@@ -774,6 +774,9 @@ class FixedStepAlgorithm:
         # per destination slave and type: vrs tuple and (src slave, type, position, transform)
         self._plans = self._make_plans(ex, ex.links)
         self._init_plans = self._make_plans(ex, [lk for lk in ex.links if not lk.delayed])
+        # per slave and type: the input values last set while stepping (an FMU keeps the value of
+        # an input until it is set again, so an unchanged batch is not sent again)
+        self._sent: list[dict[str, list[Any]]] = [{} for _ in range(n)]
 
     @staticmethod
     def _make_plans(ex: Execution, links: Sequence[_Link]) -> list[Any]:
@@ -787,11 +790,24 @@ class FixedStepAlgorithm:
         return [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
 
     def _set_inputs(self, ex: Execution, i: int, plans: Any = None) -> None:
+        """Set slave ``i``'s connected inputs from the current outputs.
+
+        While stepping (no ``plans``), a batch equal to the one last set is skipped: the FMU
+        still holds it.
+        """
         values = ex.values
         slave = ex.slaves[i]
+        sent = self._sent[i] if plans is None else None
         for typ, (vrs, srcs) in (plans or self._plans)[i].items():
             vals = [values[s][t][p] if tf is None else tf(values[s][t][p]) for s, t, p, tf in srcs]
-            slave.set(typ, vrs, vals)
+            if sent is not None:
+                if sent.get(typ) == vals:
+                    continue
+                sent.pop(typ, None)  # a refused set leaves nothing to compare with
+                slave.set(typ, vrs, vals)
+                sent[typ] = vals
+            else:
+                slave.set(typ, vrs, vals)
 
     def initialize(self, ex: Execution, stop_ns: int | None) -> None:
         t0 = ex.start_ns / NS_PER_S

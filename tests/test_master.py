@@ -261,3 +261,22 @@ def test_terminate_and_free_every_slave() -> None:
     ex.step()
     ex.terminate(None)
     assert all(m.calls[-2:] == ["terminate", "free"] for m in mocks)
+
+
+def test_an_unchanged_input_batch_is_not_sent_again_while_stepping() -> None:
+    # A holds y at 3 for five steps, then steps it up by 1: B's input is set when it changes only,
+    # and B still sees every value (an FMU keeps an input until it is set again).
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    a = Mock("A", step_fn=lambda u, y, t, h: 3.0 if t < 0.045 else y + 1.0)
+    b = Mock("B", step_fn=lambda u, y, t, h: u)
+    for m in (a, b):
+        ex.add_slave(m)
+    ex.connect("A", "y", "B", "u")
+    rec = TimeSeriesObserver({"B": ["y"]})
+    ex.observers.append(rec)
+    ex.initialize()
+    n0 = b.calls.count("setReal")  # initialisation mode propagation
+    ex.simulate_until(10 * NS // 100)
+    ys = [row[0] for row in rec._rows]
+    assert ys[1:] == [3.0] * 5 + [4.0, 5.0, 6.0, 7.0, 8.0]  # B's y is the u of its step
+    assert b.calls.count("setReal") - n0 == 1 + 5  # 3.0 once, then each of the five changes

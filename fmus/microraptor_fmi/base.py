@@ -175,6 +175,7 @@ def check_own_modules(cls: type, resources: str | None, fmu_name: str) -> None:
 
 
 _NATIVE_MODULES = ("casadi",)
+_MAX_PLANS = 64  # reference lists remembered per instance (a host that varies them is served uncached)
 _KEPT_AT_TEARDOWN: list[Any] = []
 
 
@@ -228,6 +229,7 @@ class MicroraptorSlave(Fmi2Slave):
         self._params: dict[str, ParamSpec] = {}
         self._input_faults: dict[str, str] = {}
         self._real_names: dict[int, str] = {}
+        self._plans: dict[tuple[int, ...], tuple[tuple[str, ...], tuple[float, ...]]] = {}
         self._limits: dict[str, float] = {}
         self._initialized = False
         self.time = 0.0
@@ -248,26 +250,38 @@ class MicroraptorSlave(Fmi2Slave):
     # pythonfmu calls one getter/setter closure per variable; the closed loop exchanges about a
     # hundred Reals per step, so the Real calls read and write the value table directly (the same
     # checks as _set_value: a non-finite or implausible value is refused and logged).
+    # A host asks for the same lists of references step after step: each list's names (and, for
+    # setting, the plausible magnitudes) are looked up once and kept, keyed by the tuple.
+    def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...]]:
+        key = tuple(vrs)
+        plan = self._plans.get(key)
+        if plan is None:
+            names = self._real_names
+            bad = [vr for vr in key if vr not in names]
+            if bad:
+                raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables")
+            ns = tuple(names[vr] for vr in key)
+            # sys.float_info.max where no magnitude is set: inf and NaN fail -lim <= v <= lim
+            plan = (ns, tuple(self._limits.get(n, sys.float_info.max) for n in ns))
+            if len(self._plans) < _MAX_PLANS:
+                self._plans[key] = plan
+        return plan
+
     def get_real(self, vrs: list[int]) -> list[float]:
-        names, vals = self._real_names, self._values
-        try:
-            return [float(vals[names[vr]]) for vr in vrs]
-        except KeyError:
-            bad = [vr for vr in vrs if vr not in names]
-            raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables") from None
+        vals = self._values
+        return [float(vals[n]) for n in self._real_plan(vrs)[0]]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        names, vals, limits = self._real_names, self._values, self._limits
-        isfinite = math.isfinite
-        for vr, value in zip(vrs, values, strict=True):
-            name = names.get(vr)
-            if name is None:
-                raise TypeError(f"{self.fmu_name}: valueReference {vr} is not a Real variable")
-            limit = limits.get(name)
-            if (isfinite(value) and (limit is None or -limit <= value <= limit)
-                    and not self._input_faults):
-                vals[name] = float(value)
-            else:
+        names, limits = self._real_plan(vrs)
+        vals = self._values
+        if not self._input_faults:
+            for name, lim, value in zip(names, limits, values, strict=True):
+                if -lim <= value <= lim:
+                    vals[name] = float(value)
+                else:
+                    self._set_value(name, float(value))
+        else:
+            for name, value in zip(names, values, strict=True):
                 self._set_value(name, float(value))
 
     def _set_value(self, name: str, value: Any) -> None:
