@@ -283,3 +283,58 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG
     held = _decelerate(1.0, yaw_reserve_beta=0.0)[-1]  # no forward thrust kept: no side force at all
     assert math.degrees(max(abs(held.beta_c), abs(held.mu_c))) < SMALL_ANGLE_DEG
+
+
+HOVER_S2 = FlightState(1.2, 0.0, 0.0, math.radians(84.0), 0.0, 0.0)  # strategy-2 hover, standing up
+LATERAL = TranslationalDemand(0.0, 0.0, 0.0, (0.0, 0.17, 0.0), 0.0, 0.0)  # m/s^2 NED: a side force
+REACH_TOL = 1e-6  # N
+GUST_CYCLES = 40  # a 2 m/s^2 side gust: about 10 cycles for the bank to ramp, then settled
+
+
+def _reach(s1: Stage1Allocator, r: Stage1Result, m_hi: float) -> float:
+    """|Ty| (N) the vane reaches at the fan thrust the pitch balance allows (share included)."""
+    g = s1.params.geometry
+    F = (m_hi - g.d_xt * r.Tz_c) / (g.d_xt + g.d_xf)
+    return s1.config.stage1.vane_reach * math.tan(s1.params.fan.vane_max) * F
+
+
+def test_side_force_stays_within_the_vane_reach_in_a_hover() -> None:
+    """With the elevator out of authority (m_hi = 0) the pitch balance fixes the fan's normal force,
+    and so the side force the vane can turn out of it: stage 1 settles within that reach (the bank
+    takes the rest), where without it it asks three times as much.  The bound is soft: under a gust
+    the bank cannot follow inside its rate window, the side force runs past the reach (missing the
+    force would cost more) and comes back within it once the bank has caught up."""
+    runs = {}
+    for m_hi in (None, 0.0):
+        s1 = Stage1Allocator(strategy="strategy2")
+        runs[m_hi] = (s1, [s1.solve(LATERAL, HOVER_S2, True, 0.01, m_hi) for _ in range(SETTLE_CYCLES)])
+    s1, on = runs[0.0]
+    _, off = runs[None]
+    assert all(r.info.success for r in on + off)  # Eq. 2 met exactly either way
+    assert abs(on[-1].Ty_c) <= _reach(s1, on[-1], 0.0) + REACH_TOL
+    assert abs(off[-1].Ty_c) > 2.0 * _reach(s1, off[-1], 0.0)
+    assert abs(on[-1].mu_c) > abs(off[-1].mu_c)  # the bank carries what the vane does not
+    gust = TranslationalDemand(0.0, 0.0, 0.0, (0.0, 2.0, 0.0), 0.0, 0.0)
+    s1 = Stage1Allocator(strategy="strategy2")
+    rs = [s1.solve(gust, HOVER_S2, True, 0.01, 0.0) for _ in range(GUST_CYCLES)]
+    assert abs(rs[0].Ty_c) > 2.0 * _reach(s1, rs[0], 0.0) and not rs[0].info.success
+    assert rs[-1].info.success and abs(rs[-1].Ty_c) <= _reach(s1, rs[-1], 0.0) + REACH_TOL
+
+
+def test_warm_start_keeps_only_the_multipliers_of_active_bounds() -> None:
+    """The rate window moves every cycle; a window edge's multiplier passed on from the last cycle
+    made sqpmethod report convergence at the previous command (it tests the Lagrangian gradient,
+    not complementarity), and the bank froze.  Now every cycle of a turn entry moves the bank by
+    the whole window step until it settles."""
+    from microraptor.allocation._common import active_bound_multipliers
+
+    lam = active_bound_multipliers(np.array([2.0, -3.0, 4.0, -5.0]), np.array([1.0, 0.0, 0.5, 0.5]),
+                                   np.array([0.0, 0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0, 1.0]))
+    assert lam.tolist() == [2.0, -3.0, 0.0, 0.0]  # kept at the active upper / lower bound only
+    cfg = Stage1Allocator(strategy="strategy1").config
+    free = Stage1Allocator(strategy="strategy1",
+                           config=replace(cfg, stage1=replace(cfg.stage1, coupling_angles=(math.pi / 2,) * 2)))
+    state, demand, dt = FlightState(20.0, 0.0, 0.0, 0.0, 0.0, 0.0), TranslationalDemand(0.0, 0.12, 0.0), 0.01
+    mus = [0.0] + [free.solve(demand, state, dt=dt).mu_c for _ in range(5)]
+    step = cfg.stage1.angle_rate[2] * dt
+    assert np.allclose(np.diff(mus), step, rtol=0.0, atol=RATE_TOL), np.diff(mus)
