@@ -496,9 +496,10 @@ at alpha near 84 deg with the engines at 93-99 % of 25.5 N (C3). The trends of T
 strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-2 rows at 153 and
 193.3 s within about 1 deg in alpha; the strategy-2 hover holds its lateral position with the
 vane's side force and balances the vane's yawing moment with differential thrust, as the
-paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at 10.8 deg (the
-share of its reach at the pitch-balanced fan thrust that stage 1 plans on) and 1.45 N between the
-engines; cruise rows (117 and 260.2 s) fly on both engines with alpha near 0;
+paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
+1.6 N between the engines (there stage 2 misses stage 1's side force, 1.24 N asked against the
+0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise
+rows (117 and 260.2 s) fly on both engines with alpha near 0;
 the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its position and rate
 limits in every run.
 

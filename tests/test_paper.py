@@ -160,23 +160,6 @@ def _pair_diff(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:
     return out
 
 
-HOVER_UNMET_MAX = 0.01  # share of strategy-2 cycles 175-235 s whose stage-2 demand is missed (0.1 % measured)
-VANE_STOP_BIT = 1 << 5  # saturation_mask: delta_F at its window edge
-
-
-@pytest.mark.slow
-@pytest.mark.fmu
-def test_strategy2_hover_meets_its_allocation_with_the_vane_off_its_stop(paper):
-    """Stage 1 asks for no side force beyond the vane's reach at the pitch-balanced fan thrust, so
-    stage 2 meets the whole wrench through the hover and the vane never rests on its stop."""
-    res = paper["example1_strategy2"]
-    t = np.asarray(res["time"])
-    hover = (t > 175.0) & (t < 235.0)
-    unmet = ~np.asarray(res["Allocator.stage2_success"]).astype(bool)
-    assert unmet[hover].mean() < HOVER_UNMET_MAX, unmet[hover].mean()
-    assert not np.any(np.asarray(res["Allocator.saturation_mask"]).astype(int) & VANE_STOP_BIT)
-
-
 PATH_ACCEL_REL = 0.05  # m a of the vehicle against m a_c of the Eq. 21 reference at the table times
 
 

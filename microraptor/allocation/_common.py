@@ -1,4 +1,4 @@
-"""Helpers shared by the two stages: back-end cache, finite checks, warm-start multipliers."""
+"""Helpers shared by the two stages: back-end cache and finite checks."""
 
 from __future__ import annotations
 
@@ -56,25 +56,3 @@ def all_finite(values: Iterable[float]) -> bool:
 def finite_array(a: np.ndarray) -> bool:
     """All entries finite (a sum is finite exactly when every term is, barring overflow)."""
     return math.isfinite(float(np.sum(a)))
-
-
-BOUND_TOL = 1e-9  # rad, N: a start this close to a bound is on it (its multiplier is kept)
-
-
-def active_bound_multipliers(lam_x: np.ndarray, x0: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> np.ndarray:
-    """``lam_x`` with the multipliers of bounds ``x0`` is not on set to zero (a warm start).
-
-    sqpmethod tests convergence on the Lagrangian gradient with the multipliers it is given and
-    does not test complementarity.  The rate windows move every cycle, so the previous cycle's
-    multiplier of a window edge, passed on while the start lies inside the new window, balances
-    the gradient there: the solve reported convergence after 0 or 1 iterations at the previous
-    command, and the command froze (stage 1 at 20 m/s in a turn: bank held at 3.6 deg for good).
-    A multiplier is kept where its bound is active at the start: upper (> 0) at ``ubx``, lower
-    (< 0) at ``lbx`` (CasADi's sign convention).
-    """
-    lam = np.asarray(lam_x, dtype=float).copy()
-    at_hi = x0 >= ubx - BOUND_TOL
-    at_lo = x0 <= lbx + BOUND_TOL
-    lam[(lam > 0.0) & ~at_hi] = 0.0
-    lam[(lam < 0.0) & ~at_lo] = 0.0
-    return lam

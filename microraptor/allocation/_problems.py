@@ -22,10 +22,9 @@ from .backends import NLPDefinition
 # Stage 1 parameters before the vehicle data.
 STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
-            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack", "yaw_balance",
-            "reach_on", "k_reach", "reach_top", "w_reach")
+            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack", "yaw_balance")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
-STAGE1_NSLACK = 2 * 3 + 1  # Eq. 2 pairs, then the vane-reach slack
+STAGE1_NSLACK = 2 * 3
 
 # Stage 2 parameters before the vehicle data (shared by the fan-on and fan-off problems).
 STAGE2_P = ("Tx_d", "Ty_d", "Tz_d", "l_c", "n_c", "l_lo", "l_hi", "m_lo", "m_hi",
@@ -74,7 +73,7 @@ def eq2_function(aero_factory: AeroFactory) -> Any:
 
 @lru_cache(maxsize=8)
 def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
-    """Eq. 7 s.t. Eq. 2 made elastic (exact L1 penalty), x = (alpha, beta, mu, Tx, Ty, Tz, e+[3], e-[3], s).
+    """Eq. 7 s.t. Eq. 2 made elastic (exact L1 penalty), x = (alpha, beta, mu, Tx, Ty, Tz, e+[3], e-[3]).
 
     Each Eq. 2 row gets a pair of non-negative slacks, ``r = e+ - e-`` (N), priced
     ``w_slack`` per N: the problem is feasible for every demand inside the box and
@@ -88,16 +87,6 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     only the engines' forward components, ``d_yt`` out, can oppose it (both are >= 0 with the
     nozzles in [-90, +15] deg), so ``d_xf |Ty| <= d_yt Tx``.  ``yaw_balance`` = 0 leaves
     ``Tx >= 0``, which the box holds anyway.
-    Two more (soft) ask for no more side force than the vane reaches at the fan thrust the pitch
-    balance allows.  With the engines' normal force ``Z`` and the fan's ``F = T_F cos(delta_F)``,
-    Eq. 14 gives ``Tz = Z - F`` and ``m_T = d_xt Z + d_xf F``, so
-    ``F = (m_T - d_xt Tz) / (d_xt + d_xf)`` with ``m_T`` at most ``m_hi``, the top of its Eq. 17
-    range, and ``|Ty| = T_F |sin(delta_F)| <= F tan(vane)``:
-    ``|Ty| + k_reach d_xt Tz - reach_top <= s``, ``k_reach = share tan(vane) / (d_xt + d_xf)``,
-    ``reach_top = k_reach m_hi`` (N), with the slack ``s >= 0`` (N) priced ``w_reach``: cheaper
-    than a missed Eq. 2 force (a gust the attitude cannot follow within its rate window is still
-    met with side force), dearer than the attitude that replaces it in a steady state.
-    ``reach_on`` = 0 with ``reach_top`` = 1 leaves them out (``-1 - s <= 0``, never active).
     """
     import casadi as ca
 
@@ -112,20 +101,19 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     alpha, beta, mu, Tx, Ty, Tz = x
     a0, b0, m0, abal = pr[6:10]
     w = pr[10:19]
-    tan_n, cot_v, w_slack, yaw_bal, on_r, k_r, top_r, w_r = pr[19:27]
-    ep, en, er = [E[i] for i in range(3)], [E[3 + i] for i in range(3)], E[6]
+    tan_n, cot_v, w_slack, yaw_bal = pr[19:23]
+    ep, en = [E[i] for i in range(3)], [E[3 + i] for i in range(3)]
     f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
          + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
          + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2
-         + w_slack * sum(ep[i] + en[i] for i in range(3)) + w_r * er)
+         + w_slack * sum(ep[i] + en[i] for i in range(3)))
     geo = vp.geometry
     cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx,
-            yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx, -yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx,
-            on_r * (Ty + k_r * geo.d_xt * Tz) - top_r - er, on_r * (-Ty + k_r * geo.d_xt * Tz) - top_r - er]
+            yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx, -yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx]
     eq2 = [r - a + b for r, a, b in zip(eq2_residual(x, pr, vp, aero, ops), ep, en, strict=True)]
     g = ca.vertcat(*eq2, *cone)
     return NLPDefinition("stage1", ca.vertcat(X, E), ca.vertcat(P, *psyms), f, g,
-                         (0.0,) * 3 + (-INF,) * 6, (0.0,) * 9)
+                         (0.0,) * 3 + (-INF,) * 4, (0.0,) * 7)
 
 
 def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:

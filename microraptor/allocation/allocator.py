@@ -99,18 +99,11 @@ class TwoStageAllocator:
         self.s2.set_params(params)
 
     def stage1(self, demand: TranslationalDemand, state: FlightState, fan_enable: bool,
-               measured: EffectorState, dt: float, moments: MomentDemand | None = None) -> Stage1Result:
-        """First half of a cycle: the fan-model switch (hysteresis) and the stage-1 solve.
-
-        With this cycle's ``moments``, stage 1 keeps the side force within the vane's reach at
-        the fan thrust stage 2 can balance in pitch (``stage1.vane_reach``); without, no such bound.
-        """
+               measured: EffectorState, dt: float) -> Stage1Result:
+        """First half of a cycle: the fan-model switch (hysteresis) and the stage-1 solve."""
         _check_dt(dt)
         active = self.fan.update(bool(fan_enable), measured.T_F)
-        fstate = _finite_state(state)
-        m_hi = (None if moments is None or not active
-                else self.s2.pitch_moment_top(moments, fstate.V, active, measured, dt))
-        r1 = self.s1.solve(_finite_demand(demand), fstate, active, dt, m_hi)
+        r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt)
         self._pending = (r1, state, measured, dt)
         return r1
 
@@ -126,7 +119,7 @@ class TwoStageAllocator:
     def step(self, demand: TranslationalDemand, moments: MomentDemand, state: FlightState,
              fan_enable: bool, measured: EffectorState, dt: float) -> AllocationResult:
         """One whole control cycle (stage 1 then stage 2)."""
-        r1 = self.stage1(demand, state, fan_enable, measured, dt, moments)
+        r1 = self.stage1(demand, state, fan_enable, measured, dt)
         return AllocationResult(r1, self.stage2(moments))
 
 

@@ -114,11 +114,6 @@ class Stage1Config:
     # Yaw reserve (rad): stage 1 keeps Tx >= q S b |Cn_beta| beta / d_yt, the forward thrust whose
     # differential holds this much sideslip against the airframe's directional moment; 0: none.
     yaw_reserve_beta: float = 0.0
-    # Share (0-1) of the vane's reach stage 1 may plan on: |Ty| <= share tan(vane_max) F, with F the
-    # fan's normal force the pitch balance allows at the top of the Eq. 17 m_T range; 0: no bound.
-    vane_reach: float = 0.0
-    # Price of side force asked beyond that reach, as a share of w_slack per N (the rows are soft).
-    vane_reach_price: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -230,8 +225,6 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             w_slack=float(s1["w_slack"]),
             yaw_balance=1.0 if bool(s1.get("yaw_balance", False)) else 0.0,
             yaw_reserve_beta=float(s1.get("yaw_reserve_beta_deg", 0.0)) * _DEG,
-            vane_reach=float(s1.get("vane_reach", 0.0)),
-            vane_reach_price=float(s1.get("vane_reach_price", 0.1)),
         )
         stage2 = Stage2Config(
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
@@ -278,10 +271,6 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("stage2: nozzle_pairing must be >= 0 and nozzle_pairing_thrust > 0 N")
     if not (math.isfinite(stage1.yaw_reserve_beta) and 0.0 <= stage1.yaw_reserve_beta < math.pi / 2):
         raise ParameterError("stage1: yaw_reserve_beta must lie in [0, 90) deg")
-    if not (math.isfinite(stage1.vane_reach) and 0.0 <= stage1.vane_reach <= 1.0):
-        raise ParameterError("stage1: vane_reach must lie in [0, 1]")
-    if not (math.isfinite(stage1.vane_reach_price) and stage1.vane_reach_price > 0.0):
-        raise ParameterError("stage1: vane_reach_price must be positive")
     if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
         raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
     if any(not 0.0 < a <= math.pi / 2 for a in stage1.coupling_angles):
@@ -362,10 +351,6 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
                          "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"))
     out.append(FlatParam("stage1.yaw_reserve_beta", cfg.stage1.yaw_reserve_beta, "rad",
                          "sideslip the engines' forward-thrust reserve holds in yaw (0: no reserve)"))
-    out.append(FlatParam("stage1.vane_reach", cfg.stage1.vane_reach, "1",
-                         "share of the vane's reach at the pitch-balanced fan thrust stage 1 plans on (0: none)"))
-    out.append(FlatParam("stage1.vane_reach_price", cfg.stage1.vane_reach_price, "1",
-                         "price of side force beyond the vane's reach, as a share of w_slack per N"))
     out.append(FlatParam("stage1.yaw_balance", cfg.stage1.yaw_balance, "1",
                          "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx"))
     for k, v in enumerate(cfg.stage1.correction):
@@ -454,9 +439,7 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
                          get("stage1.coupling.vane", s1.coupling_angles[1])),
         w_slack=get("stage1.w_slack", s1.w_slack),
         yaw_balance=1.0 if get("stage1.yaw_balance", s1.yaw_balance) > 0.5 else 0.0,
-        yaw_reserve_beta=get("stage1.yaw_reserve_beta", s1.yaw_reserve_beta),
-        vane_reach=get("stage1.vane_reach", s1.vane_reach),
-        vane_reach_price=get("stage1.vane_reach_price", s1.vane_reach_price))
+        yaw_reserve_beta=get("stage1.yaw_reserve_beta", s1.yaw_reserve_beta))
     stage2 = Stage2Config(
         correction=(get("stage2.correction.thrusts", s2.correction[0]),
                     get("stage2.correction.deflections", s2.correction[1])),

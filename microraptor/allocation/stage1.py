@@ -24,7 +24,7 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from . import ahp
-from ._common import BufferedFunction, active_bound_multipliers, backend_for, finite_array
+from ._common import BufferedFunction, backend_for, finite_array
 from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp
 from .backends import NLPBackend, NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
@@ -165,20 +165,6 @@ class Stage1Allocator:
         out[3:6] = (Tx, Ty, Tz)
         return out
 
-    def _reach(self, fan_active: bool, m_hi: float | None) -> list[float]:
-        """``reach_on, k_reach, reach_top, w_reach`` of the soft vane-reach rows (``_problems.stage1_nlp``).
-
-        ``m_hi`` (N m) is the top of this cycle's Eq. 17 m_T range; off (no ``m_hi``, the fan
-        inactive or ``stage1.vane_reach`` = 0): ``reach_on`` = 0, ``reach_top`` = 1 N.
-        """
-        c = self.config.stage1
-        w = c.vane_reach_price * c.w_slack
-        if not fan_active or c.vane_reach <= 0.0 or m_hi is None or not math.isfinite(m_hi):
-            return [0.0, 0.0, 1.0, w]
-        g = self.params.geometry
-        k = c.vane_reach * math.tan(self.params.fan.vane_max) / (g.d_xt + g.d_xf)
-        return [1.0, k, k * float(m_hi), w]
-
     def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
                 window: tuple[tuple[float, float, float], float] | None = None, V: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -225,8 +211,7 @@ class Stage1Allocator:
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None, *,
-                  bounds: tuple[np.ndarray, np.ndarray] | None = None, m_hi: float | None = None
-                  ) -> NLPSolution:
+                  bounds: tuple[np.ndarray, np.ndarray] | None = None) -> NLPSolution:
         """One solve of Eq. 7 s.t. elastic Eq. 2 with explicit weights and alpha_0, beta_0, mu_0.
 
         No state change.  With ``dt`` (s) the wind angles stay within their rate window
@@ -234,16 +219,14 @@ class Stage1Allocator:
         a change, the window bounds it.  ``x0`` may hold the six allocation variables
         only; the slacks then start at the Eq. 2 residual there (a feasible start).
         ``bounds``: these box bounds, when the caller already has them (:meth:`_bounds`
-        of the same ``fan_active``, frame, ``angles0`` and ``dt``).  ``m_hi`` (N m): the top of
-        the cycle's Eq. 17 m_T range, for the vane-reach rows (None: rows off).
+        of the same ``fan_active``, frame, ``angles0`` and ``dt``).
         """
         demand_p = self._demand_p(demand, state)
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
-        reach = self._reach(fan_active, m_hi)
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
                             self._coupling(), [self.config.stage1.w_slack, self.config.stage1.yaw_balance],
-                            reach, self._pvec])
+                            self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
         lbx, ubx = bounds if bounds is not None else self._bounds(
             fan_active, gk, None if dt is None else (angles0, dt), state.V)
@@ -254,13 +237,9 @@ class Stage1Allocator:
         x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
         x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]))
         r = self._eq2(x0, demand_p)
-        on, k, top, _ = reach
-        over = on * (abs(x0[4]) + k * self.params.geometry.d_xt * x0[5]) - top  # N beyond the vane's reach
-        x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0), [max(over, 0.0)]])
+        x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
         if lam_x0 is not None and lam_x0.size != x0.size:
             lam_x0 = None
-        if lam_x0 is not None:
-            lam_x0 = active_bound_multipliers(lam_x0, x0, lbx, ubx)
         return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
 
     def eq2_miss(self, demand: TranslationalDemand, state: FlightState,
@@ -312,16 +291,14 @@ class Stage1Allocator:
         return best
 
     def solve(self, demand: TranslationalDemand, state: FlightState, fan_active: bool = True,
-              dt: float = 0.01, m_hi: float | None = None) -> Stage1Result:
+              dt: float = 0.01) -> Stage1Result:
         """One control cycle: weights, solve (warm-started), fallback, self-correction update.
 
         ``info.success`` reports an exact answer (converged, Eq. 2 met to ``EXACT_TOL``);
         ``info.fallback`` a cycle whose elastic solve failed even cold-started, so the
         previous angles are held with the box-clipped thrust that meets Eq. 2 there;
         ``residual`` is the Eq. 2 miss (N) of the command in every case.  With
-        ``stage1.yaw_reserve_beta`` > 0, Tx stays at or above :meth:`yaw_reserve`.  With ``m_hi``
-        (N m, the top of this cycle's Eq. 17 m_T range), side force beyond the vane's reach at the
-        pitch-balanced fan thrust is priced (``stage1.vane_reach``, ``stage1.vane_reach_price``).
+        ``stage1.yaw_reserve_beta`` > 0, Tx stays at or above :meth:`yaw_reserve`.
         """
         mem = self.memberships(demand, state)
         w = self.weights(mem)
@@ -334,14 +311,14 @@ class Stage1Allocator:
         self._gk_prev = gk
         window = self._bounds(fan_active, gk, (angles0, dt), state.V)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
-                             bounds=window, m_hi=m_hi)
+                             bounds=window)
         ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
             # The elastic problem is feasible inside the window whatever the demand, so a failed
             # warm-started solve is retried cold from the previous command (no multipliers).
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
             sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt,
-                                 bounds=window if (a, b, m) == angles0 else None, m_hi=m_hi)
+                                 bounds=window if (a, b, m) == angles0 else None)
             ok = self._acceptable(sol, *window)
         if ok:
             x = sol.x[:6].copy()

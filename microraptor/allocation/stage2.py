@@ -30,7 +30,7 @@ from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from ..propulsion import effector_wrench
 from . import ahp
-from ._common import active_bound_multipliers, backend_for, finite_array
+from ._common import backend_for, finite_array
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
 from .backends import NLPBackend, NLPSolution, primal_violation
 from .config import AllocationConfig, Strategy, default_config
@@ -182,19 +182,6 @@ class Stage2Allocator:
         return Stage2Result(commands, demand, achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
 
-    def pitch_moment_top(self, moments: MomentDemand, V: float, fan_active: bool,
-                         measured: EffectorState | None = None, dt: float = 0.01) -> float:
-        """``m_hi`` (N m): the top of the Eq. 17 m_T range the next :meth:`solve` will use.
-
-        The same arguments as :meth:`solve` (same previous command, rate windows and surface
-        gains), so stage 1 can plan within what this cycle's stage 2 can balance in pitch.
-        """
-        prev = self.previous or measured or EffectorState()
-        wins = effector_windows(self.params, prev.as_tuple(), dt, fan_active)
-        k_l, k_m, _ = self._aero.surface_gains(V if math.isfinite(V) else 0.0)
-        l_c, m_c = (v if math.isfinite(v) else 0.0 for v in (moments.l_c, moments.m_c))
-        return moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7])[3]
-
     def pairing(self, prev: Sequence[float]) -> float:
         """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
 
@@ -268,8 +255,6 @@ class Stage2Allocator:
             if best is not None and k >= n_inexact:
                 break
             x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
-            if lx is not None:  # the windows moved: only the bounds active at the start keep theirs
-                lx = active_bound_multipliers(lx, x0, lbx, ubx)
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
             total_time += sol.solve_time
             total_iter += max(sol.iterations, 0)
