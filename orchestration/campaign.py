@@ -86,6 +86,7 @@ import argparse
 import atexit
 import dataclasses
 import json
+import logging
 import math
 import os
 import shutil
@@ -935,6 +936,11 @@ def run_campaign(
     """
     from distributed import Client, as_completed
 
+    # distributed sets its loggers to INFO when imported; below the host's own level (the command
+    # line logs errors only unless told -v) its cluster start and shutdown chatter stays out.
+    root = logging.getLogger().getEffectiveLevel()
+    if root > logging.INFO:
+        logging.getLogger("distributed").setLevel(root)
     specs = plan(campaign, runs)
     own_cluster = own_client = None
     if client is None:
