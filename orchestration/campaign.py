@@ -687,9 +687,21 @@ def _process_gone(pid: int) -> bool:
     return False
 
 
+def _host_tag() -> str:
+    """This host as a CRC-32 of its name (8 hex digits)."""
+    return f"{zlib.crc32(socket.gethostname().encode()):08x}"
+
+
 def _cache_tag() -> str:
-    """``<host>_<pid>_`` of this process: the host as a CRC-32 of its name (hex)."""
-    return f"{zlib.crc32(socket.gethostname().encode()):08x}_{os.getpid()}_"
+    """``<host>_<pid>_`` of this process (the folder prefix after ``_CACHE_PREFIX``)."""
+    return f"{_host_tag()}_{os.getpid()}_"
+
+
+def _owner_pid(folder: Path) -> int | None:
+    """Process id in an FMU folder name of this host (``None``: another host's, or no id)."""
+    head = f"{_CACHE_PREFIX}{_host_tag()}_"
+    pid = folder.name[len(head):].split("_", 1)[0] if folder.name.startswith(head) else ""
+    return int(pid) if pid.isdigit() else None
 
 
 def _sweep_stale_cache_dirs(root: str) -> list[str]:
@@ -700,11 +712,10 @@ def _sweep_stale_cache_dirs(root: str) -> list[str]:
     is removed by the next worker that starts here (folders of other hosts sharing the
     folder are left alone).  Returns the folders removed.
     """
-    host = _cache_tag().split("_", 1)[0]
     gone = []
-    for p in Path(root).glob(f"{_CACHE_PREFIX}{host}_*_*"):
-        pid = p.name[len(_CACHE_PREFIX) + len(host) + 1:].split("_", 1)[0]
-        if pid.isdigit() and _process_gone(int(pid)):
+    for p in Path(root).glob(f"{_CACHE_PREFIX}{_host_tag()}_*_*"):
+        pid = _owner_pid(p)
+        if pid is not None and _process_gone(pid):
             shutil.rmtree(p, ignore_errors=True)
             gone.append(str(p))
     return gone

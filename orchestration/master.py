@@ -804,10 +804,9 @@ class FixedStepAlgorithm:
                 if sent.get(typ) == vals:
                     continue
                 sent.pop(typ, None)  # a refused set leaves nothing to compare with
-                slave.set(typ, vrs, vals)
+            slave.set(typ, vrs, vals)
+            if sent is not None:
                 sent[typ] = vals
-            else:
-                slave.set(typ, vrs, vals)
 
     def initialize(self, ex: Execution, stop_ns: int | None) -> None:
         t0 = ex.start_ns / NS_PER_S

@@ -140,8 +140,8 @@ def force_balance(res: np.ndarray, t: float) -> dict[str, tuple[float, float, fl
     i = min(max(int(np.argmin(np.abs(tt - t))), 1), tt.size - 2)
     dt = tt[i + 1] - tt[i - 1]
     m = vp.mass.m
-    accel = tuple(float((np.asarray(res[f"Plant.{c}"])[i + 1] - np.asarray(res[f"Plant.{c}"])[i - 1]) / dt)
-                  for c in ("vx", "vy", "vz"))
+    vel = [np.asarray(res[f"Plant.{c}"]) for c in ("vx", "vy", "vz")]
+    accel = tuple(float((v[i + 1] - v[i - 1]) / dt) for v in vel)
     return {"thrust": tuple(float(v) for v in frames.matvec(L_gb, (Tx, Ty, Tz))),
             "aero": tuple(float(v) for v in frames.matvec(L_gb, Fa_b)),
             "weight": (0.0, 0.0, m * vp.environment.g),
@@ -467,22 +467,42 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
     return p
 
 
+MIRROR_PAIRS = ((117.0, 260.2), (153.0, 224.0))
+"""SCENARIOS.md C9: table times of the same reference speed (s)."""
+
+
+def paper_rows(table: str) -> dict[float, dict[str, float]]:
+    """The paper's Table ``table`` as ``{t: {column: value}}``."""
+    cols = PAPER[table]["columns"]
+    return {r[0]: dict(zip(cols, r[1:], strict=True)) for r in PAPER[table]["rows"]}
+
+
+def mirror_pair(res: np.ndarray, t1: float, t2: float) -> dict[str, float]:
+    """C9 with Newton's second law, ``t2`` less ``t1`` along NED x (N).
+
+    ``thrust``: the thrust difference; ``inertia``: the vehicle's m a difference; ``path``: the
+    m a difference of the reference; ``rest``: the thrust difference that m a leaves.
+    """
+    from microraptor.params import default_params
+
+    f1, f2 = force_balance(res, t1), force_balance(res, t2)
+    thrust = f2["thrust"][0] - f1["thrust"][0]
+    inertia = f2["inertia"][0] - f1["inertia"][0]
+    path = default_params().mass.m * (at(res, "Scenario.ax_c", t2) - at(res, "Scenario.ax_c", t1))
+    return {"thrust": thrust, "inertia": inertia, "path": path, "rest": thrust - inertia}
+
+
 def mirror_text(res: np.ndarray, table: str) -> str:
     """C9 in numbers: at each mirror pair, the thrust difference along x (NED), m times the
     acceleration difference, and the engines' thrust difference in the paper's row pair."""
-    from microraptor.params import default_params
-
-    m = default_params().mass.m
-    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
+    rows = paper_rows(table)
     parts = []
-    for t1, t2 in ((117.0, 260.2), (153.0, 224.0)):
-        f1, f2 = force_balance(res, t1), force_balance(res, t2)
-        dT = f2["thrust"][0] - f1["thrust"][0]
-        dma = f2["inertia"][0] - f1["inertia"][0]
+    for t1, t2 in MIRROR_PAIRS:
+        d = mirror_pair(res, t1, t2)
         paper = (rows[t2]["T_L"] + rows[t2]["T_R"]) - (rows[t1]["T_L"] + rows[t1]["T_R"])
-        ref = m * (at(res, "Scenario.ax_c", t2) - at(res, "Scenario.ax_c", t1))
-        parts.append(f"{t2:g} s less {t1:g} s: thrust along x {dT:+.2f} N, m a {dma:+.2f} N (the path's "
-                     f"{ref:+.2f} N), the rest {dT - dma:+.2f} N; the paper's T_L + T_R {paper:+.2f} N")
+        parts.append(f"{t2:g} s less {t1:g} s: thrust along x {d['thrust']:+.2f} N, m a {d['inertia']:+.2f} N "
+                     f"(the path's {d['path']:+.2f} N), the rest {d['rest']:+.2f} N; the paper's T_L + T_R "
+                     f"{paper:+.2f} N")
     return "; ".join(parts) + "."
 
 
@@ -499,9 +519,8 @@ vane's side force and balances the vane's yawing moment with differential thrust
 paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
 1.6 N between the engines (there stage 2 misses stage 1's side force, 1.24 N asked against the
 0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise
-rows (117 and 260.2 s) fly on both engines with alpha near 0;
-the fan is off in strategy 2 from 60 to 130 s. Every effector stays inside its position and rate
-limits in every run.
+rows (117 and 260.2 s) fly on both engines with alpha near 0; the fan is off in strategy 2 from
+60 to 130 s. Every effector stays inside its position and rate limits in every run.
 
 What does not. The split between left and right engine and the vane angle differ most: the
 allocation is nearly indifferent to them in this model. The nozzles at cruise sit a few degrees
@@ -512,18 +531,17 @@ Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at 0.
 shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles differ by 11 deg
 where the paper shows 6.5 deg. The C9 lines above show it: the thrust difference is the path's
 m a, and what is left agrees within the paper's pair differences; the paper's own cruise pair
-(nozzles within 3 deg of 0, so T_L + T_R is the forward thrust) differs by 1.4-1.5 N, less than half
-the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the
-Example 2 path is a reading of the
-paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s, chosen so that A w matches
-Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of sideslip, ours with bank, and
-with a larger amplitude (10 m/s and up) the path asks for more deceleration along the track
-(2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at 14-19 m/s. The airframe has
-no fin: with the fan idle or off the engines' differential thrust is its only yawing moment, so
-the allocation keeps a small reserve of forward thrust (stage1.yaw_reserve_beta); without it,
-disturbed strategy 2 lost yaw control under some disturbance draws where drag alone decelerates
-and both engines came to rest, and with it Example 2, which needs every bit of deceleration,
-tracks with less margin.
+(nozzles within 3 deg of 0, so T_L + T_R is the forward thrust) differs by 1.4-1.5 N, less than
+half the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the
+Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s,
+chosen so that A w matches Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of
+sideslip, ours with bank, and with a larger amplitude (10 m/s and up) the path asks for more
+deceleration along the track (2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at
+14-19 m/s. The airframe has no fin: with the fan idle or off the engines' differential thrust is
+its only yawing moment, so the allocation keeps a small reserve of forward thrust
+(stage1.yaw_reserve_beta); without it, disturbed strategy 2 lost yaw control under some
+disturbance draws where drag alone decelerates and both engines came to rest, and with it
+Example 2, which needs every bit of deceleration, tracks with less margin.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
 or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the

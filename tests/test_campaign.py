@@ -243,9 +243,8 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
     client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
     # the killed worker could not remove its FMU folder; the next worker to start removes it
     client.run(cp._cache_dir)
-    host = cp._cache_tag().split("_", 1)[0]
-    mine = list(Path(tempfile.gettempdir()).glob(f"{cp._CACHE_PREFIX}{host}_*_*"))
-    stale = [p for p in mine if cp._process_gone(int(p.name.split("_")[4]))]
+    mine = [p for p in Path(tempfile.gettempdir()).glob(f"{cp._CACHE_PREFIX}*") if cp._owner_pid(p) is not None]
+    stale = [p for p in mine if cp._process_gone(cp._owner_pid(p))]
     assert mine and not stale, stale  # the live workers' folders, none of the killed one
 
 
@@ -253,7 +252,7 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
 def test_stale_worker_folders_are_swept_live_ones_kept(tmp_path: Path) -> None:
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True)
-    host = cp._cache_tag().split("_", 1)[0]
+    host = cp._host_tag()
     gone = tmp_path / f"{cp._CACHE_PREFIX}{host}_{int(dead.stdout)}_abc"
     live = tmp_path / f"{cp._CACHE_PREFIX}{cp._cache_tag()}def"
     elsewhere = tmp_path / f"{cp._CACHE_PREFIX}{'0' * 8 if host != '0' * 8 else '1' * 8}_{int(dead.stdout)}_ghi"
@@ -323,7 +322,6 @@ def test_plant_fmu_runs_on_worker_processes_run_after_run(tmp_path: Path, built_
     assert "identical metrics" in p.stdout
 
 
-@pytest.mark.fmu
 def _shipped_on_built_fmus(name: str, tmp_path: Path, built_fmus: dict[str, Path]) -> cp.Campaign:
     """The shipped campaign ``campaigns/<name>`` with its system replaced by the four built FMUs."""
     import dataclasses
@@ -337,6 +335,7 @@ def _shipped_on_built_fmus(name: str, tmp_path: Path, built_fmus: dict[str, Path
     return dataclasses.replace(shipped, system=str(tmp_path / "example1.ssd"))
 
 
+@pytest.mark.fmu
 def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
     """Every parameter, SSV value and signal the shipped campaign names exists in the four FMUs."""
     camp = _shipped_on_built_fmus("example1_strategies.toml", tmp_path, built_fmus)
@@ -350,6 +349,7 @@ def test_shipped_campaign_fits_the_closed_loop_fmus(tmp_path: Path, built_fmus: 
     assert p2["Scenario.fan_schedule"] is True and "Scenario.fan_schedule" not in p0
 
 
+@pytest.mark.fmu
 def test_shipped_seed_campaign_varies_only_the_disturbance_draw(tmp_path: Path, built_fmus: dict[str, Path]) -> None:
     """campaigns/example1_seeds.toml: nominal vehicle, both strategies, the same draw for both."""
     specs = cp.plan(_shipped_on_built_fmus("example1_seeds.toml", tmp_path, built_fmus), runs=3)

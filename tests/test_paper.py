@@ -15,7 +15,17 @@ import numpy as np
 import pytest
 from fmu_driver import fresh_env
 
-from orchestration.paper import analyse, at, force_balance, load_results, tracking, vertical_balance
+from orchestration.paper import (
+    MIRROR_PAIRS,
+    analyse,
+    at,
+    force_balance,
+    load_results,
+    mirror_pair,
+    paper_rows,
+    tracking,
+    vertical_balance,
+)
 from orchestration.variants import VARIANTS
 
 DEG = math.pi / 180
@@ -173,23 +183,17 @@ def test_C9_mirror_times_differ_by_the_path_acceleration(paper, base, table):
     once the thrust that m a takes is set aside, the pair agrees to within the force differences
     the paper's own pair shows: what differs between the mirror times is the path's acceleration.
     """
-    from microraptor.params import default_params
-    from orchestration.paper import PAPER
-
-    m = default_params().mass.m
     res = paper[base]
-    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
-    for t1, t2 in ((153.0, 224.0), (117.0, 260.2)):
-        fb = {t: force_balance(res, t) for t in (t1, t2)}
-        for t, f in fb.items():
+    rows = paper_rows(table)
+    for t1, t2 in MIRROR_PAIRS:
+        for t in (t1, t2):
+            f = force_balance(res, t)
             miss = [f["thrust"][j] + f["aero"][j] + f["weight"][j] - f["inertia"][j] for j in range(3)]
             assert max(abs(v) for v in miss) < C1_ACCOUNTED_TOL, (t, miss)
-        ref = m * (at(res, "Scenario.ax_c", t2) - at(res, "Scenario.ax_c", t1))
-        inertia = fb[t2]["inertia"][0] - fb[t1]["inertia"][0]
-        assert abs(ref) > 3.0 and inertia == pytest.approx(ref, rel=PATH_ACCEL_REL), (t1, t2, inertia, ref)
+        d = mirror_pair(res, t1, t2)
+        assert abs(d["path"]) > 3.0 and d["inertia"] == pytest.approx(d["path"], rel=PATH_ACCEL_REL), (t1, t2, d)
         paper_frc = max(abs(rows[t1][k] - rows[t2][k]) for k in ("T_L", "T_R", "T_F"))
-        rest = (fb[t2]["thrust"][0] - fb[t1]["thrust"][0]) - inertia  # N: the thrust difference m a leaves
-        assert abs(rest) <= paper_frc, (t1, t2, rest, paper_frc)
+        assert abs(d["rest"]) <= paper_frc, (t1, t2, d, paper_frc)  # the thrust difference m a leaves
 
 
 @pytest.mark.slow
@@ -198,10 +202,8 @@ def test_C9_mirror_times_differ_by_the_path_acceleration(paper, base, table):
     pytest.param(b, t, marks=_known(f"C9_{b}")) for b, t in (("example1_strategy1", "table2"),
                                                              ("example1_strategy2", "table3"))])
 def test_C9_symmetry_of_the_table_times(paper, base, table):
-    from orchestration.paper import PAPER
-
-    rows = {r[0]: dict(zip(PAPER[table]["columns"], r[1:], strict=True)) for r in PAPER[table]["rows"]}
-    for t1, t2 in ((153.0, 224.0), (117.0, 260.2)):
+    rows = paper_rows(table)
+    for t1, t2 in MIRROR_PAIRS:
         paper_d = {k: abs(rows[t1][k] - rows[t2][k]) for k in rows[t1]}
         ang = max(v for k, v in paper_d.items() if k in ("alpha", "delta_L", "delta_R", "delta_F"))
         frc = max(v for k, v in paper_d.items() if k in ("T_L", "T_R", "T_F"))
