@@ -74,7 +74,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=3000)
     a = ap.parse_args()
     from fmu_driver import SlaveRunner, isolated, time_fmu_steps
-    from microraptor_plant import Plant as PlantSlave
+    from wrappers import wrapper_class
 
     from fmus.build import build_all
 
@@ -82,7 +82,7 @@ def main() -> int:
     rows["core, pure Python reference (baseline)"] = bench_core("math", max(300, a.steps // 10))
     rows["core, CasADi step, interpreted (SX VM)"] = bench_core("casadi", a.steps, "never")
     rows["core, CasADi step, generated C"] = bench_core("casadi", a.steps, "always")
-    rows["FMU class in-process (pythonfmu API)"] = _drive(SlaveRunner(PlantSlave), a.steps)
+    rows["FMU class in-process (pythonfmu API)"] = _drive(SlaveRunner(wrapper_class("Plant")), a.steps)
     names_in = [s.name for s in PLANT_INPUTS]
     names_out = [s.name for s in PLANT_OUTPUTS]
     seq = []
@@ -91,7 +91,7 @@ def main() -> int:
         seq.append(dict(zip(names_in, u[:8] + [bool(u[8]), 0.0, 0.0, 0.0], strict=True)))
     with tempfile.TemporaryDirectory() as tmp:
         fmu_path = build_all(Path(tmp), ["Plant"], quiet=True)[0]
-        # a fresh interpreter: the built FMU refuses to share one with the checkout's wrapper
+        # a fresh interpreter, as a host running the FMU alone
         rows["built FMU through fmpy FMU2Slave"] = _stats(isolated(time_fmu_steps, str(fmu_path), seq, names_out))
     base = rows["core, pure Python reference (baseline)"][0]
     print(f"Plant: one {DT * 1e3:.0f} ms communication step (5 RK4 substeps of 2 ms), {a.steps} steps")

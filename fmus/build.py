@@ -6,10 +6,12 @@ Usage::
 
 Without names it also packs the SSP variants of ``ssp/`` into ``build/ssp/``.
 
-Each FMU bundles its own copy of the pure core (``microraptor``) and of the
-FMI glue (``microraptor_fmi``), stamped with one build id: a hash of every
-source file that goes into the FMUs.  All FMUs of one build carry the same id,
-and an FMU refuses to run beside a different build in the same interpreter.
+Each FMU bundles its own copy of the pure core (``microraptor``), of the FMI
+glue (``microraptor_fmi``) and of pythonfmu, stamped with one build id (a hash
+of every source file that goes into the FMUs), and the entry module
+``microraptor_fmu_loader_1`` that pythonfmu imports: it loads the FMU's own
+copies under a package name of each instance's own, so FMUs of any builds run
+side by side in one process (see that module).
 
 Each FMU is built in a fresh Python process whose import path holds only the
 staged copies, so the build never picks up the checkout's unstamped core.
@@ -31,11 +33,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"
+LOADER = FMUS / "microraptor_fmu_loader_1.py"
 
 
 @dataclass(frozen=True)
 class FmuSource:
-    """One FMU: its script (module name = file stem, unique per FMU) and a one-line summary."""
+    """One FMU: its name (= its slave class and model identifier), its script and a one-line summary."""
 
     name: str
     script: Path
@@ -61,7 +64,7 @@ def _source_files() -> list[Path]:
     for pkg in _PACKAGES:
         files += sorted(p for p in pkg.rglob("*")
                         if p.is_file() and "__pycache__" not in p.parts and "_compiled" not in p.parts)
-    files += [f.script for f in REGISTRY if f.script.exists()]
+    files += [f.script for f in REGISTRY if f.script.exists()] + [LOADER]
     return files
 
 
@@ -74,9 +77,6 @@ def build_id() -> str:
     return h.hexdigest()[:12]
 
 
-_BUILD_LINE = re.compile(r'^BUILD_ID = "[^"]*"', re.M)
-
-
 def _stage_packages(bid: str, stage: Path) -> None:
     for pkg in _PACKAGES:
         dst = stage / pkg.name
@@ -84,19 +84,29 @@ def _stage_packages(bid: str, stage: Path) -> None:
         (dst / "_build.py").write_text(f'BUILD_ID = "{bid}"\n')
 
 
-def _stage(src: FmuSource, bid: str, stage: Path, compiled: Path | None = None) -> Path:
+def stage_resources(src: FmuSource, bid: str, stage: Path, compiled: Path | None = None,
+                    with_pythonfmu: bool = False) -> list[Path]:
+    """Lay out the FMU's ``resources/`` in ``stage``; return the files and folders it holds.
+
+    pythonfmu's builder adds its own copy of pythonfmu; ``with_pythonfmu`` copies it here
+    too, so that the folder loads in-process exactly as an extracted FMU does.
+    """
+    from .microraptor_fmu_loader_1 import ENTRY_FILE
+
     _stage_packages(bid, stage)
     if compiled is not None:
         shutil.copytree(compiled, stage / "microraptor" / "_compiled")
-    text = src.script.read_text()
-    if not _BUILD_LINE.search(text):
-        raise SystemExit(f"build: {src.script.name} has no 'BUILD_ID = \"...\"' line to stamp")
-    script = stage / src.script.name
-    script.write_text(_BUILD_LINE.sub(f'BUILD_ID = "{bid}"', text, count=1))
-    doc = stage / "documentation"
-    doc.mkdir()
-    (doc / "index.html").write_text(documentation_html(src, bid))
-    return script
+    shutil.copy(src.script, stage / src.script.name)
+    (stage / ENTRY_FILE).write_text(f"{src.script.stem}:{src.name}\n")
+    shutil.copy(LOADER, stage / LOADER.name)
+    if with_pythonfmu:
+        import pythonfmu
+
+        dst = stage / "pythonfmu"
+        dst.mkdir()
+        for f in Path(pythonfmu.__file__).parent.glob("*.py"):
+            shutil.copy(f, dst)
+    return [stage / p.name for p in _PACKAGES] + [stage / src.script.name, stage / ENTRY_FILE]
 
 
 def _staged_env(stage: Path) -> dict[str, str]:
@@ -226,10 +236,13 @@ print(dest)
 def build_one(src: FmuSource, out: Path, bid: str, compiled: Path | None = None) -> Path:
     with tempfile.TemporaryDirectory(prefix="mr_fmu_") as tmp:
         stage = Path(tmp)
-        script = _stage(src, bid, stage, compiled)
+        project = stage_resources(src, bid, stage, compiled)
+        doc = stage / "documentation"
+        doc.mkdir()
+        (doc / "index.html").write_text(documentation_html(src, bid))
         env = _staged_env(stage)
-        args = [sys.executable, "-c", _BUILDER, str(script), str(out / f"{src.name}.fmu"),
-                str(stage / "documentation"), *(str(stage / p.name) for p in _PACKAGES)]
+        args = [sys.executable, "-c", _BUILDER, str(stage / LOADER.name), str(out / f"{src.name}.fmu"),
+                str(doc), *(str(p) for p in project)]
         proc = subprocess.run(args, cwd=stage, env=env, capture_output=True, text=True)
         if proc.returncode != 0:
             raise SystemExit(f"build: {src.name} failed:\n{proc.stderr.strip()}")

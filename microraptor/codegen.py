@@ -20,14 +20,14 @@ and data and the CasADi version), so a library never serves other code than its 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
 import shlex
 import subprocess
 import tempfile
-import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -172,22 +172,47 @@ def bind(f: Any) -> tuple[list[Any], list[Any], Any, Any]:
     return inputs, outputs, buf, trigger
 
 
-_LOADED: dict[Path, Any] = {}
-_LOAD_LOCK = threading.Lock()
-
-
 def load(name: str, path: Path) -> Any:
-    """``casadi.external(name, path)``, once per process and library file."""
+    """``casadi.external(name, ...)`` on a private copy of the library ``path``.
+
+    Generated solvers keep their working memory in static variables of the library
+    (a few slots, checked out per caller), and a process maps one file once however
+    often it is opened: every caller of one file would share that memory, and what
+    one run leaves in it would be read by the next.  Each load therefore maps its own
+    copy (a temporary file, removed once mapped), so no two callers, instances or
+    runs share a byte of it; the copy is unmapped when the returned function and its
+    users are gone.
+    """
     import casadi as ca
 
-    with _LOAD_LOCK:
-        fn = _LOADED.get(path)
-        if fn is None:
-            try:
-                fn = _LOADED[path] = ca.external(name, str(path))
-            except RuntimeError as exc:
-                raise CodegenUnavailable(f"cannot load {path}: {exc}") from exc
-        return fn
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise CodegenUnavailable(f"cannot read {path}: {exc}") from exc
+    with _private_file(Path(path).name, data) as private:
+        try:
+            return ca.external(name, private)
+        except RuntimeError as exc:
+            raise CodegenUnavailable(f"cannot load {path}: {exc}") from exc
+
+
+@contextlib.contextmanager
+def _private_file(name: str, data: bytes) -> Iterator[str]:
+    """A path to a new file ``name`` holding ``data``, removed when the block ends.
+
+    Removing a mapped library leaves the mapping intact (POSIX); where the system refuses
+    (Windows), the copy stays in the temporary folder.
+    """
+    folder = tempfile.mkdtemp(prefix="mr_lib_")
+    path = os.path.join(folder, name)
+    try:
+        with open(path, "wb") as f:
+            f.write(data)
+        yield path
+    finally:
+        with contextlib.suppress(OSError):
+            os.remove(path)
+            os.rmdir(folder)
 
 
 def compiled_or_none(mode: str, what: str, make: Callable[[], Any]) -> Any:

@@ -18,6 +18,7 @@ from microraptor.allocation import (
     TwoStageAllocator,
 )
 from microraptor.signals import ALLOCATOR_COMMANDS, ALLOCATOR_DIAGNOSTICS, ALLOCATOR_INPUTS, STAGE1_OUTPUTS
+from wrappers import wrapper_class
 
 REAL_OUT = [s.name for s in STAGE1_OUTPUTS + ALLOCATOR_COMMANDS]
 DIAG_OUT = [s.name for s in ALLOCATOR_DIAGNOSTICS if s.type != "Real" or not s.name.endswith("solve_time")]
@@ -79,7 +80,7 @@ def test_inputs_cover_the_interface():
 
 
 def test_in_process_wrapper_matches_core():
-    from microraptor_allocator import Allocator
+    Allocator = wrapper_class("Allocator")
 
     got = _run(SlaveRunner(Allocator))
     want = _core()
@@ -97,7 +98,7 @@ def test_strategy_ssv_files_are_current(tmp_path):
 
 
 def test_strategy2_ssv_reaches_the_core():
-    from microraptor_allocator import Allocator
+    Allocator = wrapper_class("Allocator")
     from strategy_ssv import ROOT, STRATEGIES
 
     from orchestration.ssp import load_ssv
@@ -120,7 +121,7 @@ def test_built_fmu_validates_clean(built_fmus):
 
 @pytest.mark.fmu
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
-    from microraptor_allocator import Allocator
+    Allocator = wrapper_class("Allocator")
 
     res = isolated(run_sequence, str(built_fmus["Allocator"]), [_inputs(k) for k in range(N)], OUT, h=H)
     assert res["error"] is None, res["error"]

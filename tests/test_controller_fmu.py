@@ -11,6 +11,7 @@ from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.ndi import FlightState, NDIController, ReferenceState, outputs_dict
 from microraptor.signals import CONTROLLER_DIAGNOSTICS, CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
+from wrappers import wrapper_class
 
 OUT = [s.name for s in CONTROLLER_OUTPUTS + CONTROLLER_DIAGNOSTICS]
 IN = [s.name for s in CONTROLLER_INPUTS]
@@ -43,7 +44,7 @@ def _run(runner, n: int) -> np.ndarray:
 
 
 def test_in_process_wrapper_matches_core():
-    from microraptor_controller import Controller
+    Controller = wrapper_class("Controller")
 
     got = _run(SlaveRunner(Controller), 300)
     core = NDIController(dt=H)
@@ -58,7 +59,7 @@ def test_in_process_wrapper_matches_core():
 
 
 def test_gain_parameter_reaches_the_core():
-    from microraptor_controller import Controller
+    Controller = wrapper_class("Controller")
 
     a = SlaveRunner(Controller)
     b = SlaveRunner(Controller, start={"rate.K_q": 5.0})
@@ -75,7 +76,7 @@ def test_built_fmu_validates_clean(built_fmus):
 
 @pytest.mark.fmu
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
-    from microraptor_controller import Controller
+    Controller = wrapper_class("Controller")
 
     # a fresh interpreter: a built FMU refuses to share one with the checkout's modules
     res = isolated(run_sequence, str(built_fmus["Controller"]), [_inputs(k) for k in range(300)], OUT, h=H)

@@ -17,6 +17,7 @@ tells users is what is tested.  Checked here:
 
 from __future__ import annotations
 
+import functools
 import gc
 import math
 import shutil
@@ -38,9 +39,21 @@ from native_host.native import (
 )
 
 from fmus.build import REGISTRY, RUNTIME_CONTRACT, FmuSource, build_id, build_one
+from wrappers import load_wrapper, wrapper_class
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBE_SOURCE = Path(__file__).with_name("native_host") / "microraptor_casadi_probe.py"
+PROBE = FmuSource("CasadiProbe", PROBE_SOURCE, "CasADi probe (tests only)")
+
+
+@functools.cache
+def probe_class() -> type:
+    """The probe's slave class in-process, loaded as the FMU loads it."""
+    return load_wrapper(PROBE)
+
+
+def percent_message() -> str:
+    return sys.modules[probe_class().__module__].PERCENT_MESSAGE
 if str(PROBE_SOURCE.parent) not in sys.path:  # the probe wrapper, importable in-process like the others
     sys.path.insert(0, str(PROBE_SOURCE.parent))
 DOCS = ROOT / "docs" / "using-fmus-in-other-tools.md"
@@ -68,7 +81,7 @@ def probe_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The CasADi probe FMU, built with the project's build step and base class."""
     src = tmp_path_factory.mktemp("probe_src") / PROBE_SOURCE.name
     shutil.copy(PROBE_SOURCE, src)
-    return build_one(FmuSource("CasadiProbe", src, "CasADi probe (tests only)"),
+    return build_one(FmuSource(PROBE.name, src, PROBE.summary),
                      tmp_path_factory.mktemp("probe_fmu"), build_id())
 
 
@@ -116,9 +129,7 @@ def test_casadi_probe_runs_1000_native_steps(probe_fmu, native_host, native_env,
     y = run.table[1:, 1]
     np.testing.assert_allclose(y, 2 * np.sin(u[:, 0]) + u[:, 0] ** 2, rtol=ROUND_OFF, atol=ROUND_OFF)
     # A message with printf conversions reaches the native logger intact (it used to crash it).
-    from microraptor_casadi_probe import PERCENT_MESSAGE
-
-    assert run.log.count(f"category=logAll: {PERCENT_MESSAGE}\n") == N_STEPS // 100
+    assert run.log.count(f"category=logAll: {percent_message()}\n") == N_STEPS // 100
 
 
 def test_casadi_probe_native_matches_fmpy(probe_fmu, native_host, native_env, tmp_path):
@@ -131,19 +142,17 @@ def test_casadi_probe_native_matches_fmpy(probe_fmu, native_host, native_env, tm
 
 def test_log_escapes_printf_conversions():
     """pythonfmu passes the message as the logger's format: every '%' must arrive doubled."""
-    from microraptor_casadi_probe import PERCENT_MESSAGE, CasadiProbe
-
-    slave = CasadiProbe(instance_name="inproc")
-    slave.log(PERCENT_MESSAGE)
+    slave = probe_class()(instance_name="inproc")
+    slave.log(percent_message())
     sent = slave.log_queue[-1].msg
     assert sent.replace("%%", "").count("%") == 0
-    assert sent.replace("%%", "%") == PERCENT_MESSAGE
+    assert sent.replace("%%", "%") == percent_message()
 
 
 @pytest.mark.parametrize("name", BUILT)
 def test_instance_is_freed_without_the_cycle_collector(name):
     """fmi2FreeInstance drops the last reference: the instance (and its CasADi objects) must go at once."""
-    cls = _wrapper_class(name)
+    cls = wrapper_class(name)
     gc.disable()
     try:
         slave = cls(instance_name="inproc")
@@ -152,19 +161,6 @@ def test_instance_is_freed_without_the_cycle_collector(name):
         assert ref() is None, f"{name}: the instance is kept alive by a reference cycle"
     finally:
         gc.enable()
-
-
-def _wrapper_class(name: str) -> type:
-    import importlib
-
-    from pythonfmu import Fmi2Slave
-
-    src = next(s for s in REGISTRY if s.name == name)
-    mod = importlib.import_module(src.script.stem)
-    classes = [c for c in vars(mod).values()
-               if isinstance(c, type) and issubclass(c, Fmi2Slave) and c.__module__ == mod.__name__]
-    assert len(classes) == 1, f"{name}: expected one FMU class in {src.script.name}"
-    return classes[0]
 
 
 # ---------------------------------------------------------------------------- wrong environment

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.signals import PLANT_INPUTS, PLANT_OUTPUTS
+from wrappers import wrapper_class
 
 OUT = [s.name for s in PLANT_OUTPUTS]
 ROUND_OFF = 1e-12
@@ -37,7 +39,7 @@ def _run(runner, n: int) -> np.ndarray:
 
 
 def test_in_process_wrapper_flies_and_matches_core():
-    from microraptor_plant import Plant
+    Plant = wrapper_class("Plant")
 
     from microraptor.plant import Plant as Core
     from microraptor.trim import trim
@@ -67,7 +69,7 @@ def test_built_fmu_validates_clean(built_fmus):
 
 @pytest.mark.fmu
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
-    from microraptor_plant import Plant
+    Plant = wrapper_class("Plant")
 
     n = 300
     res = isolated(run_sequence, str(built_fmus["Plant"]), [_inputs(k) for k in range(n)], OUT)
@@ -105,7 +107,7 @@ def test_default_experiment_flies_trimmed_open_loop(built_fmus):
 
 
 def test_exception_in_step_is_logged_with_traceback_and_reported():
-    from microraptor_plant import Plant
+    Plant = wrapper_class("Plant")
 
     class Broken(Plant):
         def step(self, t, h):
@@ -118,12 +120,16 @@ def test_exception_in_step_is_logged_with_traceback_and_reported():
 
 
 @pytest.mark.fmu
-def test_built_fmu_refuses_to_run_beside_the_checkout_core(built_fmus):
-    # This process has imported the source checkout's core and wrapper (a different build).
-    import microraptor_plant  # noqa: F401
+def test_built_fmu_runs_beside_the_checkout_core(built_fmus):
+    """This process has imported the checkout's core and wrapper: the built FMU runs its own copy."""
+    import microraptor.plant
     from fmu_driver import FmuRunner
 
-    log: list[tuple[int, str]] = []
-    with pytest.raises(Exception, match="instantiate"):
-        FmuRunner(built_fmus["Plant"], log=log)
-    assert any("already loaded" in m or "build" in m for _, m in log), log
+    built = FmuRunner(built_fmus["Plant"])
+    try:
+        got = _run(built, 20)
+    finally:
+        built.close()
+    np.testing.assert_array_equal(got, _run(SlaveRunner(wrapper_class("Plant")), 20))
+    checkout = Path(__file__).resolve().parent.parent
+    assert Path(microraptor.plant.__file__).is_relative_to(checkout)  # the checkout's core is still the one imported

@@ -11,6 +11,7 @@ from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
 
 from microraptor.scenario import Scenario as Core
 from microraptor.signals import SCENARIO_OUTPUTS
+from wrappers import wrapper_class
 
 OUT = [s.name for s in SCENARIO_OUTPUTS]
 ROUND_OFF = 1e-12
@@ -33,7 +34,7 @@ def _core(n: int, t0: float = 0.0, **kw) -> np.ndarray:
 
 @pytest.mark.parametrize("scenario", [1, 2, 3])
 def test_in_process_wrapper_matches_core(scenario):
-    from microraptor_scenario import Scenario
+    Scenario = wrapper_class("Scenario")
 
     start = dict(START, scenario=scenario)
     got = _run(SlaveRunner(Scenario, start=start), 400)
@@ -42,7 +43,7 @@ def test_in_process_wrapper_matches_core(scenario):
 
 
 def test_in_process_wrapper_parameters_reach_the_core():
-    from microraptor_scenario import Scenario
+    Scenario = wrapper_class("Scenario")
 
     r = SlaveRunner(Scenario, start={"scenario": 2, "example2.altitude": 25.0}, t0=0.0)
     assert r.get(["z_c"])[0] == -25.0
@@ -57,7 +58,7 @@ def test_built_fmu_validates_clean(built_fmus):
 
 @pytest.mark.fmu
 def test_built_fmu_matches_in_process_wrapper(built_fmus):
-    from microraptor_scenario import Scenario
+    Scenario = wrapper_class("Scenario")
 
     # a fresh interpreter: a built FMU refuses to share one with the checkout's modules
     res = isolated(run_sequence, str(built_fmus["Scenario"]), [{}] * 1000, OUT, h=H, start=START, t0=55.0)

@@ -33,23 +33,22 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from microraptor_fmi.base import ParamSpec
-from pythonfmu.default_experiment import DefaultExperiment
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
-from microraptor import signals
-from microraptor.allocation import (
+from .microraptor import signals
+from .microraptor.allocation import (
     EffectorState,
     FlightState,
     MomentDemand,
     TranslationalDemand,
     TwoStageAllocator,
 )
-from microraptor.allocation.allocator import solver_choice
-from microraptor.allocation.config import config_with_flat, default_config, flat_table
-from microraptor.params import default_params, param_table
+from .microraptor.allocation.allocator import solver_choice
+from .microraptor.allocation.config import config_with_flat, default_config, flat_table
+from .microraptor.params import default_params, param_table
 
-BUILD_ID = "dev"  # rewritten by the build
 
 DEFAULT_INPUTS = {
     "Vdot_des": 0.2, "m_c": 0.3, "V": 20.0, "alpha": 0.03,
@@ -96,7 +95,6 @@ class Allocator(Fmi2Slave):
     """Two-stage progressive optimal control allocation of the Microraptor (Eq. 5-20)."""
 
     fmu_name = "Allocator"
-    build_id = BUILD_ID
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

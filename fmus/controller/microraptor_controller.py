@@ -31,12 +31,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from microraptor_fmi.base import ParamSpec
-from pythonfmu.default_experiment import DefaultExperiment
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
-from microraptor import signals
-from microraptor.ndi import (
+from .microraptor import signals
+from .microraptor.ndi import (
     FlightState,
     NDIController,
     ReferenceState,
@@ -44,9 +44,8 @@ from microraptor.ndi import (
     default_config,
     outputs_dict,
 )
-from microraptor.params import default_params, param_table
+from .microraptor.params import default_params, param_table
 
-BUILD_ID = "dev"  # rewritten by the build
 
 DEFAULT_INPUTS = {
     "x_c": 0.0, "y_c": 0.0, "z_c": -51.0, "vx_c": 20.0, "vy_c": 0.0, "vz_c": 0.0,
@@ -63,7 +62,6 @@ class Controller(Fmi2Slave):
     """NDI controller of the Microraptor: four cascaded loops (Eq. 1-4)."""
 
     fmu_name = "Controller"
-    build_id = BUILD_ID
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

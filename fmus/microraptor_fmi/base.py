@@ -16,12 +16,20 @@ What it adds to pythonfmu 0.7.0 (which every FMU needs and none should repeat):
 * non-finite inputs, and inputs beyond their unit's plausible magnitude, are
   refused with a message naming the variable; the step is refused (``fmi2Discard``)
   until the host sets a valid value again;
-* a check, when the FMU's script is imported (the first thing pythonfmu does
-  in ``fmi2Instantiate``) and again at instantiation, that the host's Python
-  has the packages the FMU needs, and that no other build of the bundled core
-  is loaded in the process; the message names the missing package;
-* safe behaviour in native (C/C++/Java) hosts, where pythonfmu starts the
-  interpreter itself on a thread of its own (see "Native hosts" below).
+* a check, when the FMU's code is imported (inside ``fmi2Instantiate``), that
+  the host's Python has the packages the FMU needs; the message names the
+  missing package;
+* the reason of every refusal reaches the host's log: pythonfmu 0.7.0 drops the
+  messages queued by a call that raises (and reports "unknown error"), so a bad
+  parameter is logged when it is set, and initialisation is tried once on
+  entering initialisation mode, where a failure is logged and the call still
+  returns; ``fmi2ExitInitializationMode`` then refuses with ``fmi2Fatal``;
+* safe behaviour in native (C/C++/Java) hosts (see "Native hosts" below).
+
+Each instance runs its own copy of this package, the core and pythonfmu,
+imported by the FMU's entry module (``microraptor_fmu_loader_1``) from the
+instance's ``resources`` folder under a package name of its own; this module
+therefore imports the core and pythonfmu relatively.
 
 Native hosts
 ------------
@@ -33,26 +41,23 @@ inside ``PySlaveInstance::clearLogBuffer``, on whichever FMI call comes next.
 :meth:`MicroraptorSlave.log` therefore escapes ``%`` as ``%%``.
 
 When pythonfmu has started the interpreter (a native host), it finalises it
-from its library destructor at process exit, on its own thread.  By then the
-C++ static objects of ``libcasadi`` have been destroyed (their ``__cxa_atexit``
-handlers run before the loader's destructors), so every CasADi object still
-alive (an FMU's solver or compiled step, or a module-level cache of the core)
-crashed the host at exit in its destructor.  The base class holds no
+from its library destructor at process exit, on its own thread, after the C++
+static objects of ``libcasadi`` are destroyed.  The base class holds no
 reference cycle to the instance (getters and setters refer to it weakly), so
 ``fmi2FreeInstance`` destroys the instance and its CasADi objects at once, while
-CasADi is intact; :meth:`terminate` calls the :meth:`release` hook; and an
-``atexit`` guard, installed only in an interpreter that a native host started,
-keeps whatever CasADi objects are still alive at teardown (shared caches)
-from being destroyed after their library.
+CasADi is intact; :meth:`terminate` calls the :meth:`release` hook; and the
+entry module keeps whatever CasADi objects are still alive at teardown from
+being destroyed after their library.
 
-Subclasses implement :meth:`initialize` (called at the end of initialisation
-mode, parameters known) and :meth:`step` (one communication step).
+Subclasses implement :meth:`initialize` (parameters known; run on entering
+initialisation mode as a trial, and at its end for real) and :meth:`step` (one
+communication step).  A subclass whose outputs at initialisation depend on its
+parameters alone sets ``publish_on_enter`` so that a master propagating initial
+values sees them.
 """
 
 from __future__ import annotations
 
-import atexit
-import ctypes
 import gc
 import importlib
 import math
@@ -64,9 +69,9 @@ from dataclasses import dataclass
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
-from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
+from ..pythonfmu import Fmi2Slave
+from ..pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
+from ..pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
 
 from ._build import BUILD_ID as FMI_BUILD_ID
 from .units import unit_definitions
@@ -75,7 +80,7 @@ REQUIRED_PACKAGES: tuple[str, ...] = ("numpy", "scipy", "casadi")
 
 
 class FmuSetupError(RuntimeError):
-    """The FMU cannot run in this process (missing package, mixed builds, bad parameter)."""
+    """The FMU cannot run in this process (missing package, bad parameter)."""
 
 
 @dataclass(frozen=True)
@@ -128,100 +133,27 @@ def check_packages(packages: Iterable[str], fmu_name: str) -> None:
         raise FmuSetupError(msg)
 
 
-def check_environment(packages: Iterable[str], expected_build: str, fmu_name: str) -> None:
-    """Fail early, with a message naming the problem, if this process cannot run the FMU."""
-    check_packages(packages, fmu_name)
-    import microraptor  # bundled in resources/
-
-    loaded = {"microraptor": getattr(microraptor, "BUILD_ID", "?"), "microraptor_fmi": FMI_BUILD_ID}
-    for mod, got in loaded.items():
-        if got != expected_build:
-            where = getattr(sys.modules.get(mod), "__file__", "?")
-            raise FmuSetupError(
-                f"{fmu_name}: this FMU was built with core build '{expected_build}', but the process "
-                f"already has '{mod}' build '{got}' loaded (from {where}). FMUs of different builds "
-                f"cannot share one Python interpreter; rebuild all FMUs from one checkout."
-            )
-
-
-def check_own_modules(cls: type, resources: str | None, fmu_name: str) -> None:
-    """Refuse to run code that is not this FMU's own.
-
-    pythonfmu imports the FMU's script by module name; if a module of that name
-    is already loaded (another FMU built from a different copy, or the source
-    checkout imported by the host), the FMU would silently run that code
-    instead of its own.  ``resources`` is the FMU's resources folder (None for
-    an in-process instance created without one, which is not checked).
-    """
-    if not resources:
-        return
-    import inspect
-    from pathlib import Path
-
-    codes = [f.__code__.co_filename for f in vars(cls).values() if inspect.isfunction(f)]
-    if not codes:
-        return
-    where = Path(codes[0]).resolve().parent
-    try:
-        mine = Path(resources).resolve()
-    except (OSError, ValueError):
-        return
-    if where != mine:
-        raise FmuSetupError(
-            f"{fmu_name}: module '{cls.__module__}' is already loaded in this process from {where}, not "
-            f"from this FMU's resources ({mine}); two copies of one FMU cannot share an interpreter. "
-            f"Run built FMUs in a process that has not imported the source checkout."
-        )
-
-
-_NATIVE_MODULES = ("casadi",)
 _MAX_PLANS = 64  # reference lists remembered per instance (a host that varies them is served uncached)
-_KEPT_AT_TEARDOWN: list[Any] = []
-
-
-def _is_native_object(obj: Any) -> bool:
-    mod = getattr(type(obj), "__module__", None)
-    return isinstance(mod, str) and mod.split(".", 1)[0] in _NATIVE_MODULES
-
-
-def _keep_native_objects_at_teardown() -> None:
-    """``atexit`` (runs first in ``Py_FinalizeEx``): keep live CasADi objects from being destroyed.
-
-    In a native host this runs after ``libcasadi``'s static objects are gone,
-    so destroying a CasADi object now would crash; the process is ending and
-    the memory goes back with it.
-    """
-    keep = [obj for obj in gc.get_objects() if _is_native_object(obj)]
-    if keep:
-        _KEPT_AT_TEARDOWN.append(keep)
-        ctypes.pythonapi.Py_IncRef(ctypes.py_object(keep))
-
-
-def _install_teardown_guard() -> None:
-    # Only where a native host (through pythonfmu) started the interpreter: a Python host
-    # finalises it before any C++ static destructor runs, so nothing needs keeping there.
-    if not getattr(sys, "orig_argv", [""]):
-        atexit.register(_keep_native_objects_at_teardown)
+_BIG = sys.float_info.max  # no bound: inf and NaN still fail -_BIG <= v <= _BIG
 
 
 # The FMU script imports this module before any part of the core: a missing package is
 # reported here, inside fmi2Instantiate, with its name, instead of as an ImportError deep in
 # the core (or, for a lazily imported package, as a failure in the middle of a run).
 check_packages(REQUIRED_PACKAGES, "Microraptor FMU")
-_install_teardown_guard()
 
 
 class MicroraptorSlave(Fmi2Slave):
-    """Base class: see the module docstring.  Subclasses set ``fmu_name`` and ``build_id``."""
+    """Base class: see the module docstring.  Subclasses set ``fmu_name``."""
 
     fmu_name = "Microraptor"
-    build_id = "dev"
+    build_id = FMI_BUILD_ID
     required_packages: tuple[str, ...] = REQUIRED_PACKAGES
+    publish_on_enter = False  # initialize() runs for real on entering initialisation (outputs kept)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        check_environment(self.required_packages, self.build_id, self.fmu_name)
-        check_own_modules(type(self), self.resources, self.fmu_name)
+        check_packages(self.required_packages, self.fmu_name)
         self._values: dict[str, Any] = {}
         self._units: dict[str, str] = {}
         self._inputs: list[str] = []
@@ -229,8 +161,9 @@ class MicroraptorSlave(Fmi2Slave):
         self._params: dict[str, ParamSpec] = {}
         self._input_faults: dict[str, str] = {}
         self._real_names: dict[int, str] = {}
-        self._plans: dict[tuple[int, ...], tuple[tuple[str, ...], tuple[float, ...]]] = {}
+        self._plans: dict[tuple[int, ...], tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]] = {}
         self._limits: dict[str, float] = {}
+        self._set_by_host: set[str] = set()
         self._initialized = False
         self.time = 0.0
 
@@ -252,7 +185,7 @@ class MicroraptorSlave(Fmi2Slave):
     # checks as _set_value: a non-finite or implausible value is refused and logged).
     # A host asks for the same lists of references step after step: each list's names (and, for
     # setting, the plausible magnitudes) are looked up once and kept, keyed by the tuple.
-    def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...]]:
+    def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
         key = tuple(vrs)
         plan = self._plans.get(key)
         if plan is None:
@@ -261,22 +194,31 @@ class MicroraptorSlave(Fmi2Slave):
             if bad:
                 raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables")
             ns = tuple(names[vr] for vr in key)
-            # sys.float_info.max where no magnitude is set: inf and NaN fail -lim <= v <= lim
-            plan = (ns, tuple(self._limits.get(n, sys.float_info.max) for n in ns))
+            plan = (ns, *zip(*(self._bounds(n) for n in ns)))  # type: ignore[assignment]
             if len(self._plans) < _MAX_PLANS:
                 self._plans[key] = plan
         return plan
+
+    def _bounds(self, name: str) -> tuple[float, float]:
+        """What a Real may be set to without a closer look: its plausible magnitude, or its range."""
+        if name in self._limits:
+            return -self._limits[name], self._limits[name]
+        p = self._params.get(name)
+        lo = p.min if p is not None and p.min is not None else -_BIG
+        hi = p.max if p is not None and p.max is not None else _BIG
+        return lo, hi
 
     def get_real(self, vrs: list[int]) -> list[float]:
         vals = self._values
         return [float(vals[n]) for n in self._real_plan(vrs)[0]]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        names, limits = self._real_plan(vrs)
+        names, lows, highs = self._real_plan(vrs)
+        self._set_by_host.update(names)
         vals = self._values
         if not self._input_faults:
-            for name, lim, value in zip(names, limits, values, strict=True):
-                if -lim <= value <= lim:
+            for name, lo, hi, value in zip(names, lows, highs, values, strict=True):
+                if lo <= value <= hi:
                     vals[name] = float(value)
                 else:
                     self._set_value(name, float(value))
@@ -285,19 +227,37 @@ class MicroraptorSlave(Fmi2Slave):
                 self._set_value(name, float(value))
 
     def _set_value(self, name: str, value: Any) -> None:
-        if isinstance(value, float):
-            limit = self._limits.get(name)
-            why = ("is not finite" if not math.isfinite(value) else
-                   f"exceeds the plausible magnitude {limit:g}" if limit is not None and abs(value) > limit
-                   else None)
-            if why is not None:
-                kind = "parameter" if name in self._params else "input"
-                msg = f"{self.fmu_name}: {kind} '{name}' = {value} {why} at t = {self.time:.6g} s"
-                self._input_faults[name] = msg
-                self.log(msg, Fmi2Status.error)
-                return
-            self._input_faults.pop(name, None)  # a valid value again: the fault is over
+        """Set a variable, refusing (and logging, now: see the module docstring) a value it cannot take."""
+        self._set_by_host.add(name)
+        why = self._refusal(name, value)
+        if why is not None:
+            kind = "parameter" if name in self._params else "input"
+            msg = f"{self.fmu_name}: {kind} '{name}' = {value} {why}"
+            if kind == "input":
+                msg += f" at t = {self.time:.6g} s"
+            self._input_faults[name] = msg
+            self.log(msg, Fmi2Status.error)
+            return
+        self._input_faults.pop(name, None)  # a valid value again: the fault is over
         self._values[name] = value
+
+    def _refusal(self, name: str, value: Any) -> str | None:
+        if isinstance(value, float) and not math.isfinite(value):
+            return "is not finite"
+        limit = self._limits.get(name)
+        if limit is not None and abs(value) > limit:
+            return f"exceeds the plausible magnitude {limit:g}"
+        p = self._params.get(name)
+        if p is not None and p.type != "Boolean":
+            if p.min is not None and value < p.min:
+                return f"is below its minimum {p.min:g}"
+            if p.max is not None and value > p.max:
+                return f"is above its maximum {p.max:g}"
+        return None
+
+    def set_by_host(self, name: str) -> bool:
+        """Whether the host has set ``name`` (an input never set holds what the FMU chooses)."""
+        return name in self._set_by_host
 
     @staticmethod
     def _describe(desc: str, unit: str) -> str:
@@ -309,7 +269,7 @@ class MicroraptorSlave(Fmi2Slave):
         A Real input beyond its unit's plausible magnitude (``signals.PLAUSIBLE_MAGNITUDE``)
         is refused like a non-finite one.
         """
-        from microraptor.signals import plausible_magnitude  # the bundled core, checked by now
+        from ..microraptor.signals import plausible_magnitude  # this FMU's copy of the core
 
         caus = Fmi2Causality.input if causality == "input" else Fmi2Causality.output
         for s in signals:
@@ -371,14 +331,10 @@ class MicroraptorSlave(Fmi2Slave):
         for name, msg in self._input_faults.items():
             if name in self._params:  # refused when it was set: initialisation must fail too
                 raise FmuSetupError(msg)
-        for name, p in self._params.items():
-            val = self._values[name]
-            if p.type == "Real" and not math.isfinite(val):
-                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is not finite")
-            if p.min is not None and val < p.min:
-                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is below its minimum {p.min}")
-            if p.max is not None and val > p.max:
-                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {val} is above its maximum {p.max}")
+        for name in self._params:
+            why = self._refusal(name, self._values[name])
+            if why is not None:
+                raise FmuSetupError(f"{self.fmu_name}: parameter '{name}' = {self._values[name]} {why}")
 
     # ------------------------------------------------------------------ logging
     def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
@@ -391,28 +347,32 @@ class MicroraptorSlave(Fmi2Slave):
         super().log(str(msg).replace("%", "%%"), status, category)
 
     # ------------------------------------------------------------------ FMI calls
-    def _guard(self, what: str, fn: Callable[[], Any]) -> Any:
-        try:
-            return fn()
-        except Exception as exc:
-            tb = traceback.format_exc()
-            self.log(f"{self.fmu_name}: {what} failed at t = {self.time:.6g} s: {exc}\n{tb}", Fmi2Status.error)
-            raise FmuSetupError(f"{self.fmu_name}: {what} failed: {exc}") from exc
+    def _initialize_checked(self) -> None:
+        self.check_parameters()
+        self.initialize()
 
     def enter_initialization_mode(self) -> None:
-        # Parameters are set by now (the host sets them before or in initialisation mode);
-        # outputs that depend on parameters only are published here, so a master that
-        # propagates initial values sees the real initial outputs, not the build-time defaults.
-        self._guard("entering initialisation", self.prepare)
+        # Parameters are set by now (the host sets them before or in initialisation mode).
+        # Initialisation is tried here, where a failure can still be logged (a call that raises
+        # loses its messages: see the module docstring); it runs for real at the end of the mode.
+        # Outputs that depend on parameters only are published here (publish_on_enter), so a
+        # master that propagates initial values sees the real initial outputs.
+        kept = None if self.publish_on_enter else {n: self._values[n] for n in self._outputs}
+        try:
+            self._initialize_checked()
+        except Exception as exc:
+            self.log(f"{self.fmu_name}: initialisation failed: {exc}\n{traceback.format_exc()}", Fmi2Status.error)
+        finally:
+            if kept is not None:
+                self._values.update(kept)
 
     def exit_initialization_mode(self) -> None:
-        def run() -> None:
-            self.check_parameters()
-            self.initialize()
-            self._initialized = True
-
-        # An error here must stop the host: raising gives fmi2Fatal with our message.
-        self._guard("initialisation", run)
+        # An error here must stop the host: raising gives fmi2Fatal (its reason was logged on entry).
+        try:
+            self._initialize_checked()
+        except Exception as exc:
+            raise FmuSetupError(f"{self.fmu_name}: initialisation failed: {exc}") from exc
+        self._initialized = True
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
@@ -446,11 +406,8 @@ class MicroraptorSlave(Fmi2Slave):
     def release(self) -> None:
         """Called from :meth:`terminate`: drop compiled functions and solvers (default: nothing)."""
 
-    def prepare(self) -> None:
-        """Called on entering initialisation mode: publish parameter-only initial outputs."""
-
     def initialize(self) -> None:
-        """Called once at the end of initialisation mode (parameters are set)."""
+        """Called on entering initialisation mode and at its end (parameters are set); idempotent."""
 
     def step(self, t: float, h: float) -> None:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -8,25 +8,30 @@ inside each communication step of length h; actuators with first-order lags,
 exact rate and position limits.  Every vehicle value of ``vehicle.toml`` is a
 parameter (flat name, SI unit), so an SSV file can override it.
 
-With its default inputs and parameters the FMU starts trimmed in level cruise
-at 20 m/s (lift fan off), so ``fmpy simulate Plant.fmu`` flies it open loop.
+With ``trim_initial`` (the default) the FMU starts trimmed in straight flight at
+``(vx0, vy0, vz0)`` for its vehicle parameters, and every command input (and
+``fan_on``) that the host never sets holds that trim's value: ``fmpy simulate
+Plant.fmu --start-values vx0 25`` flies a trimmed 25 m/s cruise open loop, and
+``--start-values mass.m 6`` trims for the heavier vehicle.  The inputs' declared
+start values are the trim at the default parameters (level flight at 20 m/s,
+lift fan off), which FMI fixes in the model description; an input the host sets,
+as every closed loop does, is used as set.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from microraptor_fmi.base import ParamSpec
-from pythonfmu.default_experiment import DefaultExperiment
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
-from microraptor import frames, signals
-from microraptor.params import VehicleParams, default_params, param_table
-from microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
-from microraptor.plant import Plant as PlantModel
-from microraptor.trim import trim
+from .microraptor import frames, signals
+from .microraptor.params import VehicleParams, default_params, param_table
+from .microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
+from .microraptor.plant import Plant as PlantModel
+from .microraptor.trim import trim
 
-BUILD_ID = "dev"  # rewritten by the build
 
 DEFAULT_V0 = (20.0, 0.0, 0.0)
 _CMD = CMD_NAMES[:8]
@@ -50,7 +55,7 @@ class Plant(Fmi2Slave):
     """Microraptor 6-DOF plant: thrust-vectoring engines, lift fan with vane, four surfaces."""
 
     fmu_name = "Plant"
-    build_id = BUILD_ID
+    publish_on_enter = True  # its outputs at t0 depend on its parameters alone
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -78,7 +83,7 @@ class Plant(Fmi2Slave):
 
     @staticmethod
     def _initial_outputs(state: PlantState) -> list[float]:
-        from microraptor.plant import outputs
+        from .microraptor.plant import outputs
 
         return [float(v) for v in outputs(state.x, state.a)]
 
@@ -86,16 +91,18 @@ class Plant(Fmi2Slave):
         flat = {p.name: self.value(p.name) for p in param_table()}
         return default_params().replace(flat)
 
-    def prepare(self) -> None:
-        self.check_parameters()
-        self.initialize()
-
     def initialize(self) -> None:
         vp = self.vehicle_params()
         pos = tuple(self.values(("x0", "y0", "z0")))
         vel = tuple(self.values(("vx0", "vy0", "vz0")))
         if self.value("trim_initial"):
-            state = trim(vel, pos, vp, fan_on=bool(self.value("trim_fan_on"))).state
+            fan_on = bool(self.value("trim_fan_on"))
+            trimmed = trim(vel, pos, vp, fan_on=fan_on)
+            state = trimmed.state
+            held = dict(zip(CMD_NAMES, trimmed.commands, strict=False)) | {"fan_on": fan_on}
+            for name, value in held.items():  # inputs the host never set hold the trim
+                if name in self._inputs and not self.set_by_host(name):
+                    self._values[name] = type(self._values[name])(value)
         else:
             q = frames.euler_to_quat(*self.values(("phi0", "theta0", "psi0")))
             x = [*pos, *vel, *q, *self.values(("p0", "q0", "r0"))]

@@ -18,15 +18,14 @@ DefaultExperiment plays Example 1 (280 s).
 
 from __future__ import annotations
 
-from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from microraptor_fmi.base import ParamSpec
-from pythonfmu.default_experiment import DefaultExperiment
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
-from microraptor import signals
-from microraptor.scenario import Scenario as ScenarioModel
-from microraptor.scenario import ScenarioData, scenario_param_table
+from .microraptor import signals
+from .microraptor.scenario import Scenario as ScenarioModel
+from .microraptor.scenario import ScenarioData, scenario_param_table
 
-BUILD_ID = "dev"  # rewritten by the build
 
 _OUT_NAMES = [s.name for s in signals.SCENARIO_OUTPUTS]
 
@@ -35,7 +34,7 @@ class Scenario(Fmi2Slave):
     """Reference path, Eq. 22 disturbance and lift-fan schedule of the paper's flight examples."""
 
     fmu_name = "Scenario"
-    build_id = BUILD_ID
+    publish_on_enter = True  # its outputs at t0 depend on its parameters alone
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -61,9 +60,6 @@ class Scenario(Fmi2Slave):
         out = model.outputs(t)
         out["fan_on"] = bool(out["fan_on"])
         self.set_outputs(_OUT_NAMES, [out[n] for n in _OUT_NAMES])
-
-    def prepare(self) -> None:
-        self.initialize()
 
     def initialize(self) -> None:
         data = ScenarioData.from_flat({p.name: self.value(p.name) for p in scenario_param_table()})

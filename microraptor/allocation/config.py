@@ -290,7 +290,8 @@ def _validate(cfg: AllocationConfig) -> None:
 @lru_cache(maxsize=1)
 def default_config() -> AllocationConfig:
     """The allocation data of ``microraptor/data/allocation.toml``."""
-    text = resources.files("microraptor").joinpath("data/allocation.toml").read_text("utf-8")
+    core = __package__.rsplit(".", 1)[0]  # this copy of the core, whatever its package is named
+    text = resources.files(core).joinpath("data/allocation.toml").read_text("utf-8")
     return config_from_dict(tomllib.loads(text))
 
 

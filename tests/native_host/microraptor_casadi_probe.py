@@ -13,12 +13,9 @@ import sys
 import types
 
 import casadi as ca
-from microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from microraptor_fmi.base import ParamSpec
-
-from microraptor.signals import Signal
-
-BUILD_ID = "dev"  # rewritten by the build
+from .microraptor.signals import Signal
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
 
 PERCENT_MESSAGE = "progress 100% done, %s %d %n %%"
 _CACHE_MODULE = "microraptor_casadi_probe_cache"
@@ -41,7 +38,6 @@ class CasadiProbe(Fmi2Slave):
     """Evaluates one per-instance and one shared CasADi function per step."""
 
     fmu_name = "CasadiProbe"
-    build_id = BUILD_ID
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -89,7 +89,7 @@ class CasadiCodegenBackend:
         self._tol_pr = float(opts.get("tol_pr", _SQP_DEFAULTS["tol_pr"]))
         self._tol_du = float(opts.get("tol_du", _SQP_DEFAULTS["tol_du"]))
         solver_name, self.library = library_for(nlp, opts)
-        self._lib = _Loaded.get(solver_name, self.library, nlp)
+        self._lib = _Loaded(solver_name, self.library, nlp)
         self.solver = self._lib.function
 
     def solve(self, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
@@ -141,29 +141,18 @@ _ZERO = np.zeros(0)
 
 
 class _Loaded:
-    """One loaded library per process, shared by every back end that uses it.
+    """The solver library as this back end's own: a private copy, its function and bound buffer.
 
-    The generated code keeps its working memory in static slots, one per live
-    caller; sharing one function and buffer (with a lock around each solve) keeps
-    a process at one slot whatever the number of allocators.
+    The generated code keeps its working memory in static slots of the library; a
+    private copy (:func:`microraptor.codegen.load`) gives each back end slots no other
+    allocator, instance or earlier run has written.
     """
-
-    _all: dict[Path, _Loaded] = {}
-    _guard = threading.Lock()
 
     def __init__(self, solver_name: str, library: Path, nlp: NLPDefinition) -> None:
         f = load(solver_name, library)
         self.function = f
         self.lock = threading.Lock()
         self.inputs, self.outputs, self.buffer, self.trigger = bind_buffer(f, nlp)
-
-    @classmethod
-    def get(cls, solver_name: str, library: Path, nlp: NLPDefinition) -> _Loaded:
-        with cls._guard:
-            lib = cls._all.get(library)
-            if lib is None:
-                lib = cls._all[library] = cls(solver_name, library, nlp)
-            return lib
 
 
 def compile_all(out: Path, options: Mapping[str, Any] | None = None) -> list[Path]:
