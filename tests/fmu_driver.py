@@ -2,12 +2,12 @@
 
 Shared by the built-FMU tests of every component.
 
-A built FMU refuses to run in a process that has imported the source
-checkout's core or wrapper modules (a different build; see
-``microraptor_fmi.base.check_own_modules``), and a pytest process has.  So the
-built-FMU tests call :func:`isolated`, which runs one of this module's
-functions (for example :func:`run_sequence`) in a fresh interpreter whose
-import path holds only this folder, and returns its (picklable) result.
+A built FMU runs its own copy of its code in any process (the pytest process
+has imported the checkout's core besides).  The built-FMU tests compare with
+runs in a fresh interpreter through :func:`isolated`, which calls one of this
+module's functions (for example :func:`run_sequence`) in a new process whose
+import path holds only this folder, and returns its (picklable) result: the
+reference of an FMU loaded once, in a process that loaded nothing else.
 """
 
 from __future__ import annotations
@@ -186,6 +186,13 @@ def simulate_default(fmu: str | Path) -> dict[str, Any]:
 
     res = simulate_fmu(str(fmu))
     return {name: res[name] for name in res.dtype.names}
+
+
+def simulate_for(fmu: str | Path, stop_time: float, output_interval: float) -> np.ndarray:
+    """``fmpy.simulate_fmu`` from 0 to ``stop_time`` (fmpy's default: extract, run, delete)."""
+    from fmpy import simulate_fmu
+
+    return simulate_fmu(str(fmu), stop_time=stop_time, output_interval=output_interval)
 
 
 _BOOT = """

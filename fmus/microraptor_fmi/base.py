@@ -73,7 +73,9 @@ from ..pythonfmu import Fmi2Slave
 from ..pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from ..pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
 
+from ..microraptor.errors import ParameterError
 from ._build import BUILD_ID as FMI_BUILD_ID
+from .host_logger import HostLogger
 from .units import unit_definitions
 
 REQUIRED_PACKAGES: tuple[str, ...] = ("numpy", "scipy", "casadi")
@@ -154,6 +156,7 @@ class MicroraptorSlave(Fmi2Slave):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         check_packages(self.required_packages, self.fmu_name)
+        self._host_logger = HostLogger(kwargs.get("logger"), self.instance_name)
         self._values: dict[str, Any] = {}
         self._units: dict[str, str] = {}
         self._inputs: list[str] = []
@@ -344,9 +347,21 @@ class MicroraptorSlave(Fmi2Slave):
         pythonfmu 0.7.0 passes the text as the logger's printf *format*; an
         unescaped ``%`` crashes a native host (see the module docstring).
         """
-        super().log(str(msg).replace("%", "%%"), status, category)
+        text = str(msg).replace("%", "%%")
+        super().log(text, status, category)
+        if status >= Fmi2Status.warning and not self._host_logger.host_logging_on():
+            self._host_logger.send(status, category or f"logStatus{status.name.capitalize()}", text)
+
+    def _log_before_raise(self, msg: str, status: Fmi2Status = Fmi2Status.fatal) -> None:
+        """Log a message that must survive the call raising (pythonfmu drops the call's queue then)."""
+        text = str(msg).replace("%", "%%")
+        self._host_logger.send(status, f"logStatus{status.name.capitalize()}", text)
 
     # ------------------------------------------------------------------ FMI calls
+    def _failure(self, what: str, exc: Exception) -> str:
+        """One line naming the FMU and the reason (a refusal of ours already names the FMU)."""
+        return str(exc) if isinstance(exc, FmuSetupError) else f"{self.fmu_name}: {what} failed: {exc}"
+
     def _initialize_checked(self) -> None:
         self.check_parameters()
         self.initialize()
@@ -361,7 +376,8 @@ class MicroraptorSlave(Fmi2Slave):
         try:
             self._initialize_checked()
         except Exception as exc:
-            self.log(f"{self.fmu_name}: initialisation failed: {exc}\n{traceback.format_exc()}", Fmi2Status.error)
+            why = "" if isinstance(exc, (FmuSetupError, ParameterError)) else f"\n{traceback.format_exc()}"
+            self.log(self._failure("initialisation", exc) + why, Fmi2Status.error)
         finally:
             if kept is not None:
                 self._values.update(kept)
@@ -371,7 +387,9 @@ class MicroraptorSlave(Fmi2Slave):
         try:
             self._initialize_checked()
         except Exception as exc:
-            raise FmuSetupError(f"{self.fmu_name}: initialisation failed: {exc}") from exc
+            msg = self._failure("initialisation", exc)
+            self._log_before_raise(msg)
+            raise FmuSetupError(msg) from exc
         self._initialized = True
 
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
