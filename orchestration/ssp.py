@@ -42,13 +42,14 @@ path checked: no absolute paths, no ``..``, no links, bounded total size.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import shutil
 import stat
 import tempfile
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from decimal import Decimal, InvalidOperation
 from functools import cache
@@ -310,6 +311,34 @@ class SystemStructure:
         new = tuple(replace(c, parameters=comps[c.name]) for c in self.components)
         return replace(self, components=new, unbound=tuple(unbound))
 
+    def with_source(self, element: str, path: str | Path) -> SystemStructure:
+        """Return a copy whose component ``element`` runs the FMU ``path`` (its connectors and bindings kept).
+
+        Nothing is checked against the new FMU here (see
+        :func:`orchestration.master.check_against_fmus`); ``path`` must exist.
+        """
+        p = Path(path)
+        if element not in {c.name for c in self.components}:
+            raise SspError(f"{self.ssd_path}: no element {element!r} to replace"
+                           f"{did_you_mean(element, [c.name for c in self.components])}")
+        if not p.exists():
+            raise SspError(f"{p}: no such FMU (replacing element {element!r})")
+        new = tuple(replace(c, source=str(p), path=p) if c.name == element else c for c in self.components)
+        return replace(self, components=new)
+
+
+def did_you_mean(name: str, candidates: Iterable[str]) -> str:
+    """``"; did you mean 'vx0'?"`` for the closest of ``candidates`` to ``name`` (difflib, ignoring case), or ``""``."""
+    folded: dict[str, str] = {}
+    for c in candidates:
+        folded.setdefault(c.lower(), c)
+    close = [folded[m] for m in difflib.get_close_matches(name.lower(), list(folded), n=3, cutoff=0.6)]
+    if not close:
+        return ""
+    quoted = [repr(c) for c in close]
+    listed = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+    return f"; did you mean {listed}?"
+
 
 # --------------------------------------------------------------------------- time
 def seconds_to_ns(value: float | str | Decimal) -> int:
@@ -512,6 +541,17 @@ def _resolve_uri(uri: str, base: Path, root: Path | None, where: Location, what:
     return p
 
 
+def _look_up(p: Path, search_dirs: Sequence[Path]) -> Path:
+    """``p`` if it exists, else the first file of that name in ``search_dirs``, else ``p``."""
+    if not search_dirs or p.exists():
+        return p
+    for d in search_dirs:
+        cand = Path(d) / p.name
+        if cand.exists():
+            return cand
+    return p
+
+
 # --------------------------------------------------------------------------- values
 def _bool(text: str) -> bool:
     return text.strip() in ("true", "1")
@@ -576,7 +616,8 @@ def _parse_transformation(parent: etree._Element, path: Path, ns: str = "ssc") -
 
 
 def _parse_bindings(
-    element: etree._Element, ssd_path: Path, root: Path | None, base_dir: Path
+    element: etree._Element, ssd_path: Path, root: Path | None, base_dir: Path,
+    search_dirs: Sequence[Path] = (),
 ) -> list[ParameterValue]:
     """All values of an element's ParameterBindings, in document order, names after prefix and mapping."""
     values: list[ParameterValue] = []
@@ -592,7 +633,7 @@ def _parse_bindings(
         if source:
             if binding.get("sourceBase", "SSD") == "component":
                 raise SspError(f"{where}: ssd:ParameterBinding sourceBase='component' is not supported")
-            ssv_path = _resolve_uri(source, base_dir, root, where, "parameter source")
+            ssv_path = _look_up(_resolve_uri(source, base_dir, root, where, "parameter source"), search_dirs)
             pset = parse_xml(ssv_path, "ssv")
             pvals = _parse_parameter_set(pset, ssv_path)
         elif inline is not None:
@@ -607,7 +648,8 @@ def _parse_bindings(
         if mel is not None:
             msrc = mel.get("source")
             if msrc:
-                mpath = _resolve_uri(msrc, base_dir, root, _loc(ssd_path, mel), "parameter mapping")
+                mpath = _look_up(_resolve_uri(msrc, base_dir, root, _loc(ssd_path, mel), "parameter mapping"),
+                                 search_dirs)
                 mapping = _parse_mapping(parse_xml(mpath, "ssm"), mpath)
             else:
                 inner = mel.find("ssm:ParameterMapping", NS)
@@ -714,6 +756,7 @@ def load(
     extract_dir: str | Path | None = None,
     check_sources: bool = True,
     extra_parameters: Iterable[ParameterValue] = (),
+    search_dirs: Sequence[str | Path] = (),
 ) -> SystemStructure:
     """Load, validate and check a system structure.
 
@@ -727,6 +770,10 @@ def load(
         Require every component's FMU file to exist.
     extra_parameters
         Values with hierarchical names (``Element.name``) bound after the SSD's own bindings.
+    search_dirs
+        Folders where a source (FMU, SSV, SSM) of an SSD folder or ``.ssd`` file that is not
+        where the SSD places it is looked up by its file name, in order (not for archives).
+        A source tree whose ``resources/...`` are made by a build uses it.
 
     Raises
     ------
@@ -736,6 +783,7 @@ def load(
     ssd_path, keep, from_archive = resolve_input(path, extract_dir)
     root_dir = ssd_path.parent if from_archive else None
     base_dir = ssd_path.parent
+    search = () if from_archive else tuple(Path(d) for d in search_dirs)
     root = parse_xml(ssd_path, "ssd")
     system = root.find("ssd:System", NS)
     units = _parse_units(root)
@@ -762,7 +810,7 @@ def load(
         if impl not in ("any", "CoSimulation"):
             raise SspError(f"{where}: Component {name!r}: implementation {impl!r} is not supported")
         source = el.get("source")
-        fmu_path = _resolve_uri(source, base_dir, root_dir, where, f"Component {name!r} source")
+        fmu_path = _look_up(_resolve_uri(source, base_dir, root_dir, where, f"Component {name!r} source"), search)
         if check_sources and not fmu_path.is_file():
             raise SspError(f"{where}: Component {name!r}: source {source!r} not found ({fmu_path})")
         hint = None
@@ -778,7 +826,7 @@ def load(
                     raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint value {hint} "
                                    "must be a positive number of seconds")
         params: dict[str, ParameterValue] = {}
-        for pv in _parse_bindings(el, ssd_path, root_dir, base_dir):
+        for pv in _parse_bindings(el, ssd_path, root_dir, base_dir, search):
             params[pv.name] = pv
         connectors = _parse_connectors(el, ssd_path, f"Component {name!r}")
         components.append(Component(name, source, fmu_path, ctype, impl, connectors, params, hint, where))
@@ -786,7 +834,7 @@ def load(
     by_name = {c.name: c for c in components}
 
     # system-level bindings: hierarchical names, bound after (and so over) component-level ones
-    sys_values = _parse_bindings(system, ssd_path, root_dir, base_dir)
+    sys_values = _parse_bindings(system, ssd_path, root_dir, base_dir, search)
 
     connections = _parse_connections(system, ssd_path, by_name, {c.name for c in sys_connectors}, units)
     order = _parse_order(system, ssd_path, by_name)
