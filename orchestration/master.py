@@ -267,6 +267,26 @@ def _shared_logger() -> Any:
 _CTYPE = {"Real": ctypes.c_double, "Integer": ctypes.c_int, "Boolean": ctypes.c_int,
           "String": ctypes.c_char_p}
 
+MAX_REASON_CHARS = 400
+"""Longest FMU message quoted in an error line (characters)."""
+
+
+def _from_pythonfmu(text: str) -> bool:
+    """pythonfmu's own message for a Python exception that reached it (the FMU's reason, if any, came before).
+
+    It reads ``Fatal py exception encountered: [doStep] PyObject_CallMethod`` and, on the next line, the
+    exception, or ``unknown error`` when pythonfmu had lost it.
+    """
+    return text.lstrip().startswith("Fatal py exception encountered")
+
+
+def _quoted(text: str, first_line: bool) -> str:
+    """An FMU message for an error line: its first line (a traceback may follow), or all of it on one line."""
+    if first_line:
+        text = next((ln for ln in text.splitlines() if ln.strip()), "")
+    text = " ".join(text.split())
+    return text if len(text) <= MAX_REASON_CHARS else text[:MAX_REASON_CHARS - 3] + "..."
+
 
 class FmuSlave:
     """One FMI 2.0 Co-Simulation FMU instance through fmpy.
@@ -291,6 +311,10 @@ class FmuSlave:
         self.path = Path(fmu_path)
         self.time = 0.0
         self.log_tail: collections.deque[str] = collections.deque(maxlen=20)
+        self._messages = 0
+        self._errors: collections.deque[tuple[int, str, str]] = collections.deque(maxlen=20)
+        """Error and Fatal messages since the FMU last completed a step or its initialisation:
+        (number of the message, status label, text)."""
         self.failed_status: int | None = None
         """FMI status of the call that failed (2 Discard, 3 Error, 4 Fatal), None while healthy."""
         inspect_fmu_archive(self.path, f"Component {name!r}")
@@ -332,14 +356,35 @@ class FmuSlave:
     def _on_message(self, status: int, text: str) -> None:
         label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
         self.log_tail.append(f"[{label}] {text}")
+        self._messages += 1
+        if status >= 3:
+            self._errors.append((self._messages, label, text))
         (log.warning if status >= 1 else log.debug)("%s: [%s] %s", self.name, label, text)
+
+    def _reason(self) -> str:
+        """The FMU's own account of a failure, for the error line: ``"; last FMU ...: [Error] ..."``.
+
+        The FMU's last Error or Fatal message since it last completed a step or its initialisation
+        (its first line: a traceback may follow), so a value that the FMU refused, naming it, when
+        it was set is still the reason when a later call fails.  pythonfmu's own "Fatal py exception
+        encountered: ..." (logged after the FMU's reason, and "unknown error" when pythonfmu lost the
+        exception) is quoted only when the FMU logged no error itself; without either, the last
+        message of any level.  "last FMU message" when the one quoted is the last the FMU logged,
+        "last FMU error" when messages of a lower level or pythonfmu's came after it.
+        """
+        own = [e for e in self._errors if not _from_pythonfmu(e[2])]
+        if own or self._errors:
+            number, label, text = own[-1] if own else self._errors[-1]
+            which = "message" if number == self._messages else "error"
+            return f"; last FMU {which}: [{label}] {_quoted(text, first_line=bool(own))}"
+        return f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
 
     def _fail(self, function: str, status: int, detail: str = "") -> None:
         self.failed_status = status
         label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else f"illegal status {status}"
-        tail = f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
         raise SimulationError(
-            f"Component {self.name!r}: {function} returned {label}{detail} at t = {self.time:.9g} s{tail}"
+            f"Component {self.name!r}: {function} returned {label}{detail} at t = {self.time:.9g} s"
+            f"{self._reason()}"
         )
 
     def _check(self, function: str, status: int) -> None:
@@ -387,8 +432,7 @@ class FmuSlave:
         try:
             self._fmu.instantiate(callbacks=cb, loggingOn=self._logging_on)
         except Exception as exc:
-            tail = f"; last FMU message: {self.log_tail[-1]}" if self.log_tail else ""
-            raise SimulationError(f"Component {self.name!r}: fmi2Instantiate failed{tail}") from exc
+            raise SimulationError(f"Component {self.name!r}: fmi2Instantiate failed{self._reason()}") from exc
         self._c = self._fmu.component
         self._fns = self._fmu._functions
         self._state = "instantiated"
@@ -399,6 +443,7 @@ class FmuSlave:
     def exit_initialization(self) -> None:
         self._check("fmi2ExitInitializationMode", self._fns["fmi2ExitInitializationMode"](self._c))
         self._state = "stepping"
+        self._errors.clear()
 
     def _buffers(self, typ: str, vrs: tuple[int, ...], direction: str) -> Any:
         key = (typ, vrs, direction)
@@ -458,6 +503,8 @@ class FmuSlave:
             if status != 1:
                 self._fail("fmi2DoStep", status, f" (step {t:.9g} s + {h:.9g} s)")
             self._check("fmi2DoStep", status)
+        if self._errors:
+            self._errors.clear()
         self.time = t + h
 
     def terminate(self) -> None:
