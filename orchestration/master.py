@@ -74,6 +74,7 @@ from .ssp import (
     Bound,
     ParameterValue,
     SystemStructure,
+    did_you_mean,
     refuse_doctype,
     seconds_to_ns,
     secure_parser,
@@ -98,6 +99,42 @@ class VariableInfo:
     variability: str = "continuous"
     initial: str | None = None
     start: Any = None
+    unit: str | None = None
+    description: str | None = None
+
+
+def variables_of(md: Any) -> dict[str, VariableInfo]:
+    """Name -> :class:`VariableInfo` of every model variable of an fmpy model description.
+
+    Enumerations are Integers for the master; ``unit`` is the variable's own or its declared type's.
+    """
+    out: dict[str, VariableInfo] = {}
+    for v in md.modelVariables:
+        unit = v.unit or (getattr(v.declaredType, "unit", None) if v.declaredType is not None else None)
+        out[v.name] = VariableInfo(v.name, v.valueReference, "Integer" if v.type == "Enumeration" else v.type,
+                                   v.causality, v.variability, v.initial, v.start, unit, v.description)
+    return out
+
+
+def read_variables(path: Path, where: str) -> dict[str, VariableInfo]:
+    """The variables of the FMU at ``path`` (file or extracted folder), read securely; no FMU code runs.
+
+    Raises
+    ------
+    SspError
+        Not an FMU, a hostile or unreadable model description, or not FMI 2.0 Co-Simulation;
+        the message starts with ``where``.
+    """
+    from fmpy import read_model_description
+
+    inspect_fmu_archive(path, where)
+    try:
+        md = read_model_description(str(path), validate=False)
+    except Exception as exc:  # fmpy raises plain exceptions for bad archives/XML
+        raise SspError(f"{where}: cannot read the FMU {path}: {exc}") from None
+    if md.fmiVersion != "2.0" or md.coSimulation is None:
+        raise SspError(f"{where}: {path} is not an FMI 2.0 Co-Simulation FMU")
+    return variables_of(md)
 
 
 class Slave(Protocol):
@@ -325,11 +362,7 @@ class FmuSlave:
         if md.fmiVersion != "2.0" or md.coSimulation is None:
             raise SspError(f"Component {name!r}: {self.path} is not an FMI 2.0 Co-Simulation FMU")
         self.model_description = md
-        self.variables: dict[str, VariableInfo] = {
-            v.name: VariableInfo(v.name, v.valueReference, "Integer" if v.type == "Enumeration" else v.type,
-                                 v.causality, v.variability, v.initial, v.start)
-            for v in md.modelVariables
-        }
+        self.variables: dict[str, VariableInfo] = variables_of(md)
         self.feedthrough = feedthrough_of(md)
         self._tmp: str | None = None
         self._fmu: Any = None
@@ -633,7 +666,9 @@ class Execution:
         try:
             return self.slaves[i].variables[var]
         except KeyError:
-            raise SspError(f"Component {self.slaves[i].name!r} has no variable {var!r}") from None
+            names = self.slaves[i].variables
+            raise SspError(f"Component {self.slaves[i].name!r} has no variable {var!r}"
+                           f"{did_you_mean(var, names)}") from None
 
     def connect(self, src: str, src_var: str, dst: str, dst_var: str,
                 transform: Callable[[Any], Any] | None = None, delayed: bool = False) -> None:
@@ -671,7 +706,11 @@ class Execution:
     def set_start_value(self, slave: str, var: str, value: Any, where: str = "start value") -> None:
         """Set a variable before initialisation (a parameter binding or a start value)."""
         i = self.index(slave)
-        v = self.variable(i, var)
+        variables = self.slaves[i].variables
+        if var not in variables:
+            settable = [n for n, x in variables.items() if settable_before_init(x)]
+            raise SspError(f"{where}: Component {slave!r} has no variable {var!r}{did_you_mean(var, settable)}")
+        v = variables[var]
         if not settable_before_init(v):
             raise SspError(f"{where}: {slave}.{var} (causality {v.causality}, variability {v.variability}, "
                            f"initial {v.initial}) cannot be set")
@@ -953,8 +992,9 @@ def _check_component(comp: Any, variables: Mapping[str, VariableInfo]) -> tuple[
     for name, pv in comp.parameters.items():
         v = variables.get(name)
         if v is None:
+            settable = [n for n, x in variables.items() if settable_before_init(x)]
             warnings.append(f"{pv.origin}: parameter {name!r} matches no variable of Component "
-                            f"{comp.name!r}")
+                            f"{comp.name!r}{did_you_mean(name, settable)}")
             continue
         if not settable_before_init(v):
             errors.append(f"{pv.origin}: {comp.name}.{name} (causality {v.causality}, variability "
@@ -1019,18 +1059,45 @@ def loop_message(cycle: Sequence[Any]) -> str:
             "declares how to break it (annotate one with mr:Delay)")
 
 
-def check_against_fmus(structure: SystemStructure, *, lenient_parameters: bool = False) -> FmuCheck:
+def ignored(unbound: str) -> str:
+    """The warning for a parameter value that matches nothing and is ignored."""
+    return f"{unbound} (ignored)" if unbound.endswith("?") else f"{unbound}; ignored"
+
+
+def unbound_error(unbound: str, option: str) -> str:
+    """The error for a parameter value that matches nothing (``option`` ignores it instead)."""
+    guess = "" if unbound.endswith("?") else "a misspelt name? "
+    return f"{unbound} ({guess}{option} ignores it)"
+
+
+def unbound_elements(structure: SystemStructure) -> list[str]:
+    """One line for each system-level value whose name matches no element, with the closest element names."""
+    names = [c.name for c in structure.components]
+    out = []
+    for u in structure.unbound:
+        value_name = u.rsplit(": ", 1)[-1]
+        out.append(f"{u}: matches no element{did_you_mean(value_name.split('.', 1)[0], names)}")
+    return out
+
+
+def check_against_fmus(structure: SystemStructure, *, lenient_parameters: bool = False,
+                       only: Iterable[str] | None = None) -> FmuCheck:
     """Check connectors, parameter bindings and algebraic loops against each FMU's modelDescription.xml.
 
     Parameters that match no variable are errors, or warnings with ``lenient_parameters``.
+    ``only`` checks these components' FMUs alone (e.g. a replaced one), and not the loops,
+    which need every FMU.
     """
     from fmpy import read_model_description
 
     errors: list[str] = []
-    unbound = [f"{u}: matches no element" for u in structure.unbound]
+    unbound = unbound_elements(structure) if only is None else []
     warnings: list[str] = []
     feedthrough: dict[str, Any] = {}
+    chosen = None if only is None else set(only)
     for comp in structure.components:
+        if chosen is not None and comp.name not in chosen:
+            continue
         try:
             inspect_fmu_archive(comp.path, f"{comp.location}: Component {comp.name!r}")
         except SspError as exc:
@@ -1045,19 +1112,16 @@ def check_against_fmus(structure: SystemStructure, *, lenient_parameters: bool =
             errors.append(f"{comp.location}: Component {comp.name!r}: {comp.source!r} is not an FMI 2.0 "
                           "Co-Simulation FMU")
             continue
-        variables = {v.name: VariableInfo(v.name, v.valueReference,
-                                          "Integer" if v.type == "Enumeration" else v.type,
-                                          v.causality, v.variability, v.initial, v.start)
-                     for v in md.modelVariables}
+        variables = variables_of(md)
         feedthrough[comp.name] = feedthrough_of(md)
         e, w = _check_component(comp, variables)
         errors += e
         unbound += w
     if lenient_parameters:
-        warnings += [f"{u}; ignored" for u in unbound]
+        warnings += [ignored(u) for u in unbound]
     else:
-        errors += [f"{u} (a misspelt name? --lenient-parameters ignores it)" for u in unbound]
-    if not errors:
+        errors += [unbound_error(u, "--lenient-parameters") for u in unbound]
+    if not errors and chosen is None:
         cycle = algebraic_loop(structure, feedthrough)
         if cycle:
             errors.append(loop_message(cycle))
@@ -1113,7 +1177,7 @@ def build_execution(
     ex = Execution(FixedStepAlgorithm(base_ns, algorithm, structure.order), seconds_to_ns(t0),
                    check_finite=check_finite)
     factory = slave_factory or (lambda comp: FmuSlave(comp.name, comp.path))
-    unbound = [f"{u}: matches no element" for u in structure.unbound]
+    unbound = unbound_elements(structure)
     try:
         for comp in structure.components:
             try:
@@ -1129,9 +1193,9 @@ def build_execution(
                 if name in slave.variables:
                     ex.set_start_value(comp.name, name, pv.value, pv.origin)
         if unbound and not lenient_parameters:
-            raise SspError(f"{unbound[0]} (a misspelt name? lenient_parameters ignores it)")
+            raise SspError(unbound_error(unbound[0], "lenient_parameters"))
         for u in unbound:
-            log.warning("%s; ignored", u)
+            log.warning("%s", ignored(u))
         for c in structure.connections:
             try:
                 ex.connect(c.start_element, c.start_connector, c.end_element, c.end_connector, c.transform,
@@ -1158,5 +1222,6 @@ def apply_start_values(ex: Execution, values: Iterable[ParameterValue]) -> None:
     for pv in values:
         target = _split_hierarchical(pv.name, names)
         if target is None:
-            raise SspError(f"{pv.origin}: {pv.name!r} names no component (use Element.variable)")
+            hint = did_you_mean(pv.name.split(".", 1)[0], names)
+            raise SspError(f"{pv.origin}: {pv.name!r} names no component (use Element.variable){hint}")
         ex.set_start_value(target[0], target[1], pv.value, pv.origin)

@@ -14,7 +14,7 @@ from orchestration.errors import OrchestrationError, SimulationError, SspError
 
 from .master import apply_start_values, build_execution
 from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_result
-from .ssp import NS_PER_S, ParameterValue, SystemStructure, seconds_to_ns
+from .ssp import NS_PER_S, ParameterValue, SystemStructure, did_you_mean, seconds_to_ns
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,20 @@ class RunFailed(SimulationError):
     def __init__(self, message: str, partial: RunResult) -> None:
         super().__init__(message)
         self.partial = partial
+
+
+def _check_recorded(ex: Any, variables: Mapping[str, Sequence[str]] | None) -> None:
+    """Refuse a recorded name that matches no component or variable, naming the closest ones."""
+    slaves = {s.name: s for s in ex.slaves}
+    for element, names in (variables or {}).items():
+        slave = slaves.get(element)
+        for name in names:
+            if slave is None:
+                raise SspError(f"cannot record {element}.{name}: no component {element!r}"
+                               f"{did_you_mean(element, slaves)}")
+            if name not in slave.variables:
+                raise SspError(f"cannot record {element}.{name}: Component {element!r} has no variable "
+                               f"{name!r}{did_you_mean(name, slave.variables)}")
 
 
 def simulate(
@@ -61,6 +75,7 @@ def simulate(
         failure the rows recorded so far are kept in it.
     variables
         ``{element: [variable, ...]}`` to record; default every output of every component.
+        Unknown names are errors naming the closest names.
     start_values
         ``Element.variable`` values set before initialisation (command line); unknown names are errors.
     progress
@@ -91,6 +106,7 @@ def simulate(
         raise SspError(f"stop time {t_stop} s must be after the start time {ex.start_ns / NS_PER_S} s by a "
                        f"whole number of steps of {h_ns / NS_PER_S} s")
     try:
+        _check_recorded(ex, variables)
         apply_start_values(ex, start_values)
     except OrchestrationError:
         for s in ex.slaves:
