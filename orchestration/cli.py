@@ -1,6 +1,11 @@
 """The ``microraptor`` command line: ``run``, ``validate``, ``info`` on an SSD folder, ``.ssd`` or ``.ssp``,
 and ``campaign run | replay | report`` (Monte Carlo campaigns on Dask, :mod:`orchestration.campaign`).
 
+``run --replace ELEMENT=PATH.fmu`` runs the system with one element's FMU swapped
+(checked against the element's connectors and bindings first).  A source SSD
+folder of the checkout's ``ssp/`` (whose ``resources/...`` the build makes) runs
+on the build's FMUs (``build/fmus``) and the SSV files of ``ssp/``.
+
 Exit status: 0 on success, 1 when the input is bad or the run fails (one line
 on stderr, partial results kept), 2 for a wrong command line (argparse).
 """
@@ -12,17 +17,86 @@ import logging
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 
-from orchestration.errors import OrchestrationError
+from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
-from .master import SCHEDULES, check_against_fmus
+from .master import SCHEDULES, VariableInfo, check_against_fmus, read_variables
+from .variants import ROOT, SSP
 
 PROG = "microraptor"
+BUILD_FMUS = ROOT / "build" / "fmus"
+"""Where ``python -m fmus.build`` puts the FMUs that a source SSD folder of ``ssp/`` runs."""
+BUILD_COMMAND = "python -m fmus.build"
+
+log = logging.getLogger(PROG)
 
 
 def _one_line(text: object) -> str:
     return " ".join(str(text).split())
+
+
+def _shown(path: str | Path) -> str:
+    """A path as the user would type it: relative to the working folder when it is below it."""
+    p = Path(path)
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except (ValueError, OSError):
+        return str(p)
+
+
+def _source_tree(path: str | Path) -> bool:
+    """Whether ``path`` is a source SSD folder (or its ``.ssd``) of the checkout's ``ssp/``."""
+    p = Path(path)
+    folder = p if p.is_dir() else p.parent if p.suffix.lower() == ".ssd" else None
+    return folder is not None and folder.resolve().parent == SSP.resolve()
+
+
+def _load(path: str, *, check_sources: bool = True) -> ssp.SystemStructure:
+    """Load a system; a source SSD folder of ``ssp/`` takes its FMUs from the build, its SSVs from ``ssp/``."""
+    if not _source_tree(path):
+        return ssp.load(path, check_sources=check_sources)
+    structure = ssp.load(path, check_sources=False, search_dirs=(SSP, BUILD_FMUS))
+    if check_sources:
+        for c in structure.components:
+            if not c.path.exists():
+                raise SspError(f"{c.location}: Component {c.name!r}: source {c.source!r} is made by the build, "
+                               f"and {_shown(BUILD_FMUS / c.path.name)} does not exist: build the FMUs first "
+                               f"({BUILD_COMMAND})")
+    return structure
+
+
+def _replaced(structure: ssp.SystemStructure, specs: Sequence[str]) -> tuple[ssp.SystemStructure, dict[str, str]]:
+    """Apply ``--replace ELEMENT=PATH`` options; returns the new structure and element -> option text."""
+    names = [c.name for c in structure.components]
+    done: dict[str, str] = {}
+    for spec in specs:
+        element, sep, path = spec.partition("=")
+        element, path = element.strip(), path.strip()
+        if not sep or not element or not path:
+            raise SspError(f"--replace {spec!r}: expected ELEMENT=PATH.fmu")
+        if element not in names:
+            raise SspError(f"--replace {spec}: {structure.ssd_path.name} has no element {element!r}"
+                           f"{ssp.did_you_mean(element, names)}")
+        if element in done:
+            raise SspError(f"--replace {spec}: element {element!r} is already replaced (--replace {done[element]})")
+        if not Path(path).exists():
+            raise SspError(f"--replace {spec}: {path}: no such file")
+        structure = structure.with_source(element, path)
+        done[element] = spec
+    return structure, done
+
+
+def _check_replacements(structure: ssp.SystemStructure, done: dict[str, str], lenient: bool) -> None:
+    """Each replacing FMU against its element's connectors and bindings; the first mismatch as one line."""
+    for element, spec in done.items():
+        check = check_against_fmus(structure, lenient_parameters=lenient, only=[element])
+        for e in check.errors:
+            log.info("--replace %s: %s", spec, e)
+        if check.errors:
+            more = f" (and {len(check.errors) - 1} more; -v lists them)" if len(check.errors) > 1 else ""
+            raise SspError(f"--replace {spec}: {check.errors[0]}{more}")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -45,6 +119,9 @@ def _parser() -> argparse.ArgumentParser:
                         "with ELEMENT=); repeatable")
     r.add_argument("--record", action="append", default=[], metavar="ELEMENT.NAME",
                    help="record only these variables (repeatable; default: every output of every component)")
+    r.add_argument("--replace", action="append", default=[], metavar="ELEMENT=PATH.fmu",
+                   help="run ELEMENT on another FMU, checked first against the element's connectors and "
+                        "parameter bindings (repeatable)")
     r.add_argument("--lenient-parameters", action="store_true",
                    help="ignore parameter bindings that match no variable (default: an error)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -53,11 +130,14 @@ def _parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check an SSD (schema, structure) and its FMUs")
     v.add_argument("path")
     v.add_argument("--no-fmus", action="store_true", help="check the SSD only, not the FMUs")
+    v.add_argument("--replace", action="append", default=[], metavar="ELEMENT=PATH.fmu",
+                   help="check ELEMENT with another FMU (repeatable)")
     v.add_argument("--lenient-parameters", action="store_true",
                    help="parameter bindings that match no variable are warnings, not errors")
 
-    i = sub.add_parser("info", help="list components, connectors, connections and parameters")
+    i = sub.add_parser("info", help="list components, connectors, connections and every parameter")
     i.add_argument("path")
+    i.add_argument("--component", metavar="NAME", help="this component only")
 
     from .campaign import add_parser as add_campaign_parser
 
@@ -93,7 +173,9 @@ def _record(specs: Sequence[str]) -> dict[str, list[str]] | None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from .run import RunFailed, simulate
 
-    structure = ssp.load(args.path)
+    structure = _load(args.path)
+    structure, done = _replaced(structure, args.replace)
+    _check_replacements(structure, done, args.lenient_parameters)
     extra = _extra_ssv(args.ssv, [c.name for c in structure.components])
     if extra:
         structure = structure.with_parameters(extra)
@@ -117,9 +199,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    structure = ssp.load(args.path, check_sources=not args.no_fmus)
+    from .master import ignored, unbound_elements
+
+    structure = _load(args.path, check_sources=not args.no_fmus)
+    structure, _ = _replaced(structure, args.replace)
     problems: list[str] = []
-    warnings: list[str] = [f"{u}: matches no element; ignored" for u in structure.unbound]
+    warnings: list[str] = [ignored(u) for u in unbound_elements(structure)]
     if not args.no_fmus:
         check = check_against_fmus(structure, lenient_parameters=args.lenient_parameters)
         problems += check.errors
@@ -145,8 +230,87 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _origin(origin: str, ssd_dir: Path) -> str:
+    """A binding's ``file:line`` with the file shown relative to the SSD's folder (an archive's) or the cwd."""
+    path, sep, line = origin.rpartition(":")
+    if not sep or not line.isdigit():
+        path, line = origin, ""
+    p = Path(path)
+    try:
+        shown = str(p.relative_to(ssd_dir))
+    except ValueError:
+        shown = _shown(p)
+    return f"{shown}:{line}" if line else shown
+
+
+def _unit_text(unit: str | None) -> str:
+    return f" {unit}" if unit and unit != "1" else ""
+
+
+def _parameter_lines(c: ssp.Component, variables: dict[str, VariableInfo], ssd_dir: Path) -> list[str]:
+    """One line per FMU parameter: name = value unit (binding; FMU start): description."""
+    lines = []
+    for v in variables.values():
+        if v.causality not in ("parameter", "calculatedParameter"):
+            continue
+        desc = v.description or ""
+        if v.unit and desc.endswith(f" [{v.unit}]"):  # the FMUs repeat the unit in the description
+            desc = desc[: -len(v.unit) - 3]
+        calc = " (calculated)" if v.causality == "calculatedParameter" else ""
+        pv = c.parameters.get(v.name)
+        if pv is None:
+            text = f"{v.name} = {v.start if v.start is not None else '-'}{_unit_text(v.unit)}{calc}"
+        else:
+            text = (f"{v.name} = {pv.value!r}{_unit_text(pv.unit or v.unit)} (bound by "
+                    f"{_origin(pv.origin, ssd_dir)}; FMU start {v.start})")
+        lines.append(f"    {text}{f': {desc}' if desc else ''}")
+    return lines
+
+
+def _print_component(c: ssp.Component, ssd_dir: Path) -> None:
+    hint = "" if c.step_size_hint is None else f", step size hint {c.step_size_hint:g} s"
+    try:
+        elsewhere = not c.path.resolve().is_relative_to(ssd_dir.resolve())
+    except OSError:
+        elsewhere = False
+    where = f" -> {_shown(c.path)}" if elsewhere else ""
+    print(f"component {c.name} ({c.source}{where}{hint})")
+    for k in ("parameter", "input", "output", "inout", "calculatedParameter"):
+        names = [f"{x.name}:{x.type or '?'}{f' [{x.unit}]' if x.unit else ''}" for x in c.connectors
+                 if x.kind == k]
+        if names:
+            label = f"{k} connectors" if k in ("parameter", "calculatedParameter") else f"{k}s"
+            print(f"  {label} ({len(names)}): {', '.join(names)}")
+    if not c.path.exists():
+        print(f"  FMU {_shown(c.path)} not found: only the bound parameters are listed")
+        if c.parameters:
+            print(f"  bound parameters ({len(c.parameters)}):")
+            for name, pv in c.parameters.items():
+                print(f"    {name} = {pv.value!r}{_unit_text(pv.unit)}")
+        return
+    variables = read_variables(c.path, f"{c.location}: Component {c.name!r}")
+    lines = _parameter_lines(c, variables, ssd_dir)
+    print(f"  parameters ({len(lines)}, {sum(n in variables for n in c.parameters)} bound):")
+    for line in lines:
+        print(line)
+    stray = [n for n in c.parameters if n not in variables]
+    if stray:
+        print(f"  bound values that match no variable of the FMU ({len(stray)}):")
+        for n in stray:
+            pv = c.parameters[n]
+            print(f"    {n} = {pv.value!r} ({_origin(pv.origin, ssd_dir)}"
+                  f"{ssp.did_you_mean(n, [k for k, v in variables.items() if v.causality == 'parameter'])})")
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
-    s = ssp.load(args.path, check_sources=False)
+    s = _load(args.path, check_sources=False)
+    ssd_dir = s.ssd_path.parent
+    if args.component is not None:
+        names = [c.name for c in s.components]
+        if args.component not in names:
+            raise SspError(f"{s.ssd_path}: no component {args.component!r}{ssp.did_you_mean(args.component, names)}")
+        _print_component(s.component(args.component), ssd_dir)
+        return 0
     de = s.default_experiment
     print(f"system {s.name!r} (SSD {s.ssd_path.name}, system {s.system_name!r})")
     print(f"default experiment: start {de.start_time:g} s, stop "
@@ -154,21 +318,11 @@ def _cmd_info(args: argparse.Namespace) -> int:
           f"{'-' if de.base_step_size is None else f'{de.base_step_size:g} s'}")
     print(f"execution order: {' -> '.join(s.order)}")
     for c in s.components:
-        hint = "" if c.step_size_hint is None else f", step size hint {c.step_size_hint:g} s"
-        print(f"component {c.name} ({c.source}{hint})")
-        for k in ("parameter", "input", "output", "inout", "calculatedParameter"):
-            names = [f"{x.name}:{x.type or '?'}{f' [{x.unit}]' if x.unit else ''}" for x in c.connectors
-                     if x.kind == k]
-            if names:
-                print(f"  {k}s ({len(names)}): {', '.join(names)}")
-        if c.parameters:
-            print(f"  bound parameters ({len(c.parameters)}):")
-            for name, pv in c.parameters.items():
-                print(f"    {name} = {pv.value!r}{f' {pv.unit}' if pv.unit else ''}")
+        _print_component(c, ssd_dir)
     print(f"connections ({len(s.connections)}):")
-    for c in s.connections:
-        tf = "" if c.transformation is None else f"  [{c.transformation}]"
-        print(f"  {c.label}{tf}")
+    for conn in s.connections:
+        tf = "" if conn.transformation is None else f"  [{conn.transformation}]"
+        print(f"  {conn.label}{tf}")
     return 0
 
 
