@@ -196,9 +196,13 @@ Errors: a missing package fails fmi2Instantiate with a message naming it (to
 the FMI logger when logging is on, and to stderr); a failed step is logged with
 its Python traceback at fmi2Error level and returned as fmi2Discard; a
 non-finite input is refused with a message naming it; a bad parameter fails
-initialisation (fmi2Fatal) with a message naming it. All FMUs of one process
-must come from one build (build id below): pythonfmu FMUs in one process share
-one interpreter and one set of imported modules.
+initialisation (fmi2Fatal) with a message naming it; errors and warnings reach
+the host's logger whether or not it turned debug logging on.
+
+Loading: every instance imports this FMU's own copy of its code (resources/)
+under a package name of its own, and maps its own copy of each compiled
+library, so any number of instances and loads, of any builds, run in one
+process; freeing the instance unloads them (see microraptor_fmu_loader_1.py).
 
 Compiled code: resources/microraptor/_compiled/ holds the plant step and the
 allocation solvers as C libraries for the platform the FMU was built on.
