@@ -125,3 +125,17 @@ def test_libcosim_runs_all_five_archives_in_one_process(ssp_archives, tmp_path):
     first = dirs[0]
     for v in variables:  # the archive run again after four others: the same run
         np.testing.assert_array_equal(lc[f"{first}#2|{v}"], lc[f"{first}|{v}"], err_msg=v)
+
+
+@pytest.mark.fmu
+def test_load_run_free_cycles_keep_libraries_and_modules_bounded(built_fmus, tmp_path):
+    """24 fmpy load/run/free cycles in one process (the script's 1,000-cycle run is in the README)."""
+    fmus = [str(built_fmus[n]) for n in ORDER]
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "load_cycles.py"), "--cycles", "24",
+                           "--every", "8", *fmus], cwd=tmp_path, env=fresh_env(), capture_output=True, text=True,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    rows = [line.split() for line in proc.stdout.splitlines() if line.split() and line.split()[0].isdigit()]
+    rss = [float(r[1]) for r in rows]
+    assert len(rows) == 3 and all(r[3] == "0" for r in rows), proc.stdout
+    assert rss[-1] - rss[0] < 16.0, f"resident memory grew by {rss[-1] - rss[0]:.1f} MiB in 16 cycles"
