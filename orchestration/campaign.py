@@ -15,8 +15,33 @@ Sample ``k`` of a campaign with master seed ``S`` has the run seed
 so adding, removing or reordering dispersions leaves the draws of the others
 unchanged.  Every row of the results table holds the run's seed, each
 parameter value it set, and the complete run specification as JSON
-(``spec``): :func:`replay` runs that row alone, anywhere, and reproduces its
-metrics exactly.
+(``spec``): :func:`replay` runs that row alone and reproduces its metrics
+exactly.
+
+What a result depends on
+------------------------
+Besides its specification, a run's result depends on the process that runs it:
+
+- the thread counts of the BLAS/LAPACK libraries (OpenBLAS, MKL, OpenMP), which
+  they read from ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS``
+  ... once, when they load.  SciPy's SLSQP (the plant's initial trim, the
+  allocator's stage-2 rescue solve) returns other last bits with another OpenBLAS
+  thread count, and the closed loop amplifies them: Dask's worker processes run with
+  one thread each (``distributed.nanny.pre-spawn-environ``), a shell by default with
+  one per CPU;
+- the solver back end of each FMU: compiled (generated C libraries) or interpreted;
+- the versions of NumPy, SciPy, CasADi, FMPy and pythonfmu, the host and its CPUs.
+
+Every row records these as seen by its worker (columns ``backends``, ``versions``,
+``threads``, and all of it as JSON in ``environment``, see :func:`run_environment`),
+and :func:`replay` runs the row in a fresh process with the row's environment
+variables (:data:`REPLAY_ENVIRONMENT`), then compares what that process records with
+the row's: a difference it cannot remove (another version, host, back end or thread
+count) is a :class:`ReplayWarning`, or with ``strict=True`` a refusal.  Bit-for-bit
+comparison (:func:`same_metrics`) leaves out the wall-clock diagnostics
+(:data:`WALL_CLOCK_COLUMNS`, and metrics computed from signals named
+``*_solve_time``, see :data:`WALL_CLOCK_SIGNAL_SUFFIXES`): they measure the machine,
+not the run.
 
 Execution
 ---------
@@ -84,18 +109,24 @@ from __future__ import annotations
 
 import argparse
 import atexit
+import contextlib
+import ctypes
 import dataclasses
+import functools
 import json
 import logging
 import math
 import os
+import platform
 import shutil
 import socket
+import subprocess
 import sys
 import tempfile
 import time as _time
+import warnings
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -105,7 +136,7 @@ import numpy as np
 from orchestration.errors import OrchestrationError
 
 from . import ssp
-from .master import SCHEDULES
+from .master import SCHEDULES, FmuSlave
 
 try:
     import tomllib
@@ -119,6 +150,26 @@ SIDES = ("both", "low", "high")
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 Value = float | int | bool | str
+
+THREAD_ENVIRONMENT = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+                      "NUMEXPR_NUM_THREADS", "GOTO_NUM_THREADS", "BLIS_NUM_THREADS")
+"""Thread-count variables that BLAS/LAPACK and OpenMP runtimes read when they load."""
+SOLVER_ENVIRONMENT = ("OPENBLAS_CORETYPE", "MICRORAPTOR_CODEGEN", "MICRORAPTOR_SOLVER_PATH", "MICRORAPTOR_CACHE_DIR")
+"""Variables that choose numerical kernels or solver back ends (OpenBLAS's CPU kernel; the
+project's compiled or interpreted solvers and where their libraries are found)."""
+REPLAY_ENVIRONMENT = THREAD_ENVIRONMENT + SOLVER_ENVIRONMENT
+"""The environment variables a row records and :func:`replay` sets (or unsets) as the row had them."""
+VERSIONED_PACKAGES = ("numpy", "scipy", "casadi", "fmpy", "pythonfmu")
+"""Packages whose versions a row records."""
+WALL_CLOCK_COLUMNS = ("wall_time",)
+"""Row columns that are wall-clock measurements: never compared bit for bit."""
+WALL_CLOCK_SIGNAL_SUFFIXES = ("_solve_time",)
+"""Recorded signals named so are wall-clock diagnostics (the allocator's ``stage1_solve_time``,
+``stage2_solve_time``): a metric computed from one is never compared bit for bit."""
+
+
+class ReplayWarning(UserWarning):
+    """A replay ran where the recorded run's environment could not be reproduced (its result may differ)."""
 
 
 class CampaignError(OrchestrationError, ValueError):
@@ -755,10 +806,323 @@ def _extracted(element: str, path: Path) -> str:
     return _EXTRACTED[key]
 
 
-def _slave(comp: Any) -> Any:
-    from .master import FmuSlave
+def _folder(comp: Any) -> str:
+    """The folder the worker runs ``comp``'s FMU from (its extraction, or the FMU folder itself)."""
+    return str(comp.path) if comp.path.is_dir() else _extracted(comp.name, comp.path)
 
-    return FmuSlave(comp.name, comp.path if comp.path.is_dir() else _extracted(comp.name, comp.path))
+
+def _slave(comp: Any) -> Any:
+    return FmuSlave(comp.name, _folder(comp))
+
+
+# --------------------------------------------------------------------------- what a run depends on
+_LIBRARY_SUFFIXES = (".so", ".dylib", ".dll")
+_BUNDLED: dict[str, frozenset[str]] = {}
+_LIBRARY_OWNERS: dict[str, set[str]] = {}
+"""Mapped solver library (path) -> the elements during whose calls this process loaded it.
+
+Kept for the process: a library loaded once stays loaded for later runs of the same FMU
+wherever the FMU's code caches it, and is then still that element's."""
+
+
+def _is_library(name: str) -> bool:
+    return name.endswith(_LIBRARY_SUFFIXES) or ".so." in name
+
+
+def _base_name(path: str) -> str:
+    name = path.rsplit("/", 1)[-1]
+    return name[len("memfd:"):] if name.startswith("memfd:") else name
+
+
+def _bundled_libraries(folder: str) -> frozenset[str]:
+    """File names of the shared libraries an FMU carries in ``resources/`` (its solvers; not its FMI binary)."""
+    if folder not in _BUNDLED:
+        res = Path(folder, "resources")
+        _BUNDLED[folder] = frozenset(p.name for p in res.rglob("*") if _is_library(p.name)) if res.is_dir() \
+            else frozenset()
+    return _BUNDLED[folder]
+
+
+def _mapped_files() -> list[str] | None:
+    """Paths of the files mapped into this process, in map order (Linux); ``None`` where unknown."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return None
+    out: dict[str, None] = {}
+    for ln in lines:
+        parts = ln.split(None, 5)
+        if len(parts) == 6 and parts[5].strip():
+            path = parts[5].strip()
+            out[path[:-len(" (deleted)")] if path.endswith(" (deleted)") else path] = None
+    return list(out)
+
+
+@functools.lru_cache(maxsize=1)
+def _foreign_prefixes() -> tuple[str, ...]:
+    """Folders whose libraries are no FMU's solver: the Python installation and the system's."""
+    import site
+    import sysconfig
+
+    dirs = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix,
+            *(sysconfig.get_paths().get(k, "") for k in ("purelib", "platlib", "stdlib")),
+            *getattr(site, "getsitepackages", lambda: [])(), "/usr", "/lib", "/lib32", "/lib64", "/etc"}
+    return tuple(str(Path(d).resolve()) + os.sep for d in dirs if d)
+
+
+def _solver_libraries(folders: Sequence[str]) -> set[str] | None:
+    """The mapped libraries that may be an FMU's solver libraries (``None``: the maps cannot be read).
+
+    A library is one if an FMU of ``folders`` carries its file name in ``resources/``
+    (wherever it was loaded from: the FMU's extraction, another FMU's copy of the same
+    code, a private copy), or if it is loaded from outside the Python installation, the
+    system and the FMUs' FMI binaries (``binaries/``): a library compiled on first use
+    into a cache, or loaded from memory.  :class:`_LibraryWatch` gives a library to the
+    element during whose call it was loaded.
+    """
+    mapped = _mapped_files()
+    if mapped is None:
+        return None
+    names = frozenset().union(*(_bundled_libraries(f) for f in folders))
+    binaries = tuple(str(Path(f, "binaries").resolve()) + os.sep for f in folders)
+    foreign = _foreign_prefixes()
+    out = set()
+    for p in mapped:
+        name = _base_name(p)
+        if p.startswith("/memfd:") or name in names or (
+                _is_library(name) and p.startswith("/") and not p.startswith(binaries + foreign)):
+            out.add(p)
+    return out
+
+
+class _LibraryWatch:
+    """Notes which solver libraries each element's calls load, and which it has when it ends."""
+
+    def __init__(self, folders: Mapping[str, str]) -> None:
+        self.folders = dict(folders)
+        self.final: dict[str, list[str] | None] = {}
+        self._depth = 0
+
+    @contextlib.contextmanager
+    def call(self, element: str) -> Iterator[None]:
+        if self._depth:  # a call made from a watched call (setup -> instantiate)
+            yield
+            return
+        self._depth += 1
+        before = _solver_libraries(list(self.folders.values()))
+        try:
+            yield
+        finally:
+            self._depth -= 1
+            after = _solver_libraries(list(self.folders.values()))
+            if before is not None and after is not None:
+                for p in after - before:
+                    _LIBRARY_OWNERS.setdefault(p, set()).add(element)
+
+    def libraries(self, element: str) -> list[str] | None:
+        """File names of the solver libraries ``element`` loaded that are still loaded (None: unknown)."""
+        mapped = _solver_libraries(list(self.folders.values()))
+        if mapped is None:
+            return None
+        for p in [p for p in _LIBRARY_OWNERS if p not in mapped]:  # unloaded since: no one's any more
+            del _LIBRARY_OWNERS[p]
+        return sorted({_base_name(p) for p in mapped if element in _LIBRARY_OWNERS.get(p, ())})
+
+    def close(self, element: str) -> None:
+        """The instance ends (before it can release its libraries): note what it has."""
+        if element not in self.final:
+            self.final[element] = self.libraries(element)
+
+
+class _WatchedSlave(FmuSlave):
+    """An :class:`~orchestration.master.FmuSlave` whose loading calls the run's :class:`_LibraryWatch` sees."""
+
+    def __init__(self, name: str, path: str, watch: _LibraryWatch) -> None:
+        super().__init__(name, path)
+        self._watch = watch
+        self._stepped = False
+
+    def setup(self, *args: Any, **kwargs: Any) -> None:
+        with self._watch.call(self.name):
+            super().setup(*args, **kwargs)
+
+    def instantiate(self) -> None:
+        with self._watch.call(self.name):
+            super().instantiate()
+
+    def enter_initialization(self) -> None:
+        with self._watch.call(self.name):
+            super().enter_initialization()
+
+    def exit_initialization(self) -> None:
+        with self._watch.call(self.name):
+            super().exit_initialization()
+
+    def do_step(self, t: float, h: float) -> None:
+        if self._stepped:
+            super().do_step(t, h)
+            return
+        self._stepped = True  # code loaded on first use (the plant's step) loads in the first step
+        with self._watch.call(self.name):
+            super().do_step(t, h)
+
+    def terminate(self) -> None:
+        self._watch.close(self.name)
+        super().terminate()
+
+    def free(self) -> None:
+        self._watch.close(self.name)
+        super().free()
+
+
+_BLAS_THREAD_GETTERS = (
+    ("openblas", ("openblas_get_num_threads", "openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+                  "scipy_openblas_get_num_threads64_")),
+    ("mkl_rt", ("MKL_Get_Max_Threads",)),
+    ("blis", ("bli_thread_get_num_threads",)),
+    ("gomp", ("omp_get_max_threads",)),
+    ("libomp", ("omp_get_max_threads",)),
+    ("iomp", ("omp_get_max_threads",)),
+)
+
+
+def _blas_threads() -> dict[str, int | None]:
+    """The thread count of every BLAS and OpenMP runtime loaded in this process, by library file name."""
+    out: dict[str, int | None] = {}
+    mode = getattr(os, "RTLD_NOLOAD", 0) | getattr(os, "RTLD_LAZY", 0)
+    for path in _mapped_files() or ():
+        name = _base_name(path)
+        getters = next((g for key, g in _BLAS_THREAD_GETTERS if key in name.lower()), None)
+        if getters is None or not _is_library(name) or name in out:
+            continue
+        out[name] = None
+        try:
+            lib = ctypes.CDLL(path, mode=mode)  # already loaded: this loads nothing
+        except OSError:
+            continue
+        for sym in getters:
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn.restype, fn.argtypes = ctypes.c_int, []
+                out[name] = int(fn())
+                break
+    return out
+
+
+def _versions() -> dict[str, str | None]:
+    """Versions of :data:`VERSIONED_PACKAGES`: of the module loaded here, else of the one installed."""
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for name in VERSIONED_PACKAGES:
+        mod = sys.modules.get(name)
+        version = getattr(mod, "__version__", None) if mod is not None else None
+        if version is None:
+            try:
+                version = metadata.version(name)
+            except metadata.PackageNotFoundError:
+                version = None
+        out[name] = None if version is None else str(version)
+    return out
+
+
+def _cpus() -> int | None:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count()
+
+
+def _guid(folder: str) -> str | None:
+    import xml.etree.ElementTree as ET
+
+    try:
+        for _, elem in ET.iterparse(str(Path(folder, "modelDescription.xml")), events=("start",)):
+            return elem.get("guid")
+    except (OSError, ET.ParseError):
+        return None
+    return None
+
+
+def _host_environment() -> dict[str, Any]:
+    """What this process's results depend on, that is known before anything runs."""
+    return {"host": socket.gethostname(), "platform": f"{platform.system()} {platform.machine()}",
+            "python": platform.python_version(), "cpus": _cpus(), "versions": _versions(),
+            "environ": {k: os.environ.get(k) for k in REPLAY_ENVIRONMENT}}
+
+
+def run_environment(folders: Mapping[str, str] | None = None,
+                    libraries: Mapping[str, Sequence[str] | None] | None = None) -> dict[str, Any]:
+    """What a run's result depends on besides its specification, as seen by this process.
+
+    ``host``, ``platform``, ``python``, ``cpus``; ``versions`` of :data:`VERSIONED_PACKAGES`;
+    ``environ``: each of :data:`REPLAY_ENVIRONMENT` (``None``: unset); ``blas_threads``: the
+    thread count of each BLAS / OpenMP runtime loaded (by library file name; read from the
+    library); and per element of the run (``folders``: element -> FMU folder): ``fmus`` (the
+    FMU's GUID), ``libraries`` (the solver libraries it loaded that were still loaded when it
+    ended, by file name: the names carry a hash of their content) and ``backends``:
+    ``"compiled"`` (it loaded a solver library), ``"interpreted"`` (it carries solver libraries
+    and loaded none), ``"none"`` (it carries none) or ``"unknown"`` (the loaded libraries cannot
+    be read here: Linux only).  Where the FMUs' code keeps a library loaded across runs, the
+    libraries of a row are those its element's runs in the worker loaded so far.
+    """
+    env = _host_environment()
+    env["blas_threads"] = _blas_threads()
+    folders = dict(folders or {})
+    libraries = dict(libraries or {})
+    env["fmus"] = {e: _guid(f) for e, f in sorted(folders.items())}
+    env["libraries"], env["backends"] = {}, {}
+    for e, f in sorted(folders.items()):
+        libs = libraries.get(e)
+        env["libraries"][e] = None if libs is None else list(libs)
+        env["backends"][e] = ("unknown" if libs is None else "compiled" if libs
+                              else "interpreted" if _bundled_libraries(f) else "none")
+    return env
+
+
+def _summaries(env: Mapping[str, Any]) -> dict[str, str]:
+    """The readable columns ``backends``, ``versions`` and ``threads`` of a row's environment."""
+    backends = ", ".join(f"{e} {b}" for e, b in sorted((env.get("backends") or {}).items()))
+    versions = ", ".join([f"python {env.get('python')}",
+                          *(f"{k} {v}" for k, v in (env.get("versions") or {}).items())])
+    variables = " ".join(f"{k}={v}" for k, v in (env.get("environ") or {}).items()
+                         if k in THREAD_ENVIRONMENT and v is not None) or "no thread variables set"
+    loaded = ", ".join(f"{k} {v}" for k, v in sorted((env.get("blas_threads") or {}).items()))
+    threads = f"{variables}; {loaded or 'no BLAS loaded'}; {env.get('cpus')} CPUs"
+    return {"backends": backends, "versions": versions, "threads": threads}
+
+
+def recorded_environment(row: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The environment a row recorded (:func:`run_environment`); ``None`` for a row without one."""
+    text = row.get("environment")
+    if not text:
+        return None
+    try:
+        env = json.loads(text)
+    except (TypeError, ValueError):
+        return None
+    return env if isinstance(env, dict) else None
+
+
+def environment_differences(recorded: Mapping[str, Any], here: Mapping[str, Any]) -> list[str]:
+    """What differs between a run's recorded environment and another's (keys absent from ``here``
+    are not compared), one readable line each."""
+    out = []
+    for key, what in (("host", "host"), ("platform", "platform"), ("python", "Python"), ("cpus", "CPUs")):
+        if key in here and recorded.get(key) != here.get(key):
+            out.append(f"{what}: {recorded.get(key)} in the run, {here.get(key)} here")
+    for key, what in (("versions", "version of {}"), ("environ", "{}"), ("blas_threads", "threads of {}"),
+                      ("fmus", "FMU {} (GUID)"), ("backends", "back end of {}"),
+                      ("libraries", "solver libraries of {}")):
+        if key not in here:
+            continue
+        a, b = recorded.get(key) or {}, here.get(key) or {}
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                x, y = (("unset" if v is None else v) if key == "environ" else v for v in (a.get(k), b.get(k)))
+                out.append(f"{what.format(k)}: {x} in the run, {y} here")
+    return out
 
 
 def _base_row(spec: RunSpec) -> dict[str, Any]:
@@ -766,6 +1130,7 @@ def _base_row(spec: RunSpec) -> dict[str, Any]:
                            "seed": spec.seed, "status": STATUS_FAILED, "error": ""}
     row.update({c: math.nan for c in spec.metrics.columns()})
     row.update({"sim_time": 0.0, "steps": 0, "wall_time": math.nan, "worker": ""})
+    row.update({"backends": "", "versions": "", "threads": "", "environment": ""})
     row.update(dict(spec.parameters))
     row["spec"] = spec.to_json()
     return row
@@ -777,7 +1142,10 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     The row holds the run's identity and seed, ``status`` (``"ok"`` or ``"failed"``),
     ``error`` (empty on success), the metric columns (computed from what was recorded,
     also for a run that failed midway), the simulated time (s), the steps, the wall time
-    (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON).
+    (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON); and what
+    the result depends on besides ``spec``, as this process sees it: ``environment``
+    (JSON, :func:`run_environment`) and its readable summary ``backends``, ``versions``,
+    ``threads``.  ``wall_time`` is a wall-clock diagnostic (:data:`WALL_CLOCK_COLUMNS`).
     """
     from .run import RunFailed, simulate
 
@@ -785,6 +1153,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     row = _base_row(spec)
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     result = None
+    watch = _LibraryWatch({})
     try:
         structure = _structure(spec.system)
         origin = f"campaign {spec.campaign!r} run {spec.run_id}"
@@ -794,10 +1163,11 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         for s in spec.metrics.signals():
             element, _, local = s.partition(".")
             variables.setdefault(element, []).append(local)
+        watch.folders.update({c.name: _folder(c) for c in structure.components})
         try:
             run = simulate(structure, stop_time=spec.stop_time, step_size=spec.step_size,
                            algorithm=spec.algorithm, variables=variables or None, progress=False,
-                           slave_factory=_slave)
+                           slave_factory=lambda comp: _WatchedSlave(comp.name, _folder(comp), watch))
             result, summary = run.result, run.summary
             row["status"] = STATUS_OK
         except RunFailed as exc:
@@ -814,6 +1184,12 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             row["status"] = STATUS_FAILED
             prefix = row["error"] + "; " if row["error"] else ""
             row["error"] = f"{prefix}metrics: {type(exc).__name__}: {exc}"
+    try:
+        env = run_environment(watch.folders, {e: watch.final[e] if e in watch.final else watch.libraries(e)
+                                              for e in watch.folders})
+        row.update(_summaries(env), environment=json.dumps(env, sort_keys=True))
+    except Exception as exc:  # never lose the run's row for its record of the environment
+        row["environment"] = json.dumps({"error": f"{type(exc).__name__}: {exc}"})
     row["wall_time"] = _time.perf_counter() - t0
     return row
 
@@ -866,32 +1242,140 @@ def read_table(path: str | Path) -> list[dict[str, Any]]:
     return sorted(rows, key=lambda r: r["run_id"])
 
 
-def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = None) -> dict[str, Any]:
-    """Run one recorded run again, alone and in this process; return its new row.
-
-    ``row_or_table`` is a row of a results table, or the table's path with ``run_id``.
-    This process must be allowed to load the system's FMUs (for the project's Python
-    FMUs: a process that has not imported the source checkout's ``microraptor``).
-    """
+def _row_of(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None) -> Mapping[str, Any]:
     if isinstance(row_or_table, str | Path):
         rows = [r for r in read_table(row_or_table) if r["run_id"] == run_id]
         if not rows:
             raise CampaignError(f"{row_or_table}: no run with run_id {run_id}")
-        row: Mapping[str, Any] = rows[0]
+        return rows[0]
+    return row_or_table
+
+
+def _replay_environ(recorded: Mapping[str, Any] | None) -> dict[str, str]:
+    """This process's environment with each of :data:`REPLAY_ENVIRONMENT` as the run had it."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)  # this package importable in the child
+    env["PYTHONPATH"] = os.pathsep.join([root, *([env["PYTHONPATH"]] if env.get("PYTHONPATH") else [])])
+    if recorded is not None:
+        for k, v in (recorded.get("environ") or {}).items():
+            if k not in REPLAY_ENVIRONMENT:
+                continue
+            if v is None:
+                env.pop(k, None)
+            else:
+                env[k] = str(v)
+    return env
+
+
+def _replay_child(spec_file: str, row_file: str) -> int:
+    """Entry of the fresh replay process: run the spec in ``spec_file``, write its row to ``row_file``."""
+    row = execute_run(RunSpec.from_json(Path(spec_file).read_text(encoding="utf-8")))
+    Path(row_file).write_text(json.dumps(row), encoding="utf-8")
+    return 0
+
+
+def _execute_in_fresh_process(spec: RunSpec, environ: Mapping[str, str]) -> dict[str, Any]:
+    with tempfile.TemporaryDirectory(prefix="mr_replay_") as tmp:
+        spec_file, row_file = Path(tmp, "spec.json"), Path(tmp, "row.json")
+        spec_file.write_text(spec.to_json(), encoding="utf-8")
+        code = (f"import sys; from {__name__} import _replay_child; "
+                "sys.exit(_replay_child(sys.argv[1], sys.argv[2]))")
+        proc = subprocess.run([sys.executable, "-c", code, str(spec_file), str(row_file)], env=dict(environ),
+                              capture_output=True, text=True)
+        if proc.returncode != 0 or not row_file.is_file():
+            tail = " ".join((proc.stderr or proc.stdout or "").split())[-1500:]
+            raise CampaignError(f"replay of run {spec.run_id}: the replay process ended with status "
+                                f"{proc.returncode}: {tail}")
+        return json.loads(row_file.read_text(encoding="utf-8"))
+
+
+def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = None, *,
+           fresh_process: bool = True, strict: bool = False) -> dict[str, Any]:
+    """Run one recorded run again, alone; return its new row.
+
+    ``row_or_table`` is a row of a results table, or the table's path with ``run_id``.
+
+    By default the run goes to a fresh Python process (this interpreter) whose
+    :data:`REPLAY_ENVIRONMENT` variables are as the row recorded them (set, or unset):
+    thread counts are read when BLAS loads, so only a new process can take the row's.
+    With ``fresh_process=False`` it runs here, as this process is (for the project's
+    Python FMUs: a process that has not imported the source checkout's ``microraptor``).
+
+    What the replay cannot make the same is named: the row's host, CPUs, Python and
+    package versions are compared before the run with this host's; after it, the
+    replay's whole recorded environment (thread counts of the loaded BLAS libraries,
+    back ends and solver libraries of each FMU, FMU GUIDs) with the row's
+    (:func:`environment_differences`).  Each difference is a :class:`ReplayWarning`
+    (and listed in the new row's ``replay_differences``), or with ``strict=True`` a
+    :class:`CampaignError` (before the run, for what is known then).  A row without
+    a recorded environment (an older table) is replayed in this process's environment,
+    with a warning (an error with ``strict``).
+    """
+    row = _row_of(row_or_table, run_id)
+    spec = RunSpec.from_json(row["spec"])
+    recorded = recorded_environment(row)
+    if recorded is None:
+        before = ["the row records no environment (a table written before rows recorded it): its thread "
+                  "settings and back ends are unknown, this process's are used"]
     else:
-        row = row_or_table
-    return execute_run(RunSpec.from_json(row["spec"]))
+        here = _host_environment()
+        if fresh_process:
+            here.pop("environ")  # the fresh process gets the row's
+        before = environment_differences(recorded, here)
+    where = f"replay of run {spec.run_id}"
+    if before and strict:
+        raise CampaignError(f"{where}: cannot reproduce the run's environment: {'; '.join(before)}")
+    for text in before:
+        warnings.warn(f"{where}: {text}", ReplayWarning, stacklevel=2)
+    new = (_execute_in_fresh_process(spec, _replay_environ(recorded)) if fresh_process
+           else execute_run(spec))
+    after: list[str] = []
+    if recorded is not None:
+        mine = recorded_environment(new) or {}
+        after = [d for d in environment_differences(recorded, mine) if d not in before]
+        if after and strict:
+            raise CampaignError(f"{where}: ran in another environment than the run's: {'; '.join(after)}")
+        for text in after:
+            warnings.warn(f"{where}: {text}", ReplayWarning, stacklevel=2)
+    new["replay_differences"] = "; ".join(before + after)
+    return new
+
+
+def wall_clock_columns(metrics: Metrics) -> tuple[str, ...]:
+    """The columns of a row that are wall-clock diagnostics, never compared bit for bit.
+
+    :data:`WALL_CLOCK_COLUMNS` (the run's ``wall_time``) and every metric computed from a
+    signal named ``*_solve_time`` (:data:`WALL_CLOCK_SIGNAL_SUFFIXES`: the allocator's
+    solve times), such as ``peak_<name>`` of ``Allocator.stage2_solve_time``.
+    """
+    def clock(signal: str) -> bool:
+        return signal.endswith(WALL_CLOCK_SIGNAL_SUFFIXES)
+
+    cols = list(WALL_CLOCK_COLUMNS)
+    if any(clock(s) for s in (*metrics.tracking_actual, *metrics.tracking_reference)):
+        cols += ["track_rms", "track_max"]
+    cols += [f"peak_{n}" for n, s in metrics.peaks if clock(s)]
+    cols += [f"sat_{s.name}" for s in metrics.saturation
+             if clock(s.signal) or any(isinstance(x, str) and clock(x) for x in (s.low, s.high))]
+    if any(clock(s) for s in metrics.solver_status):
+        cols.append("solver_failures")
+    return tuple(cols)
 
 
 def same_metrics(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
-    """Names of the metric and status columns in which two rows of one run differ (NaN equals NaN)."""
+    """Names of the metric and status columns in which two rows of one run differ, bit for bit
+    (NaN equals NaN); the wall-clock columns (:func:`wall_clock_columns`) are not compared."""
     metrics = RunSpec.from_json(a["spec"]).metrics
+    skip = set(wall_clock_columns(metrics))
     diff = []
     for c in ("status", "error", "steps", "sim_time", *metrics.columns()):
-        x, y = a.get(c), b.get(c)
-        if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
+        if c in skip:
             continue
-        if x != y:
+        x, y = a.get(c), b.get(c)
+        if isinstance(x, float) and isinstance(y, float):
+            if not (math.isnan(x) and math.isnan(y)) and x.hex() != y.hex():  # -0.0 is not 0.0
+                diff.append(c)
+        elif x != y:
             diff.append(c)
     return diff
 
@@ -1019,9 +1503,13 @@ def add_parser(sub: Any) -> None:
     r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-report", action="store_true", help="table only, no report")
-    p = csub.add_parser("replay", help="run one row of a results table again and compare its metrics")
+    p = csub.add_parser("replay", help="run one row of a results table again, in a fresh process with the "
+                                       "row's thread settings, and compare its metrics")
     p.add_argument("table", help="results table (.parquet)")
     p.add_argument("run_id", type=int)
+    p.add_argument("--strict", action="store_true",
+                   help="refuse to replay where the row's environment (versions, host, back ends, thread "
+                        "counts) cannot be reproduced, instead of warning")
     q = csub.add_parser("report", help="summary report and plots of a results table")
     q.add_argument("table")
     q.add_argument("--output-dir", help="default: the table's folder")
@@ -1049,11 +1537,17 @@ def main(args: argparse.Namespace) -> int:
         rows = [r for r in read_table(args.table) if r["run_id"] == args.run_id]
         if not rows:
             raise CampaignError(f"{args.table}: no run with run_id {args.run_id}")
-        new = replay(rows[0])
+        with warnings.catch_warnings():  # printed below, once each
+            warnings.simplefilter("ignore", ReplayWarning)
+            new = replay(rows[0], strict=getattr(args, "strict", False))
         diff = same_metrics(rows[0], new)
-        metrics = RunSpec.from_json(rows[0]["spec"]).metrics.columns()
-        for c in ("status", *metrics):
-            print(f"{c:<20s} {rows[0][c]!s:>24s} {new[c]!s:>24s}")
+        spec_metrics = RunSpec.from_json(rows[0]["spec"]).metrics
+        clock = wall_clock_columns(spec_metrics)
+        for c in ("status", *spec_metrics.columns()):
+            note = "  (wall clock: not compared)" if c in clock else ""
+            print(f"{c:<20s} {rows[0][c]!s:>24s} {new[c]!s:>24s}{note}")
+        for text in filter(None, new.get("replay_differences", "").split("; ")):
+            print(f"warning: replay of run {args.run_id}: {text}", file=sys.stderr)
         if diff:
             print(f"replay of run {args.run_id} differs in: {', '.join(diff)}", file=sys.stderr)
             return 1
@@ -1067,8 +1561,10 @@ def main(args: argparse.Namespace) -> int:
 
 
 __all__ = [
-    "Campaign", "CampaignError", "CampaignResult", "Dispersion", "Metrics", "RunSpec", "Saturation",
-    "Variant",
-    "campaign_from_dict", "compute_metrics", "execute_run", "failed_row", "load_campaign", "local_cluster",
-    "plan", "read_table", "replay", "run_campaign", "run_seed", "same_metrics", "write_table",
+    "REPLAY_ENVIRONMENT", "THREAD_ENVIRONMENT", "WALL_CLOCK_COLUMNS", "WALL_CLOCK_SIGNAL_SUFFIXES",
+    "Campaign", "CampaignError", "CampaignResult", "Dispersion", "Metrics", "ReplayWarning", "RunSpec",
+    "Saturation", "Variant",
+    "campaign_from_dict", "compute_metrics", "environment_differences", "execute_run", "failed_row",
+    "load_campaign", "local_cluster", "plan", "read_table", "recorded_environment", "replay", "run_campaign",
+    "run_environment", "run_seed", "same_metrics", "wall_clock_columns", "write_table",
 ]
