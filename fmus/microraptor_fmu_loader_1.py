@@ -83,7 +83,9 @@ def unload(package: str) -> None:
 def _off_sys_path(resources: str) -> None:
     while resources in sys.path:
         sys.path.remove(resources)
-    sys.path_importer_cache.pop(resources, None)
+    # the finders of the folder and of every package in it (the package imports cached them)
+    for entry in [p for p in sys.path_importer_cache if p == resources or p.startswith(resources + os.sep)]:
+        sys.path_importer_cache.pop(entry, None)
 
 
 def _to_end_of_sys_path(resources: str) -> None:
