@@ -135,13 +135,28 @@ class LinearTransformation:
 
 @dataclass(frozen=True)
 class MappingTransformation:
-    """Boolean or Integer value mapping; values without an entry pass unchanged."""
+    """Boolean, Integer or Enumeration value mapping; values without an entry pass unchanged.
+
+    ``type`` is ``"Boolean"``, ``"Integer"`` or ``"Enumeration"`` (entries of
+    enumeration item names; on a connection it is turned into an Integer
+    mapping of the items' values).
+    """
 
     type: str
     entries: tuple[tuple[Any, Any], ...]
 
     def __call__(self, value: Any) -> Any:
         return dict(self.entries).get(value, value)
+
+
+@dataclass(frozen=True)
+class MappingEntry:
+    """An ``ssm:MappingEntry``: the parameter ``source`` is applied as ``target``, transformed if given."""
+
+    source: str
+    target: str
+    transformation: LinearTransformation | MappingTransformation | None
+    location: Location
 
 
 @dataclass(frozen=True)
@@ -276,6 +291,7 @@ class SystemStructure:
     units: Mapping[str, Unit]
     unbound: tuple[str, ...] = ()
     bounds: tuple[Bound, ...] = ()
+    warnings: tuple[str, ...] = ()
     _keepalive: Any = field(default=None, repr=False, compare=False)
 
     def component(self, name: str) -> Component:
@@ -591,35 +607,79 @@ def _parse_parameter_set(root: etree._Element, path: Path) -> list[ParameterValu
     return out
 
 
-def _parse_mapping(root: etree._Element, path: Path) -> dict[str, tuple[str, Any]]:
-    mapping: dict[str, tuple[str, Any]] = {}
-    for entry in root.iterfind("ssm:MappingEntry", NS):
-        transform = _parse_transformation(entry, path, ns="ssc")
-        mapping[entry.get("source")] = (entry.get("target"), transform)
-    return mapping
+def _parse_mapping(root: etree._Element, path: Path) -> list[MappingEntry]:
+    """The entries of an ``ssm:ParameterMapping``, in document order.
+
+    One source may be mapped to several targets; a target named by two entries
+    is refused (SSP 1.0 section 7.1: several parameters MUST NOT be mapped to one name).
+    """
+    entries: list[MappingEntry] = []
+    by_target: dict[str, MappingEntry] = {}
+    for e in root.iterfind("ssm:MappingEntry", NS):
+        where = _loc(path, e)
+        src, tgt = e.get("source"), e.get("target")
+        prev = by_target.get(tgt)
+        if prev is not None:
+            again = "is already mapped to it" if prev.source == src else f"{prev.source!r} is already mapped to it"
+            raise SspError(f"{where}: ssm:MappingEntry {src!r} -> {tgt!r}: {again} (line {prev.location.line}); "
+                           "several parameters must not be mapped to one name (SSP 1.0 section 7.1)")
+        entry = MappingEntry(src, tgt, _parse_transformation(e, path), where)
+        by_target[tgt] = entry
+        entries.append(entry)
+    return entries
+
+
+_MAP_VALUE = {"Boolean": _bool, "Integer": int, "Enumeration": str}
 
 
 def _parse_transformation(parent: etree._Element, path: Path, ns: str = "ssc") -> Any:
+    """The transformation child of a connection or mapping entry, or ``None``."""
     lin = parent.find(f"{ns}:LinearTransformation", NS)
     if lin is not None:
         return LinearTransformation(float(lin.get("factor", "1.0")), float(lin.get("offset", "0.0")))
-    for kind, conv in (("Boolean", _bool), ("Integer", int)):
+    for kind, conv in _MAP_VALUE.items():
         m = parent.find(f"{ns}:{kind}MappingTransformation", NS)
-        if m is not None:
-            entries = tuple(
-                (conv(e.get("source")), conv(e.get("target"))) for e in m.iterfind(f"{ns}:MapEntry", NS)
-            )
-            return MappingTransformation(kind, entries)
-    if parent.find(f"{ns}:EnumerationMappingTransformation", NS) is not None:
-        raise SspError(f"{_loc(path, parent)}: EnumerationMappingTransformation is not supported")
+        if m is None:
+            continue
+        entries: list[tuple[Any, Any]] = []
+        seen: set[Any] = set()
+        for e in m.iterfind(f"{ns}:MapEntry", NS):
+            source = conv(e.get("source"))
+            if source in seen:
+                raise SspError(f"{_loc(path, e)}: ssc:{kind}MappingTransformation maps the source value "
+                               f"{e.get('source')!r} twice (at most one entry a source value)")
+            seen.add(source)
+            entries.append((source, conv(e.get("target"))))
+        return MappingTransformation(kind, tuple(entries))
     return None
+
+
+def _mapped_value(pv: ParameterValue, entry: MappingEntry) -> Any:
+    """The value of ``pv`` after ``entry``'s transformation; refuses a transformation of another type."""
+    tf = entry.transformation
+    if tf is None:
+        return pv.value
+    if isinstance(tf, LinearTransformation):
+        kind, fits = "LinearTransformation", pv.type in ("Real", "auto") and isinstance(pv.value, (int, float)) \
+            and not isinstance(pv.value, bool)
+    else:
+        kind, fits = f"{tf.type}MappingTransformation", pv.type in (tf.type, "auto")
+    if not fits:
+        raise SspError(f"{entry.location}: ssm:MappingEntry {entry.source!r} -> {entry.target!r}: a {kind} cannot "
+                       f"transform the {pv.type} value {pv.value!r} ({pv.origin})")
+    return tf(float(pv.value)) if isinstance(tf, LinearTransformation) else tf(pv.value)
 
 
 def _parse_bindings(
     element: etree._Element, ssd_path: Path, root: Path | None, base_dir: Path,
-    search_dirs: Sequence[Path] = (),
+    search_dirs: Sequence[Path] = (), warnings: list[str] | None = None,
 ) -> list[ParameterValue]:
-    """All values of an element's ParameterBindings, in document order, names after prefix and mapping."""
+    """All values of an element's ParameterBindings, in document order, names after prefix and mapping.
+
+    With a ``ParameterMapping`` only the mapped values are applied, each under every name it is
+    mapped to (SSP 1.0 sections 5.2.3 and 7.1); a mapping entry whose source is in no value of the
+    set is reported in ``warnings``.
+    """
     values: list[ParameterValue] = []
     for binding in element.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         where = _loc(ssd_path, binding)
@@ -643,11 +703,17 @@ def _parse_bindings(
             pvals = _parse_parameter_set(pset, ssd_path)
         else:
             raise SspError(f"{where}: ssd:ParameterBinding has neither a source nor ssd:ParameterValues")
-        mapping: dict[str, tuple[str, Any]] = {}
+        mapping: list[MappingEntry] | None = None
         mel = binding.find("ssd:ParameterMapping", NS)
         if mel is not None:
+            mtype = mel.get("type", SSM_MIME)
+            if mtype != SSM_MIME:
+                raise SspError(f"{_loc(ssd_path, mel)}: ssd:ParameterMapping type {mtype!r} is not supported")
             msrc = mel.get("source")
             if msrc:
+                if mel.get("sourceBase", "SSD") == "component":
+                    raise SspError(f"{_loc(ssd_path, mel)}: ssd:ParameterMapping sourceBase='component' is not "
+                                   "supported")
                 mpath = _look_up(_resolve_uri(msrc, base_dir, root, _loc(ssd_path, mel), "parameter mapping"),
                                  search_dirs)
                 mapping = _parse_mapping(parse_xml(mpath, "ssm"), mpath)
@@ -658,19 +724,23 @@ def _parse_bindings(
                                    "ssm:ParameterMapping")
                 mapping = _parse_mapping(inner, ssd_path)
         prefix = binding.get("prefix", "")
-        for pv in pvals:
-            name = prefix + pv.name
-            if name in mapping:
-                target, transform = mapping[name]
-                value = pv.value
-                if transform is not None:
-                    if isinstance(transform, LinearTransformation) and not isinstance(value, (int, float)):
-                        raise SspError(f"{pv.origin}: a LinearTransformation maps a non-numeric value")
-                    value = transform(value)
-                pv = replace(pv, name=target, value=value)
-            else:
-                pv = replace(pv, name=name)
-            values.append(pv)
+        if mapping is None:
+            values += [replace(pv, name=prefix + pv.name) for pv in pvals]
+            continue
+        by_source: dict[str, list[MappingEntry]] = {}
+        for entry in mapping:
+            by_source.setdefault(entry.source, []).append(entry)
+        names = [prefix + pv.name for pv in pvals]
+        for pv, name in zip(pvals, names, strict=True):
+            for entry in by_source.get(name, ()):
+                values.append(replace(pv, name=entry.target, value=_mapped_value(pv, entry)))
+        if warnings is not None:
+            known = set(names)
+            for entry in mapping:
+                if entry.source not in known:
+                    warnings.append(f"{entry.location}: ssm:MappingEntry {entry.source!r} -> {entry.target!r}: the "
+                                    f"parameter set of the binding at {where} has no value {entry.source!r}"
+                                    f"{did_you_mean(entry.source, names)}; nothing is mapped to {entry.target!r}")
     return values
 
 
@@ -788,6 +858,7 @@ def load(
     system = root.find("ssd:System", NS)
     units = _parse_units(root)
 
+    warnings: list[str] = []
     sys_connectors = _parse_connectors(system, ssd_path, f"System {system.get('name')!r}")
     components: list[Component] = []
     comp_xml: dict[str, etree._Element] = {}
@@ -826,7 +897,7 @@ def load(
                     raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint value {hint} "
                                    "must be a positive number of seconds")
         params: dict[str, ParameterValue] = {}
-        for pv in _parse_bindings(el, ssd_path, root_dir, base_dir, search):
+        for pv in _parse_bindings(el, ssd_path, root_dir, base_dir, search, warnings):
             params[pv.name] = pv
         connectors = _parse_connectors(el, ssd_path, f"Component {name!r}")
         components.append(Component(name, source, fmu_path, ctype, impl, connectors, params, hint, where))
@@ -834,7 +905,7 @@ def load(
     by_name = {c.name: c for c in components}
 
     # system-level bindings: hierarchical names, bound after (and so over) component-level ones
-    sys_values = _parse_bindings(system, ssd_path, root_dir, base_dir, search)
+    sys_values = _parse_bindings(system, ssd_path, root_dir, base_dir, search, warnings)
 
     connections = _parse_connections(system, ssd_path, by_name, {c.name for c in sys_connectors}, units)
     order = _parse_order(system, ssd_path, by_name)
@@ -849,6 +920,7 @@ def load(
         order=order,
         units=units,
         bounds=bounds,
+        warnings=tuple(warnings),
         _keepalive=keep,
     )
     st = st.with_parameters(sys_values)

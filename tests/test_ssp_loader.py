@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 import zipfile
 from pathlib import Path
 
@@ -138,7 +139,97 @@ def test_prefix_and_parameter_mapping_with_transformation(folder: Path) -> None:
                f'</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>{mapping}</ssd:ParameterBinding>')
     s = ssp.load(write(folder, ssd_text(sys_bindings=binding)))
     assert value(s, "B", "tau") == pytest.approx(0.25, rel=EXACT)
-    assert value(s, "B", "thr") == 0.125
+    # with a mapping only the mapped values are applied: 'B.thr' has no entry
+    assert "thr" not in s.component("B").parameters
+    assert s.component("A").parameters == {}
+
+
+SSM_NS = 'xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping" ' \
+         'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"'
+
+
+def ssm_text(entries: str) -> str:
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<ssm:ParameterMapping {SSM_NS} version="1.0">{entries}'
+            '</ssm:ParameterMapping>\n')
+
+
+def mapped_binding(parameters: str, mapping: str, prefix: str = "") -> str:
+    """A binding with inline values (ssv:Parameter elements) and a mapping (inline entries or source='x.ssm')."""
+    pm = (f'<ssd:ParameterMapping source="{mapping}"/>' if mapping.endswith(".ssm") else
+          f'<ssd:ParameterMapping><ssm:ParameterMapping version="1.0">{mapping}</ssm:ParameterMapping>'
+          '</ssd:ParameterMapping>')
+    pre = f' prefix="{prefix}"' if prefix else ""
+    return (f'<ssd:ParameterBinding{pre}><ssd:ParameterValues><ssv:ParameterSet version="1.0" name="v">'
+            f'<ssv:Parameters>{parameters}</ssv:Parameters></ssv:ParameterSet></ssd:ParameterValues>{pm}'
+            '</ssd:ParameterBinding>')
+
+
+def par(name: str, typ: str, text: str) -> str:
+    return f'<ssv:Parameter name="{name}"><ssv:{typ} value="{text}"/></ssv:Parameter>'
+
+
+def test_an_ssm_file_maps_one_source_to_several_targets_with_each_type_of_transformation(folder: Path) -> None:
+    (folder / "m.ssm").write_text(ssm_text(
+        '<ssm:MappingEntry source="t_ms" target="A.tau"><ssc:LinearTransformation factor="0.001"/>'
+        '</ssm:MappingEntry>'
+        '<ssm:MappingEntry source="t_ms" target="B.tau"><ssc:LinearTransformation factor="0.002" offset="0.1"/>'
+        '</ssm:MappingEntry>'
+        '<ssm:MappingEntry source="on" target="A.enable"><ssc:BooleanMappingTransformation>'
+        '<ssc:MapEntry source="true" target="false"/></ssc:BooleanMappingTransformation></ssm:MappingEntry>'
+        '<ssm:MappingEntry source="gain" target="A.k"><ssc:IntegerMappingTransformation>'
+        '<ssc:MapEntry source="1" target="3"/><ssc:MapEntry source="2" target="5"/>'
+        '</ssc:IntegerMappingTransformation></ssm:MappingEntry>'
+        '<ssm:MappingEntry source="gain" target="B.k"/>'
+        '<ssm:MappingEntry source="mode" target="A.label"><ssc:EnumerationMappingTransformation>'
+        '<ssc:MapEntry source="fast" target="slow"/></ssc:EnumerationMappingTransformation></ssm:MappingEntry>'))
+    binding = mapped_binding(par("t_ms", "Real", "250") + par("on", "Boolean", "true")
+                             + par("gain", "Integer", "2") + par("mode", "Enumeration", "fast")
+                             + par("unmapped", "Real", "9"), "m.ssm")
+    s = ssp.load(write(folder, ssd_text(sys_bindings=binding)))
+    assert value(s, "A", "tau") == pytest.approx(0.25, rel=EXACT)
+    assert value(s, "B", "tau") == pytest.approx(0.6, rel=EXACT)
+    assert value(s, "A", "enable") is False
+    assert (value(s, "A", "k"), value(s, "B", "k")) == (5, 2)  # one source, two targets, one transformed
+    assert value(s, "A", "label") == "slow"
+    assert not any("unmapped" in n for c in s.components for n in c.parameters)
+    assert s.unbound == ()
+
+
+def test_two_sources_onto_one_target_are_refused_naming_the_file_and_the_names(folder: Path) -> None:
+    (folder / "m.ssm").write_text(ssm_text('<ssm:MappingEntry source="a" target="A.tau"/>\n'
+                                           '<ssm:MappingEntry source="b" target="A.tau"/>'))
+    binding = mapped_binding(par("a", "Real", "1") + par("b", "Real", "2"), "m.ssm")
+    with pytest.raises(SspError, match=r"m\.ssm:\d+: ssm:MappingEntry 'b' -> 'A\.tau': 'a' is already mapped to "
+                                       r"it \(line \d+\); several parameters must not be mapped to one name"):
+        ssp.load(write(folder, ssd_text(sys_bindings=binding)))
+
+
+@pytest.mark.parametrize(("entry", "values", "pattern"), [
+    ('<ssm:MappingEntry source="x" target="A.k"><ssc:LinearTransformation factor="2"/></ssm:MappingEntry>',
+     par("x", "Integer", "3"), r"'x' -> 'A\.k': a LinearTransformation cannot transform the Integer value 3"),
+    ('<ssm:MappingEntry source="x" target="A.k"><ssc:BooleanMappingTransformation>'
+     '<ssc:MapEntry source="true" target="false"/></ssc:BooleanMappingTransformation></ssm:MappingEntry>',
+     par("x", "Integer", "3"), r"a BooleanMappingTransformation cannot transform the Integer value 3"),
+    ('<ssm:MappingEntry source="x" target="A.k"><ssc:IntegerMappingTransformation>'
+     '<ssc:MapEntry source="1" target="2"/><ssc:MapEntry source="1" target="3"/>'
+     '</ssc:IntegerMappingTransformation></ssm:MappingEntry>',
+     par("x", "Integer", "1"), r"ssc:IntegerMappingTransformation maps the source value '1' twice"),
+])
+def test_a_mapping_transformation_that_does_not_fit_is_refused(folder: Path, entry: str, values: str,
+                                                               pattern: str) -> None:
+    with pytest.raises(SspError, match=r"pair\.ssd:\d+: .*" + pattern):
+        ssp.load(write(folder, ssd_text(sys_bindings=mapped_binding(values, entry))))
+
+
+def test_a_mapping_entry_with_no_value_is_a_warning_with_the_closest_names(folder: Path) -> None:
+    binding = mapped_binding(par("tau_s", "Real", "0.2"),
+                             '<ssm:MappingEntry source="tau_ss" target="A.tau"/>'
+                             '<ssm:MappingEntry source="tau_s" target="B.tau"/>')
+    s = ssp.load(write(folder, ssd_text(sys_bindings=binding)))
+    assert "tau" not in s.component("A").parameters and value(s, "B", "tau") == 0.2
+    assert len(s.warnings) == 1
+    assert re.search(r"pair\.ssd:\d+: ssm:MappingEntry 'tau_ss' -> 'A\.tau': the parameter set .* has no value "
+                     r"'tau_ss'; did you mean 'tau_s'\?; nothing is mapped to 'A\.tau'", s.warnings[0]), s.warnings
 
 
 def test_unknown_hierarchical_names_are_listed_not_bound(folder: Path) -> None:
