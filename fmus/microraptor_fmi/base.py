@@ -151,7 +151,7 @@ class MicroraptorSlave(Fmi2Slave):
     fmu_name = "Microraptor"
     build_id = FMI_BUILD_ID
     required_packages: tuple[str, ...] = REQUIRED_PACKAGES
-    publish_on_enter = False  # initialize() runs for real on entering initialisation (outputs kept)
+    publish_on_enter = False  # True: the outputs of the trial initialisation are published (parameters only)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -187,7 +187,7 @@ class MicroraptorSlave(Fmi2Slave):
     # hundred Reals per step, so the Real calls read and write the value table directly (the same
     # checks as _set_value: a non-finite or implausible value is refused and logged).
     # A host asks for the same lists of references step after step: each list's names (and, for
-    # setting, the plausible magnitudes) are looked up once and kept, keyed by the tuple.
+    # setting, the bounds a value passes without a closer look) are looked up once and kept.
     def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
         key = tuple(vrs)
         plan = self._plans.get(key)
