@@ -1,4 +1,4 @@
-"""Write SSD and SSV files inside the subset that libcosim reads.
+"""Write SSD and SSV files inside the subset that libcosim reads, and nested systems beyond it.
 
 The subset (DESIGN.md, "SSP contract"): a flat system; the literal prefixes
 ``ssd:``, ``ssc:``, ``ssv:`` and ``osp:``; a type on every connector; an
@@ -6,7 +6,10 @@ The subset (DESIGN.md, "SSP contract"): a flat system; the literal prefixes
 one parameter binding per component (libcosim applies only the first), with
 an SSV file as its source; component rates as ``osp:StepSizeHint``.  Our own
 Gauss-Seidel order goes into an ``mr:ExecutionOrder`` annotation of the
-system, which other tools ignore.
+system, which other tools ignore.  A :class:`SystemSpec` with ``subsystems``
+or ``connectors`` (nested ``ssd:System`` elements, SSP 1.0 section 5.3, and
+system connectors) leaves that subset: our loader flattens it, libcosim
+does not read it.
 
 :func:`closed_loop_ssd` builds the project's closed loop (scenario,
 controller, allocator, plant) from the signal tables of
@@ -50,7 +53,10 @@ class ComponentSpec:
 
 @dataclass(frozen=True)
 class ConnectionSpec:
-    """``start_element.start_connector -> end_element.end_connector``, optional linear transformation."""
+    """``start_element.start_connector -> end_element.end_connector``, optional linear transformation.
+
+    An empty element names a connector of the system the connection is in.
+    """
 
     start_element: str
     start_connector: str
@@ -71,8 +77,20 @@ class BoundSpec:
 
 
 @dataclass(frozen=True)
+class SubsystemSpec:
+    """A nested ``ssd:System``: its connectors, elements, connections and an optional SSV bound to it."""
+
+    name: str
+    connectors: tuple[ConnectorSpec, ...] = ()
+    components: tuple[ComponentSpec, ...] = ()
+    subsystems: tuple[SubsystemSpec, ...] = ()
+    connections: tuple[ConnectionSpec, ...] = ()
+    parameter_set: str | None = None
+
+
+@dataclass(frozen=True)
 class SystemSpec:
-    """A flat system and its default experiment (s)."""
+    """A system and its default experiment (s); flat unless it has ``subsystems``."""
 
     name: str
     components: tuple[ComponentSpec, ...]
@@ -83,6 +101,8 @@ class SystemSpec:
     execution_order: tuple[str, ...] | None = None
     units: Mapping[str, Any] = field(default_factory=dict)
     envelope: tuple[BoundSpec, ...] = ()
+    subsystems: tuple[SubsystemSpec, ...] = ()
+    connectors: tuple[ConnectorSpec, ...] = ()
 
 
 def _q(prefix: str, local: str) -> str:
@@ -93,6 +113,54 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+def _connectors(parent: etree._Element, connectors: Sequence[ConnectorSpec]) -> None:
+    if connectors:
+        conns = etree.SubElement(parent, _q("ssd", "Connectors"))
+        for c in connectors:
+            e = etree.SubElement(conns, _q("ssd", "Connector"), name=c.name, kind=c.kind)
+            t = etree.SubElement(e, _q("ssc", c.type))
+            if c.unit and c.type == "Real":
+                t.set("unit", c.unit)
+
+
+def _binding(parent: etree._Element, parameter_set: str | None) -> None:
+    if parameter_set:
+        pbs = etree.SubElement(parent, _q("ssd", "ParameterBindings"))
+        etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=parameter_set)
+
+
+def _system_body(system: etree._Element, components: Sequence[ComponentSpec], subsystems: Sequence[SubsystemSpec],
+                 connections: Sequence[ConnectionSpec]) -> None:
+    """Elements and connections of a system (its connectors and bindings are written before)."""
+    elements = etree.SubElement(system, _q("ssd", "Elements"))
+    for comp in components:
+        ce = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=comp.source,
+                              type="application/x-fmu-sharedlibrary")
+        _connectors(ce, comp.connectors)
+        _binding(ce, comp.parameter_set)
+        if comp.step_size_hint is not None:
+            anns = etree.SubElement(ce, _q("ssd", "Annotations"))
+            ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
+            etree.SubElement(ann, _q("osp", "StepSizeHint"), value=_fmt(comp.step_size_hint))
+    for sub in subsystems:
+        se = etree.SubElement(elements, _q("ssd", "System"), name=sub.name)
+        _connectors(se, sub.connectors)
+        _binding(se, sub.parameter_set)
+        _system_body(se, sub.components, sub.subsystems, sub.connections)
+    if connections:
+        cons = etree.SubElement(system, _q("ssd", "Connections"))
+        for c in connections:
+            ends = {"startElement": c.start_element, "startConnector": c.start_connector,
+                    "endElement": c.end_element, "endConnector": c.end_connector}
+            ce = etree.SubElement(cons, _q("ssd", "Connection"), {k: v for k, v in ends.items() if v})
+            if c.factor is not None or c.offset is not None:
+                lt = etree.SubElement(ce, _q("ssc", "LinearTransformation"))
+                if c.factor is not None:
+                    lt.set("factor", _fmt(c.factor))
+                if c.offset is not None:
+                    lt.set("offset", _fmt(c.offset))
+
+
 def ssd_tree(spec: SystemSpec) -> etree._ElementTree:
     """The SSD of ``spec`` as an lxml tree (prefixes ssd/ssc/osp, and mr where needed)."""
     nsmap = {p: NS[p] for p in ("ssd", "ssc", "ssv", "osp")}
@@ -100,36 +168,8 @@ def ssd_tree(spec: SystemSpec) -> etree._ElementTree:
         nsmap["mr"] = NS["mr"]
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=nsmap, name=spec.name, version="1.0")
     system = etree.SubElement(root, _q("ssd", "System"), name=spec.name)
-    elements = etree.SubElement(system, _q("ssd", "Elements"))
-    for comp in spec.components:
-        ce = etree.SubElement(elements, _q("ssd", "Component"), name=comp.name, source=comp.source,
-                              type="application/x-fmu-sharedlibrary")
-        if comp.connectors:
-            conns = etree.SubElement(ce, _q("ssd", "Connectors"))
-            for c in comp.connectors:
-                e = etree.SubElement(conns, _q("ssd", "Connector"), name=c.name, kind=c.kind)
-                t = etree.SubElement(e, _q("ssc", c.type))
-                if c.unit and c.type == "Real":
-                    t.set("unit", c.unit)
-        if comp.parameter_set:
-            pbs = etree.SubElement(ce, _q("ssd", "ParameterBindings"))
-            etree.SubElement(pbs, _q("ssd", "ParameterBinding"), source=comp.parameter_set)
-        if comp.step_size_hint is not None:
-            anns = etree.SubElement(ce, _q("ssd", "Annotations"))
-            ann = etree.SubElement(anns, _q("ssc", "Annotation"), type=OSP_ANNOTATION)
-            etree.SubElement(ann, _q("osp", "StepSizeHint"), value=_fmt(comp.step_size_hint))
-    if spec.connections:
-        cons = etree.SubElement(system, _q("ssd", "Connections"))
-        for c in spec.connections:
-            ce = etree.SubElement(cons, _q("ssd", "Connection"), startElement=c.start_element,
-                                  startConnector=c.start_connector, endElement=c.end_element,
-                                  endConnector=c.end_connector)
-            if c.factor is not None or c.offset is not None:
-                lt = etree.SubElement(ce, _q("ssc", "LinearTransformation"))
-                if c.factor is not None:
-                    lt.set("factor", _fmt(c.factor))
-                if c.offset is not None:
-                    lt.set("offset", _fmt(c.offset))
+    _connectors(system, spec.connectors)
+    _system_body(system, spec.components, spec.subsystems, spec.connections)
     if spec.execution_order or spec.envelope:
         anns = etree.SubElement(system, _q("ssd", "Annotations"))
     if spec.execution_order:

@@ -1,36 +1,55 @@
-"""SSP 1.0 system structure: secure loading, schema validation and static checks.
+"""SSP 1.0 system structure: secure loading, schema validation, static checks and flattening.
 
 A :class:`SystemStructure` is built from an SSD directory, an ``.ssd`` file or
 an ``.ssp`` archive and checked without loading or running any FMU: unknown
-elements and connectors, type and unit mismatches, output-to-output
-connections, two sources into one input, duplicate names and bad step sizes
+elements and connectors, type and unit mismatches, connections along which no
+data can flow, two sources into one input, duplicate names and bad step sizes
 are reported as :class:`~orchestration.errors.SspError` naming the file, the line
 and the element.
 
-Parameter bindings follow the standard (SSP 1.0, ``ParameterBinding``):
+Nested systems (an ``ssd:System`` among the elements of a system, SSP 1.0
+section 5.3) are flattened into one execution: every component of every
+system, named by its element path (:func:`element_path_name`: the element
+names from the top-level system down, joined by ``.``, a name holding ``.`` or
+``"`` in double quotes with inner quotes doubled), connected from component to
+component through the system connectors between them.  Result columns are
+``<element path>.<variable>``.  The direction of each connection follows from
+the kinds of its connectors (SSP 1.0 section 5.3.2), not from start and end.
+
+Parameter bindings follow the standard (SSP 1.0 section 5.2.3, ``ParameterBinding``):
 
 - names in a component's bindings are local to the component (FMU variable
-  names); names in the system's bindings are hierarchical (``Element.name``);
+  names); names in a system's bindings are hierarchical and relative to that
+  system (``Element.name``, ``Subsystem.Element.name``, a system connector by
+  its name, its value going to every component variable the connector feeds);
+  a name that several variables share (names with dots) goes to each of them;
 - ``prefix`` is prepended to every name of the parameter source, then an
-  optional ``ParameterMapping`` renames (and may transform) the names;
-- among the bindings of one element, a later binding wins; a binding at the
-  system level wins over a binding at a component;
-- names that match no variable are ignored (they are listed in
-  :attr:`SystemStructure.warnings` once the FMUs are known, see
-  :func:`orchestration.master.check_against_fmus`).
+  optional ``ParameterMapping`` (inline or an ``.ssm`` file, section 7.1) applies
+  only the values it maps, each under every name it is mapped to, through the
+  entry's transformation; a name that two entries map to is refused;
+- among the bindings of one element, a later binding wins; a binding of a
+  system wins over the bindings of the systems and components inside it;
+- names that match no variable are ignored as the standard says (listed in
+  :attr:`SystemStructure.unbound`, or found against the FMUs by
+  :func:`orchestration.master.check_against_fmus`); the command line makes
+  them errors unless told to be lenient.
 
 Connections may carry ``ssc:LinearTransformation`` (``target = factor * source
-+ offset``, Real only), ``ssc:BooleanMappingTransformation`` or
-``ssc:IntegerMappingTransformation`` (values without an entry pass unchanged),
-and unit conversion between connector units defined in ``ssd:Units`` unless
-``suppressUnitConversion`` is set.
++ offset``, Real only), ``ssc:BooleanMappingTransformation``,
+``ssc:IntegerMappingTransformation`` (values without an entry pass unchanged)
+or ``ssc:EnumerationMappingTransformation`` (between Enumeration connectors
+whose types ``ssd:Enumerations`` declares), and unit conversion between
+connector units defined in ``ssd:Units`` unless ``suppressUnitConversion`` is
+set; along a chain through system connectors, each connection converts
+between its own two connectors' units, then applies its own transformation.
 
 Two annotations of our own (type ``org.microraptor.cosim``, prefix ``mr:``),
 which other tools ignore:
 
-- ``mr:Envelope`` on the system, a list of ``mr:Bound element= variable= min=
-  max=``: physical bounds of a healthy run; the master stops a run that leaves
-  them (diverged), naming the variable, its value, the bound and the time;
+- ``mr:Envelope`` on a system, a list of ``mr:Bound element= variable= min=
+  max=`` on its components: physical bounds of a healthy run; the master stops
+  a run that leaves them (diverged), naming the variable, its value, the bound
+  and the time;
 - ``mr:Delay`` on a connection: the declared break of an algebraic loop (a
   cycle of direct feed-through); the initial propagation leaves its input at
   its start value.  A loop with no such connection is refused.
@@ -49,10 +68,10 @@ import shutil
 import stat
 import tempfile
 import zipfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from decimal import Decimal, InvalidOperation
-from functools import cache
+from functools import cache, reduce
 from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlparse
@@ -113,13 +132,17 @@ class Unit:
 
 @dataclass(frozen=True)
 class Connector:
-    """An ``ssd:Connector`` of a component: name, kind, type (``None`` if untyped), unit."""
+    """An ``ssd:Connector`` of a component or system: name, kind, type (``None`` if untyped), unit.
+
+    ``enumeration`` names the connector's ``ssc:Enumeration`` type (Enumeration connectors only).
+    """
 
     name: str
     kind: str
     type: str | None
     unit: str | None
     location: Location
+    enumeration: str | None = None
 
 
 @dataclass(frozen=True)
@@ -183,10 +206,16 @@ class ComposedTransformation:
 
 @dataclass(frozen=True)
 class Connection:
-    """An ``ssd:Connection`` from ``start_element.start_connector`` to ``end_element.end_connector``.
+    """A data flow from ``start_element.start_connector`` (an output) to ``end_element.end_connector`` (an input).
 
-    ``transform`` is the callable applied to each transferred value (``None``:
-    identity); it composes unit conversion and the connection's transformation.
+    Both ends are components (flat names, see :func:`element_path_name`).  In a
+    hierarchical system one connection may be a chain of ``ssd:Connection``
+    elements through system connectors (``via``, in order); ``transformation``
+    is then the chain's own transformations composed, ``location`` the last
+    element of the chain.  ``transform`` is the callable applied to each
+    transferred value (``None``: identity): for every ``ssd:Connection`` of
+    the chain, the unit conversion between its two connectors, then its
+    transformation.
     """
 
     start_element: str
@@ -198,6 +227,7 @@ class Connection:
     location: Location
     transform: Any = None
     delayed: bool = False
+    via: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -243,7 +273,9 @@ class Component:
     """An ``ssd:Component`` (an FMU), with its bound parameter values already resolved.
 
     ``path`` is the resolved local file of ``source``; ``step_size_hint`` (s)
-    comes from an ``osp:StepSizeHint`` annotation.
+    comes from an ``osp:StepSizeHint`` annotation.  ``name`` is the flat name
+    :func:`element_path_name` makes of ``element_path``, the element names from
+    the top-level system down to the component.
     """
 
     name: str
@@ -255,12 +287,34 @@ class Component:
     parameters: Mapping[str, ParameterValue]
     step_size_hint: float | None
     location: Location
+    element_path: tuple[str, ...] = ()
 
     def connector(self, name: str) -> Connector | None:
         for c in self.connectors:
             if c.name == name:
                 return c
         return None
+
+
+@dataclass(frozen=True)
+class SystemNode:
+    """An ``ssd:System`` as the SSD declares it (the hierarchy, for inspection; the execution is flat).
+
+    ``path`` holds the element names from the top-level system down (``()``
+    for the top-level system); ``elements`` lists ``(kind, name)`` of its
+    elements in document order, ``kind`` ``"Component"`` or ``"System"``.
+    """
+
+    path: tuple[str, ...]
+    name: str
+    connectors: tuple[Connector, ...]
+    elements: tuple[tuple[str, str], ...]
+    location: Location
+
+    @property
+    def flat_name(self) -> str:
+        """The system's name in the flat naming scheme (``""`` for the top-level system)."""
+        return element_path_name(self.path)
 
 
 @dataclass(frozen=True)
@@ -274,11 +328,18 @@ class DefaultExperiment:
 
 @dataclass(frozen=True)
 class SystemStructure:
-    """A flat SSP system: components, connections, parameters, default experiment.
+    """An SSP system flattened into one execution: components, connections, parameters, default experiment.
 
-    Built by :func:`load`; runs no FMU code.  ``order`` is the Gauss-Seidel
-    order of the components: the ``mr:ExecutionOrder`` annotation of the system
-    if present, else the order of the elements in the SSD.
+    Built by :func:`load`; runs no FMU code.  Nested systems are flattened:
+    ``components`` are every component of every system, named by
+    :func:`element_path_name`, and ``connections`` run from component to
+    component through any system connectors; ``systems`` keeps the hierarchy
+    (top-level system first, then depth first).  ``order`` is the Gauss-Seidel
+    order of the components: in each system its ``mr:ExecutionOrder``
+    annotation if present, else the order of its elements in the SSD, a
+    nested system standing for its own components in its own order.
+    ``warnings`` lists what was read but is not applied (a mapping entry with
+    no value, a value for a system connector that feeds nothing).
     """
 
     name: str
@@ -292,7 +353,14 @@ class SystemStructure:
     unbound: tuple[str, ...] = ()
     bounds: tuple[Bound, ...] = ()
     warnings: tuple[str, ...] = ()
+    systems: tuple[SystemNode, ...] = ()
     _keepalive: Any = field(default=None, repr=False, compare=False)
+    _resolver: Any = field(default=None, repr=False, compare=False)
+
+    @property
+    def hierarchical(self) -> bool:
+        """Whether the SSD nests systems."""
+        return len(self.systems) > 1
 
     def component(self, name: str) -> Component:
         for c in self.components:
@@ -314,18 +382,17 @@ class SystemStructure:
         return ticks // base_step_ns
 
     def with_parameters(self, values: Iterable[ParameterValue]) -> SystemStructure:
-        """Return a copy with system-level values (hierarchical names) bound last, so they win."""
+        """Return a copy with top-level values (hierarchical names, ``Element.name``) bound last, so they win.
+
+        Names are resolved as in the top-level system's bindings (SSP 1.0 section 5.2.3,
+        see :func:`load`); a flat component name of :func:`element_path_name` is taken too.
+        """
         comps = {c.name: dict(c.parameters) for c in self.components}
-        unbound = list(self.unbound)
-        for pv in values:
-            target = _split_hierarchical(pv.name, comps)
-            if target is None:
-                unbound.append(f"{pv.origin}: {pv.name}")
-                continue
-            cname, local = target
-            comps[cname][local] = replace(pv, name=local)
+        unbound, warnings = list(self.unbound), list(self.warnings)
+        sources = {c.name: c.path for c in self.components}
+        _bind(self._resolver, (), values, comps, sources, unbound, warnings)
         new = tuple(replace(c, parameters=comps[c.name]) for c in self.components)
-        return replace(self, components=new, unbound=tuple(unbound))
+        return replace(self, components=new, unbound=tuple(unbound), warnings=tuple(warnings))
 
     def with_source(self, element: str, path: str | Path) -> SystemStructure:
         """Return a copy whose component ``element`` runs the FMU ``path`` (its connectors and bindings kept).
@@ -354,6 +421,89 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str:
     quoted = [repr(c) for c in close]
     listed = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
     return f"; did you mean {listed}?"
+
+
+# --------------------------------------------------------------------------- names
+def quote_name(name: str) -> str:
+    """An element name as written in a path: as is, or in double quotes (a quote inside doubled).
+
+    A name is quoted when it holds a ``.`` or a ``"`` (or is empty): ``Plant`` stays
+    ``Plant``, ``wing.left`` becomes ``"wing.left"``, and a quote in a name is written twice.
+    """
+    if name == "" or "." in name or '"' in name:
+        return '"' + name.replace('"', '""') + '"'
+    return name
+
+
+def element_path_name(path: Sequence[str]) -> str:
+    """The flat name of a nested element: its element names from the top-level system, each quoted, joined by ``.``.
+
+    This one scheme names components in a flattened system, and so result
+    columns (``<element path>.<variable>``, the FMU variable name verbatim),
+    ``--start``/``--record`` names and hierarchical parameter names: for names
+    without ``.`` and ``"`` it is SSP's own hierarchical naming (SSP 1.0 section
+    5.2.3).  A component is a leaf of the hierarchy, so a column splits uniquely
+    into the first whole names that name a component and the variable after
+    them (:func:`split_column`).
+    """
+    return ".".join(quote_name(n) for n in path)
+
+
+def _name_ends(text: str) -> Iterator[int]:
+    """Offsets where the names of an element path at the start of ``text`` end (at a ``.`` or the end)."""
+    i, n = 0, len(text)
+    while i < n:
+        if text[i] == '"':
+            j = i + 1
+            while True:
+                k = text.find('"', j)
+                if k < 0:
+                    return
+                if text.startswith('""', k):
+                    j = k + 2
+                    continue
+                i = k + 1
+                break
+        else:
+            k = text.find(".", i)
+            i = n if k < 0 else k
+        yield i
+        if i >= n or text[i] != ".":
+            return
+        i += 1
+
+
+def split_element_path(text: str) -> tuple[str, ...]:
+    """The element names of a flat name written by :func:`element_path_name`.
+
+    Raises
+    ------
+    SspError
+        ``text`` is not such a name (an unbalanced or stray quote, an empty name).
+    """
+    names, start = [], 0
+    for end in _name_ends(text):
+        token = text[start:end]
+        names.append(token[1:-1].replace('""', '"') if token.startswith('"') else token)
+        start = end + 1
+    out = tuple(names)
+    if not out or element_path_name(out) != text:
+        raise SspError(f"{text!r} is not an element path (names joined by '.', a name with '.' or '\"' in "
+                       "double quotes, inner quotes doubled)")
+    return out
+
+
+def split_column(column: str, components: Iterable[str]) -> tuple[str, str] | None:
+    """``(component, variable)`` of a result column or ``Element.variable`` name, or ``None``.
+
+    ``components`` are flat component names (:func:`element_path_name`); the
+    component is the first run of whole names that is one of them.
+    """
+    names = set(components)
+    for end in _name_ends(column):
+        if end < len(column) and column[:end] in names:
+            return column[:end], column[end + 1:]
+    return None
 
 
 # --------------------------------------------------------------------------- time
@@ -629,7 +779,7 @@ def _parse_mapping(root: etree._Element, path: Path) -> list[MappingEntry]:
     return entries
 
 
-_MAP_VALUE = {"Boolean": _bool, "Integer": int, "Enumeration": str}
+_MAP_VALUE: dict[str, Callable[[str], Any]] = {"Boolean": _bool, "Integer": int, "Enumeration": str}
 
 
 def _parse_transformation(parent: etree._Element, path: Path, ns: str = "ssc") -> Any:
@@ -768,6 +918,12 @@ def _parse_units(root: etree._Element) -> dict[str, Unit]:
     return units
 
 
+def _parse_enumerations(root: etree._Element) -> dict[str, dict[str, int]]:
+    """``ssd:Enumerations``: enumeration name -> {item name: value}."""
+    return {e.get("name"): {i.get("name"): int(i.get("value")) for i in e.iterfind("ssc:Item", NS)}
+            for e in root.iterfind("ssd:Enumerations/ssc:Enumeration", NS)}
+
+
 def _parse_connectors(el: etree._Element, path: Path, owner: str) -> tuple[Connector, ...]:
     out: list[Connector] = []
     seen: set[str] = set()
@@ -777,14 +933,15 @@ def _parse_connectors(el: etree._Element, path: Path, owner: str) -> tuple[Conne
         if name in seen:
             raise SspError(f"{where}: {owner}: duplicate ssd:Connector name {name!r}")
         seen.add(name)
-        typ, unit = None, None
+        typ, unit, enum = None, None, None
         for t in CONNECTOR_TYPES:
             te = c.find(f"ssc:{t}", NS)
             if te is not None:
                 typ, unit = t, te.get("unit")
+                enum = te.get("name") if t == "Enumeration" else None
         if typ == "Binary":
             raise SspError(f"{where}: {owner}: connector {name!r} of type Binary is not supported")
-        out.append(Connector(name, c.get("kind"), typ, unit, where))
+        out.append(Connector(name, c.get("kind"), typ, unit, where, enum))
     return tuple(out)
 
 
@@ -820,6 +977,110 @@ def _parse_default_experiment(root: etree._Element, path: Path) -> DefaultExperi
     return DefaultExperiment(start, stop, base)
 
 
+@dataclass
+class _Reader:
+    """Where an SSD's sources are looked up, and what reading it found worth a warning."""
+
+    ssd_path: Path
+    root_dir: Path | None
+    base_dir: Path
+    search: tuple[Path, ...]
+    check_sources: bool
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _System:
+    """An ``ssd:System`` as read, before flattening: its connectors, elements (in order) and bound values."""
+
+    path: tuple[str, ...]
+    name: str
+    el: etree._Element
+    location: Location
+    connectors: dict[str, Connector]
+    elements: dict[str, Component | _System]
+    bindings: list[ParameterValue] = field(default_factory=list)
+
+    def node(self) -> SystemNode:
+        kinds = tuple(("Component" if isinstance(e, Component) else "System", n) for n, e in self.elements.items())
+        return SystemNode(self.path, self.name, tuple(self.connectors.values()), kinds, self.location)
+
+
+def _walk(system: _System) -> Iterator[_System]:
+    """``system`` and every system below it, depth first in document order."""
+    yield system
+    for e in system.elements.values():
+        if isinstance(e, _System):
+            yield from _walk(e)
+
+
+def _leaves(system: _System) -> Iterator[Component]:
+    """Every component of ``system`` and of the systems below it, in document order."""
+    for e in system.elements.values():
+        if isinstance(e, Component):
+            yield e
+        else:
+            yield from _leaves(e)
+
+
+def _parse_component(el: etree._Element, path: tuple[str, ...], rd: _Reader) -> Component:
+    where = _loc(rd.ssd_path, el)
+    name = element_path_name(path)
+    ctype = el.get("type", FMU_MIME)
+    if ctype != FMU_MIME:
+        raise SspError(f"{where}: Component {name!r}: type {ctype!r} is not supported (only FMUs)")
+    impl = el.get("implementation", "any")
+    if impl not in ("any", "CoSimulation"):
+        raise SspError(f"{where}: Component {name!r}: implementation {impl!r} is not supported")
+    source = el.get("source")
+    fmu_path = _look_up(_resolve_uri(source, rd.base_dir, rd.root_dir, where, f"Component {name!r} source"),
+                        rd.search)
+    if rd.check_sources and not fmu_path.is_file():
+        raise SspError(f"{where}: Component {name!r}: source {source!r} not found ({fmu_path})")
+    hint = None
+    for ann in _annotations(el, OSP_ANNOTATION):
+        h = ann.find("osp:StepSizeHint", NS)
+        if h is not None:
+            try:
+                hint = float(h.get("value"))
+            except (TypeError, ValueError):
+                raise SspError(f"{_loc(rd.ssd_path, h)}: Component {name!r}: osp:StepSizeHint needs a "
+                               "numeric value (s)") from None
+            if not (hint > 0.0 and math.isfinite(hint)):
+                raise SspError(f"{_loc(rd.ssd_path, h)}: Component {name!r}: osp:StepSizeHint value {hint} "
+                               "must be a positive number of seconds")
+    params: dict[str, ParameterValue] = {}
+    for pv in _parse_bindings(el, rd.ssd_path, rd.root_dir, rd.base_dir, rd.search, rd.warnings):
+        params[pv.name] = pv
+    connectors = _parse_connectors(el, rd.ssd_path, f"Component {name!r}")
+    return Component(name, source, fmu_path, ctype, impl, connectors, params, hint, where, path)
+
+
+def _parse_system(el: etree._Element, path: tuple[str, ...], rd: _Reader) -> _System:
+    """An ``ssd:System`` and everything below it (SSP 1.0 section 5.3)."""
+    name = el.get("name")
+    owner = f"System {element_path_name(path) or name!r}"
+    system = _System(path, name, el, _loc(rd.ssd_path, el),
+                     {c.name: c for c in _parse_connectors(el, rd.ssd_path, owner)}, {})
+    elements = el.find("ssd:Elements", NS)
+    for child in (elements if elements is not None else []):
+        if not isinstance(child.tag, str):
+            continue
+        where = _loc(rd.ssd_path, child)
+        local = etree.QName(child).localname
+        cname = child.get("name")
+        if cname in system.elements:
+            raise SspError(f"{where}: duplicate element name {cname!r}")
+        if local == "Component":
+            system.elements[cname] = _parse_component(child, (*path, cname), rd)
+        elif local == "System":
+            system.elements[cname] = _parse_system(child, (*path, cname), rd)
+        else:
+            raise SspError(f"{where}: ssd:{local} {cname!r}: signal dictionaries are not supported")
+    system.bindings = _parse_bindings(el, rd.ssd_path, rd.root_dir, rd.base_dir, rd.search, rd.warnings)
+    return system
+
+
 def load(
     path: str | Path,
     *,
@@ -828,7 +1089,16 @@ def load(
     extra_parameters: Iterable[ParameterValue] = (),
     search_dirs: Sequence[str | Path] = (),
 ) -> SystemStructure:
-    """Load, validate and check a system structure.
+    """Load, validate, check and flatten a system structure.
+
+    Nested systems (SSP 1.0 section 5.3) become one flat set of components named by
+    :func:`element_path_name`, connected from component to component through the
+    system connectors between them.  Parameter bindings are applied at every level
+    (SSP 1.0 section 5.2.3): a component's with its variables' names, a system's with
+    hierarchical names relative to it (a system connector by its name); of several
+    bindings of one element a later one wins, and a binding of a system wins over the
+    bindings of the systems and components inside it.  A value for a system
+    connector is applied to every component variable that the connector feeds.
 
     Parameters
     ----------
@@ -851,86 +1121,51 @@ def load(
         Anything wrong with the files or the structure; the message names file, line and element.
     """
     ssd_path, keep, from_archive = resolve_input(path, extract_dir)
-    root_dir = ssd_path.parent if from_archive else None
-    base_dir = ssd_path.parent
     search = () if from_archive else tuple(Path(d) for d in search_dirs)
+    rd = _Reader(ssd_path, ssd_path.parent if from_archive else None, ssd_path.parent, search, check_sources)
     root = parse_xml(ssd_path, "ssd")
-    system = root.find("ssd:System", NS)
     units = _parse_units(root)
+    top = _parse_system(root.find("ssd:System", NS), (), rd)
+    systems = list(_walk(top))
+    components = list(_leaves(top))
 
-    warnings: list[str] = []
-    sys_connectors = _parse_connectors(system, ssd_path, f"System {system.get('name')!r}")
-    components: list[Component] = []
-    comp_xml: dict[str, etree._Element] = {}
-    elements = system.find("ssd:Elements", NS)
-    for el in (elements if elements is not None else []):
-        if not isinstance(el.tag, str):
-            continue
-        where = _loc(ssd_path, el)
-        local = etree.QName(el).localname
-        name = el.get("name")
-        if local != "Component":
-            raise SspError(f"{where}: ssd:{local} {name!r}: only flat systems of components are supported")
-        if name in comp_xml:
-            raise SspError(f"{where}: duplicate element name {name!r}")
-        comp_xml[name] = el
-        ctype = el.get("type", FMU_MIME)
-        if ctype != FMU_MIME:
-            raise SspError(f"{where}: Component {name!r}: type {ctype!r} is not supported (only FMUs)")
-        impl = el.get("implementation", "any")
-        if impl not in ("any", "CoSimulation"):
-            raise SspError(f"{where}: Component {name!r}: implementation {impl!r} is not supported")
-        source = el.get("source")
-        fmu_path = _look_up(_resolve_uri(source, base_dir, root_dir, where, f"Component {name!r} source"), search)
-        if check_sources and not fmu_path.is_file():
-            raise SspError(f"{where}: Component {name!r}: source {source!r} not found ({fmu_path})")
-        hint = None
-        for ann in _annotations(el, OSP_ANNOTATION):
-            h = ann.find("osp:StepSizeHint", NS)
-            if h is not None:
-                try:
-                    hint = float(h.get("value"))
-                except (TypeError, ValueError):
-                    raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint needs a "
-                                   "numeric value (s)") from None
-                if not (hint > 0.0 and math.isfinite(hint)):
-                    raise SspError(f"{_loc(ssd_path, h)}: Component {name!r}: osp:StepSizeHint value {hint} "
-                                   "must be a positive number of seconds")
-        params: dict[str, ParameterValue] = {}
-        for pv in _parse_bindings(el, ssd_path, root_dir, base_dir, search, warnings):
-            params[pv.name] = pv
-        connectors = _parse_connectors(el, ssd_path, f"Component {name!r}")
-        components.append(Component(name, source, fmu_path, ctype, impl, connectors, params, hint, where))
+    hops: list[_Hop] = []
+    sinks: dict[_Node, _Hop] = {}
+    enumerations = _parse_enumerations(root)
+    for s in systems:
+        hops += _parse_hops(s, ssd_path, units, enumerations, sinks)
+    connections, feeds = _flatten(hops, units)
+    bounds = tuple(b for s in systems for b in _parse_envelope(s, ssd_path))
+    resolver = _Resolver(top, feeds)
 
-    by_name = {c.name: c for c in components}
-
-    # system-level bindings: hierarchical names, bound after (and so over) component-level ones
-    sys_values = _parse_bindings(system, ssd_path, root_dir, base_dir, search, warnings)
-
-    connections = _parse_connections(system, ssd_path, by_name, {c.name for c in sys_connectors}, units)
-    order = _parse_order(system, ssd_path, by_name)
-    bounds = _parse_envelope(system, ssd_path, by_name)
+    params = {c.name: dict(c.parameters) for c in components}
+    sources = {c.name: c.path for c in components}
+    unbound: list[str] = []
+    for s in sorted(systems, key=lambda s: -len(s.path)):  # inner systems first: outer bindings win
+        _bind(resolver, s.path, s.bindings, params, sources, unbound, rd.warnings)
     st = SystemStructure(
         name=root.get("name"),
-        system_name=system.get("name"),
+        system_name=top.name,
         ssd_path=ssd_path,
-        components=tuple(components),
+        components=tuple(replace(c, parameters=params[c.name]) for c in components),
         connections=tuple(connections),
         default_experiment=_parse_default_experiment(root, ssd_path),
-        order=order,
+        order=tuple(_order(top, ssd_path)),
         units=units,
+        unbound=tuple(unbound),
         bounds=bounds,
-        warnings=tuple(warnings),
+        warnings=tuple(rd.warnings),
+        systems=tuple(s.node() for s in systems),
         _keepalive=keep,
+        _resolver=resolver,
     )
-    st = st.with_parameters(sys_values)
     extra = list(extra_parameters)
     if extra:
         st = st.with_parameters(extra)
     return st
 
 
-def _parse_order(system: etree._Element, path: Path, by_name: Mapping[str, Component]) -> tuple[str, ...]:
+def _parse_order(system: etree._Element, path: Path, by_name: Mapping[str, Any]) -> tuple[str, ...]:
     order = tuple(by_name)
     for ann in _annotations(system, MR_ANNOTATION):
         eo = ann.find("mr:ExecutionOrder", NS)
@@ -947,11 +1182,20 @@ def _parse_order(system: etree._Element, path: Path, by_name: Mapping[str, Compo
     return order
 
 
-def _parse_envelope(system: etree._Element, path: Path,
-                    by_name: Mapping[str, Component]) -> tuple[Bound, ...]:
-    """``mr:Envelope`` annotations of the system: physical bounds that a healthy run stays inside."""
+def _order(system: _System, path: Path) -> list[str]:
+    """Flat component names in Gauss-Seidel order; a nested system stands for its components in its order."""
+    out: list[str] = []
+    for name in _parse_order(system.el, path, system.elements):
+        e = system.elements[name]
+        out += [e.name] if isinstance(e, Component) else _order(e, path)
+    return out
+
+
+def _parse_envelope(system: _System, path: Path) -> tuple[Bound, ...]:
+    """``mr:Envelope`` annotations of a system: bounds on its components that a healthy run stays inside."""
     out: list[Bound] = []
-    for ann in _annotations(system, MR_ANNOTATION):
+    by_name = {n: e for n, e in system.elements.items() if isinstance(e, Component)}
+    for ann in _annotations(system.el, MR_ANNOTATION):
         env = ann.find("mr:Envelope", NS)
         if env is None:
             continue
@@ -982,7 +1226,7 @@ def _parse_envelope(system: etree._Element, path: Path,
                 raise SspError(f"{where}: mr:Bound {elem}.{var} has neither min nor max")
             if lo is not None and hi is not None and not lo < hi:
                 raise SspError(f"{where}: mr:Bound {elem}.{var}: min {lo} must be below max {hi}")
-            out.append(Bound(elem, var, lo, hi, where))
+            out.append(Bound(comp.name, var, lo, hi, where))
     return tuple(out)
 
 
@@ -991,76 +1235,361 @@ def _is_delayed(connection: etree._Element) -> bool:
     return any(a.find("mr:Delay", NS) is not None for a in _annotations(connection, MR_ANNOTATION))
 
 
-def _unit_transform(src: Connector, dst: Connector, units: Mapping[str, Unit], where: Location,
+def _unit_transform(su: str | None, du: str | None, units: Mapping[str, Unit], where: Location,
                     label: str) -> Any:
-    if src.unit is None or dst.unit is None or src.unit == dst.unit:
+    """The conversion between the units of a connection's two connectors, or ``None``."""
+    if su is None or du is None or su == du:
         return None
-    us, ut = units.get(src.unit), units.get(dst.unit)
+    us, ut = units.get(su), units.get(du)
     if us is None or ut is None:
         raise SspError(
-            f"{where}: ssd:Connection {label}: units {src.unit!r} and {dst.unit!r} differ and are not both "
+            f"{where}: ssd:Connection {label}: units {su!r} and {du!r} differ and are not both "
             "defined in ssd:Units (set suppressUnitConversion='true' to connect them anyway)"
         )
     if us.base != ut.base:
-        raise SspError(f"{where}: ssd:Connection {label}: units {src.unit!r} and {dst.unit!r} "
+        raise SspError(f"{where}: ssd:Connection {label}: units {su!r} and {du!r} "
                        "are incompatible")
     if us.factor == ut.factor and us.offset == ut.offset:
         return None
     return UnitConversion(us, ut)
 
 
-def _parse_connections(system: etree._Element, path: Path, by_name: Mapping[str, Component],
-                       sys_connectors: set[str], units: Mapping[str, Unit]) -> list[Connection]:
-    out: list[Connection] = []
-    sinks: dict[tuple[str, str], Connection] = {}
-    for ce in system.iterfind("ssd:Connections/ssd:Connection", NS):
+# --------------------------------------------------------------------------- connections and flattening
+_Node = tuple[str, Any, str]
+"""One end of a data flow: ``("C", flat component name, connector)`` or ``("S", system path, connector)``."""
+
+# which connector kinds a connection end can be the source / the destination of, by who owns the connector
+# as the connection's system sees it (SSP 1.0 section 5.3.2): one of its components, one of its systems
+# (whose connectors are seen from outside), or the system itself (its connectors seen from inside)
+_SOURCE_ROLE = {"component": SOURCE_KINDS, "system": ("output", "calculatedParameter"),
+                "self": ("input", "parameter")}
+_SINK_ROLE = {"component": SINK_KINDS, "system": ("input", "parameter"), "self": ("output", "calculatedParameter")}
+
+
+@dataclass(frozen=True)
+class _Hop:
+    """One ``ssd:Connection``, oriented along its data flow."""
+
+    src: _Node
+    dst: _Node
+    src_conn: Connector
+    dst_conn: Connector
+    transformation: Any
+    suppress: bool
+    delayed: bool
+    location: Location
+    label: str
+
+
+def _node_name(node: _Node) -> str:
+    """A connection end in the flat naming scheme (a top-level system connector by its own name)."""
+    owner = node[1] if node[0] == "C" else element_path_name(node[1])
+    return f"{owner}.{node[2]}" if owner else node[2]
+
+
+def _end(system: _System, elem: str | None, conn: str, role: str, where: Location,
+         label: str) -> tuple[_Node, Connector, str]:
+    """A connection end in ``system``: its node, connector and owner (``component``, ``system``, ``self``)."""
+    if elem is None:
+        c = system.connectors.get(conn)
+        if c is None:
+            raise SspError(f"{where}: ssd:Connection {label}: system {system.name!r} has no connector {conn!r}"
+                           f"{did_you_mean(conn, system.connectors)}")
+        return ("S", system.path, conn), c, "self"
+    e = system.elements.get(elem)
+    if e is None:
+        raise SspError(f"{where}: ssd:Connection {label}: unknown {role}Element {elem!r}"
+                       f"{did_you_mean(elem, system.elements)}")
+    if isinstance(e, Component):
+        c = e.connector(conn)
+        node: _Node = ("C", e.name, conn)
+        owner = "component"
+    else:
+        c = e.connectors.get(conn)
+        node = ("S", e.path, conn)
+        owner = "system"
+    if c is None:
+        raise SspError(f"{where}: ssd:Connection {label}: element {elem!r} has no connector {conn!r}")
+    return node, c, owner
+
+
+def _can_source(end: tuple[_Node, Connector, str]) -> bool:
+    return end[1].kind in _SOURCE_ROLE[end[2]]
+
+
+def _can_sink(end: tuple[_Node, Connector, str], src: tuple[_Node, Connector, str]) -> bool:
+    # a system's own parameter connector may also feed a parameter of one of its components
+    return end[1].kind in _SINK_ROLE[end[2]] or (
+        end[2] == "component" and end[1].kind == "parameter" and src[2] == "self" and src[1].kind == "parameter")
+
+
+def _base_type(typ: str | None) -> str | None:
+    return "Integer" if typ == "Enumeration" else typ
+
+
+def _check_transformation(tf: Any, ctype: str | None, where: Location, label: str) -> None:
+    if isinstance(tf, LinearTransformation) and ctype not in ("Real", None):
+        raise SspError(f"{where}: ssd:Connection {label}: LinearTransformation on a {ctype} connection")
+    if isinstance(tf, MappingTransformation) and ctype not in (tf.type, None):
+        raise SspError(f"{where}: ssd:Connection {label}: {tf.type}MappingTransformation "
+                       f"on a {ctype} connection")
+
+
+def _enumeration_mapping(tf: MappingTransformation, src: Connector, dst: Connector,
+                         enumerations: Mapping[str, Mapping[str, int]], where: Location,
+                         label: str) -> MappingTransformation:
+    """An ``EnumerationMappingTransformation`` on a connection as the mapping of the items' values."""
+    types: list[Mapping[str, int]] = []
+    for c in (src, dst):
+        items = enumerations.get(c.enumeration or "") if c.type == "Enumeration" else None
+        if items is None:
+            raise SspError(f"{where}: ssd:Connection {label}: an EnumerationMappingTransformation needs two "
+                           "Enumeration connectors whose types are declared in ssd:Enumerations")
+        types.append(items)
+    entries = []
+    for pair in tf.entries:
+        for item, c, items in zip(pair, (src, dst), types, strict=True):
+            if item not in items:
+                raise SspError(f"{where}: ssd:Connection {label}: EnumerationMappingTransformation: {item!r} is no "
+                               f"item of enumeration {c.enumeration!r}{did_you_mean(item, items)}")
+        entries.append((types[0][pair[0]], types[1][pair[1]]))
+    return MappingTransformation("Integer", tuple(entries))
+
+
+def _parse_hops(system: _System, path: Path, units: Mapping[str, Unit],
+                enumerations: Mapping[str, Mapping[str, int]], sinks: dict[_Node, _Hop]) -> list[_Hop]:
+    """The connections of one system, each checked and oriented from its source to its destination.
+
+    Which end is the source follows from the kinds of the connectors (SSP 1.0
+    section 5.3.2: start and end do not denote the direction of the data flow).
+    """
+    out: list[_Hop] = []
+    for ce in system.el.iterfind("ssd:Connections/ssd:Connection", NS):
         where = _loc(path, ce)
         se, sc = ce.get("startElement"), ce.get("startConnector")
         ee, ec = ce.get("endElement"), ce.get("endConnector")
-        label = f"{se}.{sc} -> {ee}.{ec}"
-        if se is None or ee is None:
-            raise SspError(f"{where}: ssd:Connection {label}: connections to system connectors "
-                           "are not supported")
-        ends = []
-        for elem, conn, role in ((se, sc, "start"), (ee, ec, "end")):
-            comp = by_name.get(elem)
-            if comp is None:
-                raise SspError(f"{where}: ssd:Connection {label}: unknown {role}Element {elem!r}")
-            c = comp.connector(conn)
-            if c is None:
-                raise SspError(f"{where}: ssd:Connection {label}: element {elem!r} has no connector {conn!r}")
-            ends.append(c)
-        src, dst = ends
-        if src.kind not in SOURCE_KINDS:
-            raise SspError(f"{where}: ssd:Connection {label}: start connector is of kind {src.kind!r}, "
+        label = f"{se + '.' if se is not None else ''}{sc} -> {ee + '.' if ee is not None else ''}{ec}"
+        a = _end(system, se, sc, "start", where, label)
+        b = _end(system, ee, ec, "end", where, label)
+        if _can_source(a) and _can_sink(b, a):
+            src, dst = a, b
+        elif _can_source(b) and _can_sink(a, b):
+            src, dst = b, a
+        elif a[2] != "component" or b[2] != "component":
+            own = {"component": "", "system": " of a nested system", "self": f" of system {system.name!r}"}
+            raise SspError(f"{where}: ssd:Connection {label}: no data can flow between a connector of kind "
+                           f"{a[1].kind!r}{own[a[2]]} and one of kind {b[1].kind!r}{own[b[2]]}")
+        elif not _can_source(a):
+            raise SspError(f"{where}: ssd:Connection {label}: start connector is of kind {a[1].kind!r}, "
                            "not an output")
-        if dst.kind not in SINK_KINDS:
-            raise SspError(f"{where}: ssd:Connection {label}: end connector is of kind {dst.kind!r}, "
-                           "not an input (output -> output?)")
-        if (ee, ec) in sinks:
-            raise SspError(f"{where}: ssd:Connection {label}: input {ee}.{ec} already has a source "
-                           f"({sinks[(ee, ec)].label}, line {sinks[(ee, ec)].location.line})")
-        transformation = _parse_transformation(ce, path)
-        styp = "Integer" if src.type == "Enumeration" else src.type
-        dtyp = "Integer" if dst.type == "Enumeration" else dst.type
-        if styp and dtyp and styp != dtyp:
-            raise SspError(f"{where}: ssd:Connection {label}: type mismatch {src.type} -> {dst.type}")
-        ctype = styp or dtyp
-        if isinstance(transformation, LinearTransformation) and ctype not in ("Real", None):
-            raise SspError(f"{where}: ssd:Connection {label}: LinearTransformation on a {ctype} connection")
-        if isinstance(transformation, MappingTransformation) and ctype not in (transformation.type, None):
-            raise SspError(f"{where}: ssd:Connection {label}: {transformation.type}MappingTransformation "
-                           f"on a {ctype} connection")
-        suppress = ce.get("suppressUnitConversion", "false") in ("true", "1")
-        unit_tf = None if suppress else _unit_transform(src, dst, units, where, label)
-        if unit_tf is not None and transformation is not None:
-            transform: Any = ComposedTransformation(unit_tf, transformation)
         else:
-            transform = unit_tf or transformation
-        conn = Connection(se, sc, ee, ec, transformation, suppress, where, transform, _is_delayed(ce))
-        sinks[(ee, ec)] = conn
-        out.append(conn)
+            raise SspError(f"{where}: ssd:Connection {label}: end connector is of kind {b[1].kind!r}, "
+                           "not an input (output -> output?)")
+        (src_node, sconn, _), (dst_node, dconn, dst_owner) = src, dst
+        prev = sinks.get(dst_node)
+        if prev is not None:
+            what = "input" if dst_owner == "component" else "connector"
+            raise SspError(f"{where}: ssd:Connection {label}: {what} {_node_name(dst_node)} already has a source "
+                           f"({prev.label}, line {prev.location.line})")
+        transformation = _parse_transformation(ce, path)
+        styp, dtyp = _base_type(sconn.type), _base_type(dconn.type)
+        if styp and dtyp and styp != dtyp:
+            raise SspError(f"{where}: ssd:Connection {label}: type mismatch {sconn.type} -> {dconn.type}")
+        if isinstance(transformation, MappingTransformation) and transformation.type == "Enumeration":
+            transformation = _enumeration_mapping(transformation, sconn, dconn, enumerations, where, label)
+        _check_transformation(transformation, styp or dtyp, where, label)
+        suppress = ce.get("suppressUnitConversion", "false") in ("true", "1")
+        if not suppress:
+            _unit_transform(sconn.unit, dconn.unit, units, where, label)
+        hop = _Hop(src_node, dst_node, sconn, dconn, transformation, suppress, _is_delayed(ce), where, label)
+        sinks[dst_node] = hop
+        out.append(hop)
     return out
+
+
+def _compose(steps: Sequence[Any]) -> Any:
+    """``steps`` applied in order as one callable (``None`` for none)."""
+    return reduce(ComposedTransformation, steps) if steps else None
+
+
+def _chain_transform(chain: Sequence[_Hop], units: Mapping[str, Unit]) -> Any:
+    """The callable of a chain of connections: per connection, its unit conversion, then its transformation.
+
+    The type is followed along the chain, so an untyped system connector between
+    two typed ones passes no value of another type.
+    """
+    steps: list[Any] = []
+    carried = chain[0].src_conn.type
+    for hop in chain:
+        st, dt = _base_type(carried), _base_type(hop.dst_conn.type)
+        if st and dt and st != dt:
+            raise SspError(f"{hop.location}: ssd:Connection {hop.label}: type mismatch {carried} -> "
+                           f"{hop.dst_conn.type} (from {_node_name(chain[0].src)})")
+        _check_transformation(hop.transformation, st or dt, hop.location, hop.label)
+        carried = hop.dst_conn.type or carried
+        if not hop.suppress:
+            unit_tf = _unit_transform(hop.src_conn.unit, hop.dst_conn.unit, units, hop.location, hop.label)
+            if unit_tf is not None:
+                steps.append(unit_tf)
+        if hop.transformation is not None:
+            steps.append(hop.transformation)
+    return _compose(steps)
+
+
+def _flatten(hops: Sequence[_Hop], units: Mapping[str, Unit],
+             ) -> tuple[list[Connection], dict[tuple[tuple[str, ...], str], list[tuple[str, str, Any]]]]:
+    """Component-to-component connections through the system connectors, and what each system connector feeds.
+
+    Returns the flat connections (in document order of their first element) and,
+    for every system connector a value can be bound to (a system's input or
+    parameter seen from inside), the ``(component, variable, transform)`` it feeds.
+    """
+    out_of: dict[_Node, list[_Hop]] = {}
+    for h in hops:
+        out_of.setdefault(h.src, []).append(h)
+
+    def chains(hop: _Hop, seen: frozenset[_Node]) -> Iterator[tuple[_Hop, ...]]:
+        if hop.dst[0] == "C":
+            yield (hop,)
+            return
+        if hop.dst in seen:
+            raise SspError(f"{hop.location}: ssd:Connection {hop.label}: the connections through system connector "
+                           f"{_node_name(hop.dst)} form a loop that passes no component")
+        for nxt in out_of.get(hop.dst, ()):
+            for rest in chains(nxt, seen | {hop.dst}):
+                yield (hop, *rest)
+
+    connections: list[Connection] = []
+    feeds: dict[tuple[tuple[str, ...], str], list[tuple[str, str, Any]]] = {}
+    for h in hops:
+        if h.src[0] == "C":
+            for chain in chains(h, frozenset()):
+                first, last = chain[0], chain[-1]
+                if last.dst_conn.kind not in SINK_KINDS:
+                    raise SspError(f"{last.location}: ssd:Connection {last.label}: {_node_name(first.src)} would set "
+                                   f"the {last.dst_conn.kind} {_node_name(last.dst)} while the system runs")
+                own = [x.transformation for x in chain if x.transformation is not None]
+                connections.append(Connection(
+                    first.src[1], first.src[2], last.dst[1], last.dst[2], _compose(own),
+                    all(x.suppress for x in chain), last.location, _chain_transform(chain, units),
+                    any(x.delayed for x in chain), tuple(_node_name(x.src) for x in chain[1:])))
+        elif h.src_conn.kind in ("input", "parameter"):
+            for chain in chains(h, frozenset()):
+                last = chain[-1]
+                feeds.setdefault((h.src[1], h.src[2]), []).append(
+                    (last.dst[1], last.dst[2], _chain_transform(chain, units)))
+    return connections, feeds
+
+
+# --------------------------------------------------------------------------- hierarchical names
+MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024**2
+"""Largest ``modelDescription.xml`` read for the names of an FMU's variables (bytes)."""
+
+
+def _fmu_variable_names(path: Path) -> frozenset[str] | None:
+    """The names of an FMU's variables from its ``modelDescription.xml``, or ``None`` if it cannot be read."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            info = zf.getinfo("modelDescription.xml")
+            if info.file_size > MAX_MODEL_DESCRIPTION_BYTES:
+                return None
+            data = zf.read(info)
+        refuse_doctype(data, str(path))
+        root = etree.fromstring(data, secure_parser())
+    except (OSError, KeyError, zipfile.BadZipFile, etree.XMLSyntaxError, SspError):
+        return None
+    return frozenset(v.get("name") for v in root.iterfind("ModelVariables/ScalarVariable"))
+
+
+class _Resolver:
+    """Hierarchical parameter names (SSP 1.0 section 5.2.3) over the systems of one SSD.
+
+    In a system, a name is a connector of the system, or an element's name, a dot
+    and a name in that element (for a component, its variable's name).  Names
+    with dots may match several variables (punning); the value goes to each that
+    exists.
+    """
+
+    def __init__(self, top: _System, feeds: Mapping[tuple[tuple[str, ...], str], list[tuple[str, str, Any]]]):
+        self._systems: dict[tuple[str, ...], tuple[frozenset[str], dict[str, tuple[str, Any]]]] = {}
+        for s in _walk(top):
+            elements = {n: ("C", e.name) if isinstance(e, Component) else ("S", e.path)
+                        for n, e in s.elements.items()}
+            self._systems[s.path] = (frozenset(s.connectors), elements)
+        self.feeds = feeds
+        self._names: dict[Path | None, frozenset[str] | None] = {}
+
+    def _targets(self, system: tuple[str, ...], name: str) -> list[_Node]:
+        connectors, elements = self._systems[system]
+        out: list[_Node] = [("S", system, name)] if name in connectors else []
+        for local, (kind, ref) in elements.items():
+            if name.startswith(local + "."):
+                rest = name[len(local) + 1:]
+                out += [("C", ref, rest)] if kind == "C" else self._targets(ref, rest)
+        return out
+
+    def targets(self, system: tuple[str, ...], name: str, sources: Mapping[str, Path]) -> list[_Node]:
+        """What ``name`` in the bindings of ``system`` names; ``sources`` maps components to their FMU files."""
+        out = self._targets(system, name)
+        if not out and not system:
+            split = _split_hierarchical(name, sources)  # a flat name of element_path_name
+            out = [("C", *split)] if split else []
+        if len(out) > 1:
+            out = self._existing(out, sources)
+        return out
+
+    def _existing(self, targets: list[_Node], sources: Mapping[str, Path]) -> list[_Node]:
+        """Of several variables of one name those the FMUs have (all of them if an FMU cannot be read)."""
+        keep = []
+        for t in targets:
+            if t[0] == "C":
+                p = sources.get(t[1])
+                if p not in self._names:
+                    self._names[p] = None if p is None else _fmu_variable_names(p)
+                names = self._names[p]
+                if names is None:
+                    return targets
+                if t[2] not in names:
+                    continue
+            keep.append(t)
+        # none exists: the longest element name, so that the FMU check names the missing variable
+        return keep or [max((t for t in targets if t[0] == "C"), key=lambda t: len(t[1]))]
+
+
+def _through(transform: Any, pv: ParameterValue, via: str) -> Any:
+    if transform is None:
+        return pv.value
+    try:
+        return transform(pv.value)
+    except (TypeError, ValueError):
+        raise SspError(f"{pv.origin}: {pv.name}: the value {pv.value!r} cannot pass the transformation of the "
+                       f"connection from system connector {via}") from None
+
+
+def _bind(resolver: _Resolver | None, system: tuple[str, ...], values: Iterable[ParameterValue],
+          params: dict[str, dict[str, ParameterValue]], sources: Mapping[str, Path], unbound: list[str],
+          warnings: list[str]) -> None:
+    """Bind ``values`` (names relative to ``system``) over ``params``, in order, so that later values win."""
+    for pv in values:
+        if resolver is None:
+            split = _split_hierarchical(pv.name, params)
+            targets: list[_Node] = [("C", *split)] if split else []
+        else:
+            targets = resolver.targets(system, pv.name, sources)
+        if not targets:
+            unbound.append(f"{pv.origin}: {pv.name}")
+            continue
+        for kind, owner, local in targets:
+            if kind == "C":
+                params[owner][local] = replace(pv, name=local)
+                continue
+            via = _node_name((kind, owner, local))
+            fed = resolver.feeds.get((owner, local), ()) if resolver is not None else ()
+            if not fed:
+                warnings.append(f"{pv.origin}: {pv.name}: system connector {via} feeds no component variable; "
+                                "the value is not applied")
+            for comp, var, transform in fed:
+                params[comp][var] = replace(pv, name=var, value=_through(transform, pv, via))
 
 
 # --------------------------------------------------------------------------- command-line values

@@ -423,3 +423,154 @@ def test_network_sources_are_refused(folder: Path) -> None:
 def test_seconds_to_ns_is_exact_for_decimal_strings(text: str, ns: int) -> None:
     assert ssp.seconds_to_ns(text) == ns
     assert ssp.seconds_to_ns(float(text)) == ns
+
+
+# ----------------------------------------------------------------------------- names and nested systems
+@pytest.mark.parametrize("path", [("Plant",), ("Sub", "B"), ("wing.left", "flap"), ('say "hi"',), ("",),
+                                  ('".', '"'), ("a..b", ".", "c")])
+def test_element_paths_round_trip(path: tuple[str, ...]) -> None:
+    name = ssp.element_path_name(path)
+    assert ssp.split_element_path(name) == path
+    assert ssp.split_column(f"{name}.v.x[1]", [name, "other"]) == (name, "v.x[1]")
+
+
+def test_flat_names_without_dots_are_ssp_hierarchical_names() -> None:
+    assert ssp.element_path_name(("Sub", "B")) == "Sub.B"
+    assert ssp.element_path_name(("a.b", "c")) == '"a.b".c'
+    assert ssp.split_column("Sub.B.mass.m", ["Sub", "Sub.B"]) == ("Sub", "B.mass.m")  # the first whole match
+    assert ssp.split_column("Nobody.y", ["Sub.B"]) is None
+
+
+@pytest.mark.parametrize("text", ['"a', 'a"b', '"a"b', "a.", ".a", '"a"".b'])
+def test_malformed_element_paths_are_refused(text: str) -> None:
+    with pytest.raises(SspError, match="is not an element path"):
+        ssp.split_element_path(text)
+
+
+def nested_text(*, sub_connectors: str = '<ssd:Connector name="u_in" kind="input"><ssc:Real/></ssd:Connector>'
+                '<ssd:Connector name="y_out" kind="output"><ssc:Real/></ssd:Connector>',
+                sub_connections: str = '<ssd:Connection startConnector="u_in" endElement="B" endConnector="u"/>'
+                '<ssd:Connection startElement="B" startConnector="y" endConnector="y_out"/>',
+                top_connections: str = '<ssd:Connection startElement="A" startConnector="y" endElement="Sub" '
+                'endConnector="u_in"/>', sub_extra: str = "", top_extra: str = "", elements_extra: str = "",
+                enumerations: str = "") -> str:
+    comp = f'<ssd:Component name="{{}}" source="Filter.fmu">{FILTER_CONNECTORS.format(u_unit="", y_unit="")}' \
+           '</ssd:Component>'
+    return f"""<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription {SSD_NS} version="1.0" name="nested">
+  <ssd:System name="top">
+    <ssd:Elements>
+      {comp.format("A")}
+      <ssd:System name="Sub">
+        <ssd:Connectors>{sub_connectors}</ssd:Connectors>
+        <ssd:Elements>{comp.format("B")}{comp.format("C")}</ssd:Elements>
+        <ssd:Connections>{sub_connections}</ssd:Connections>
+        {sub_extra}
+      </ssd:System>
+      {elements_extra}
+    </ssd:Elements>
+    <ssd:Connections>{top_connections}</ssd:Connections>
+    {top_extra}
+  </ssd:System>
+  {enumerations}
+</ssd:SystemStructureDescription>
+"""
+
+
+NESTED_ERRORS = {
+    "unknown system connector": (
+        dict(sub_connections='<ssd:Connection startConnector="u_inn" endElement="B" endConnector="u"/>'),
+        r"ssd:Connection u_inn -> B\.u: system 'Sub' has no connector 'u_inn'; did you mean 'u_in'\?"),
+    "unknown connector of a nested system": (
+        dict(top_connections='<ssd:Connection startElement="A" startConnector="y" endElement="Sub" '
+                             'endConnector="nope"/>'),
+        r"ssd:Connection A\.y -> Sub\.nope: element 'Sub' has no connector 'nope'"),
+    "no data flow between two outputs": (
+        dict(sub_connections='<ssd:Connection startElement="B" startConnector="y" endConnector="u_in"/>'),
+        r"ssd:Connection B\.y -> u_in: no data can flow between a connector of kind 'output' and one of kind "
+        r"'input' of system 'Sub'"),
+    "a loop of system connectors": (
+        dict(sub_connections='<ssd:Connection startConnector="u_in" endConnector="y_out"/>',
+             top_connections='<ssd:Connection startElement="Sub" startConnector="y_out" endElement="Sub" '
+                             'endConnector="u_in"/>'),
+        r"the connections through system connector Sub\.\w+ form a loop that passes no component"),
+    "signal dictionaries": (
+        dict(elements_extra='<ssd:SignalDictionaryReference name="bus" dictionary="d"/>'),
+        r"ssd:SignalDictionaryReference 'bus': signal dictionaries are not supported"),
+    "an untyped system connector between types that differ": (
+        dict(sub_connectors='<ssd:Connector name="u_in" kind="input"/>'
+                            '<ssd:Connector name="y_out" kind="output"><ssc:Real/></ssd:Connector>',
+             sub_connections='<ssd:Connection startConnector="u_in" endElement="B" endConnector="u"/>',
+             top_connections='<ssd:Connection startElement="A" startConnector="n" endElement="Sub" '
+                             'endConnector="u_in"/>'),
+        r"ssd:Connection u_in -> B\.u: type mismatch Integer -> Real \(from A\.n\)"),
+    "an enumeration mapping on undeclared types": (
+        dict(top_connections='<ssd:Connection startElement="A" startConnector="y" endElement="Sub" '
+                             'endConnector="u_in"><ssc:EnumerationMappingTransformation><ssc:MapEntry '
+                             'source="a" target="b"/></ssc:EnumerationMappingTransformation></ssd:Connection>'),
+        r"an EnumerationMappingTransformation needs two Enumeration connectors whose types are declared"),
+}
+
+
+@pytest.mark.parametrize("case", list(NESTED_ERRORS))
+def test_nested_structure_errors_name_file_line_and_connection(folder: Path, case: str) -> None:
+    kwargs, pattern = NESTED_ERRORS[case]
+    with pytest.raises(SspError, match=r"nested\.ssd:\d+: .*" + pattern):
+        ssp.load(write(folder, nested_text(**kwargs), "nested.ssd"))
+
+
+def test_nested_order_envelope_and_a_value_for_an_output_connector(folder: Path) -> None:
+    sub_extra = ('<ssd:Annotations><ssc:Annotation type="org.microraptor.cosim"><mr:ExecutionOrder>C B'
+                 '</mr:ExecutionOrder></ssc:Annotation><ssc:Annotation type="org.microraptor.cosim"><mr:Envelope>'
+                 '<mr:Bound element="B" variable="y" max="10"/></mr:Envelope></ssc:Annotation></ssd:Annotations>')
+    top_extra = ('<ssd:Annotations><ssc:Annotation type="org.microraptor.cosim"><mr:ExecutionOrder>Sub A'
+                 '</mr:ExecutionOrder></ssc:Annotation></ssd:Annotations>')
+    text = nested_text(sub_extra=sub_extra, top_extra=top_extra).replace(
+        '<ssd:System name="top">', '<ssd:System name="top"><ssd:ParameterBindings>'
+        + inline_set({"Sub.y_out": 1.0}) + "</ssd:ParameterBindings>")
+    s = ssp.load(write(folder, text, "nested.ssd"))
+    assert s.order == ("Sub.C", "Sub.B", "A")
+    assert [(b.element, b.variable, b.max) for b in s.bounds] == [("Sub.B", "y", 10.0)]
+    assert len(s.warnings) == 1 and re.search(
+        r"nested\.ssd:\d+: Sub\.y_out: system connector Sub\.y_out feeds no component variable", s.warnings[0])
+    assert [n.flat_name for n in s.systems] == ["", "Sub"]
+    assert s.systems[1].elements == (("Component", "B"), ("Component", "C"))
+
+
+def test_an_enumeration_mapping_on_a_connection_maps_the_items_values(folder: Path) -> None:
+    enums = ('<ssd:Enumerations><ssc:Enumeration name="In"><ssc:Item name="off" value="0"/>'
+             '<ssc:Item name="on" value="1"/></ssc:Enumeration><ssc:Enumeration name="Out">'
+             '<ssc:Item name="low" value="1"/><ssc:Item name="high" value="7"/></ssc:Enumeration></ssd:Enumerations>')
+    text = nested_text(
+        sub_connectors='<ssd:Connector name="u_in" kind="input"><ssc:Enumeration name="Out"/></ssd:Connector>',
+        sub_connections="", enumerations=enums,
+        top_connections='<ssd:Connection startElement="A" startConnector="n" endElement="Sub" endConnector="u_in">'
+                        '<ssc:EnumerationMappingTransformation><ssc:MapEntry source="off" target="high"/>'
+                        '<ssc:MapEntry source="on" target="low"/></ssc:EnumerationMappingTransformation>'
+                        '</ssd:Connection>')
+    text = text.replace('<ssd:Connector name="n" kind="output"><ssc:Integer/>',
+                        '<ssd:Connector name="n" kind="output"><ssc:Enumeration name="In"/>', 1)
+    text = text.replace("<ssd:Connections></ssd:Connections>", "")
+    assert ssp.load(write(folder, text, "nested.ssd")).connections == ()  # loads; Sub.u_in feeds nothing
+    # the connection itself, as the loader reads it (no component of these FMUs has an Enumeration input)
+    from orchestration.ssp import _parse_enumerations, _parse_hops, _parse_system, _Reader
+
+    root = ssp.parse_xml(folder / "nested.ssd", "ssd")
+    top = _parse_system(root.find("ssd:System", ssp.NS), (), _Reader(folder / "nested.ssd", None, folder, (), False))
+    (hop,) = _parse_hops(top, folder / "nested.ssd", {}, _parse_enumerations(root), {})
+    assert hop.transformation == ssp.MappingTransformation("Integer", ((0, 7), (1, 1)))
+    assert [hop.transformation(v) for v in (0, 1, 5)] == [7, 1, 5]
+
+
+def test_the_writer_writes_nested_systems_that_the_loader_flattens(tmp_path: Path) -> None:
+    from orchestration import ssd_writer as w
+
+    filt = (w.ConnectorSpec("u", "input"), w.ConnectorSpec("y", "output"))
+    sub = w.SubsystemSpec("Sub", (w.ConnectorSpec("u_in", "input"),), (w.ComponentSpec("B", "Filter.fmu", filt),),
+                          connections=(w.ConnectionSpec("", "u_in", "B", "u", factor=3.0),))
+    spec = w.SystemSpec("two", (w.ComponentSpec("A", "Filter.fmu", filt),),
+                        (w.ConnectionSpec("A", "y", "Sub", "u_in"),), subsystems=(sub,))
+    s = ssp.load(w.write_ssd(spec, tmp_path / "two.ssd"), check_sources=False)
+    assert [c.name for c in s.components] == ["A", "Sub.B"]
+    (c,) = s.connections
+    assert (c.label, c.via, c.transform) == ("A.y -> Sub.B.u", ("Sub.u_in",), ssp.LinearTransformation(3.0, 0.0))
