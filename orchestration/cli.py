@@ -6,6 +6,13 @@ and ``campaign run | replay | report`` (Monte Carlo campaigns on Dask, :mod:`orc
 folder of the checkout's ``ssp/`` (whose ``resources/...`` the build makes) runs
 on the build's FMUs (``build/fmus``) and the SSV files of ``ssp/``.
 
+A parameter value whose name matches no variable is an error by default
+(``--strict-parameters``); ``--lenient-parameters`` ignores it with a warning
+naming it and the closest names, as SSP 1.0 section 5.2.3 reads
+(``LENIENT_BY_DEFAULT``).  ``info`` and ``validate`` show the hierarchy of a
+system with nested systems, whose components are named by
+:func:`orchestration.ssp.element_path_name`.
+
 Exit status: 0 on success, 1 when the input is bad or the run fails (one line
 on stderr, partial results kept), 2 for a wrong command line (argparse).
 """
@@ -29,6 +36,8 @@ PROG = "microraptor"
 BUILD_FMUS = ROOT / "build" / "fmus"
 """Where ``python -m fmus.build`` puts the FMUs that a source SSD folder of ``ssp/`` runs."""
 BUILD_COMMAND = "python -m fmus.build"
+LENIENT_BY_DEFAULT = False
+"""Whether a parameter value that matches no variable is ignored (with a warning) unless ``--strict-parameters``."""
 
 log = logging.getLogger(PROG)
 
@@ -99,6 +108,18 @@ def _check_replacements(structure: ssp.SystemStructure, done: dict[str, str], le
             raise SspError(f"--replace {spec}: {check.errors[0]}{more}")
 
 
+def _strictness_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    default = "(the default)" if LENIENT_BY_DEFAULT else ""
+    g.add_argument("--lenient-parameters", dest="lenient_parameters", action="store_true",
+                   default=LENIENT_BY_DEFAULT,
+                   help=f"ignore, with a warning, parameter values whose names match no variable, as the SSP "
+                        f"standard says {default}".rstrip())
+    g.add_argument("--strict-parameters", dest="lenient_parameters", action="store_false",
+                   help=f"a parameter value whose name matches no variable is an error "
+                        f"{'' if LENIENT_BY_DEFAULT else '(the default)'}".rstrip())
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Run, validate and inspect SSP co-simulations.")
     p.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and warnings")
@@ -122,8 +143,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--replace", action="append", default=[], metavar="ELEMENT=PATH.fmu",
                    help="run ELEMENT on another FMU, checked first against the element's connectors and "
                         "parameter bindings (repeatable)")
-    r.add_argument("--lenient-parameters", action="store_true",
-                   help="ignore parameter bindings that match no variable (default: an error)")
+    _strictness_options(r)
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--quiet", action="store_true", help="no run summary")
 
@@ -132,8 +152,7 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--no-fmus", action="store_true", help="check the SSD only, not the FMUs")
     v.add_argument("--replace", action="append", default=[], metavar="ELEMENT=PATH.fmu",
                    help="check ELEMENT with another FMU (repeatable)")
-    v.add_argument("--lenient-parameters", action="store_true",
-                   help="parameter bindings that match no variable are warnings, not errors")
+    _strictness_options(v)
 
     i = sub.add_parser("info", help="list components, connectors, connections and every parameter")
     i.add_argument("path")
@@ -157,17 +176,29 @@ def _extra_ssv(specs: Sequence[str], known: Sequence[str]) -> list[ssp.Parameter
     return values
 
 
-def _record(specs: Sequence[str]) -> dict[str, list[str]] | None:
+def _record(specs: Sequence[str], components: Sequence[str] = ()) -> dict[str, list[str]] | None:
+    """``--record`` names: a component's flat name (nested: ``System.Element``), a dot, a variable."""
     if not specs:
         return None
     out: dict[str, list[str]] = {}
     for s in specs:
         for item in s.split(","):
-            element, dot, name = item.strip().partition(".")
+            item = item.strip()
+            split = ssp.split_column(item, components)
+            element, dot, name = (split[0], ".", split[1]) if split else item.partition(".")
             if not dot or not name:
                 raise OrchestrationError(f"--record {item!r}: expected ELEMENT.NAME")
             out.setdefault(element, []).append(name)
     return out
+
+
+def _print_warnings(structure: ssp.SystemStructure, lenient: bool) -> None:
+    """What the run leaves out, on stderr: the loader's warnings and, when lenient, the values it ignores."""
+    lines = list(structure.warnings)
+    if lenient:
+        lines += check_against_fmus(structure, lenient_parameters=True).warnings
+    for w in lines:
+        print(f"{PROG}: warning: {_one_line(w)}", file=sys.stderr)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -181,10 +212,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         structure = structure.with_parameters(extra)
     starts = [ssp.parse_start_value(s, "--start") for s in args.start]
     output = args.output_file or f"{structure.name}_out.csv"
+    variables = _record(args.record, [c.name for c in structure.components])
+    _print_warnings(structure, args.lenient_parameters)
     try:
         run = simulate(structure, stop_time=args.stop_time, step_size=args.step_size,
                        start_time=args.start_time, algorithm=args.algorithm, output_file=output,
-                       variables=_record(args.record), start_values=starts,
+                       variables=variables, start_values=starts,
                        progress=False if args.no_progress else None,
                        lenient_parameters=args.lenient_parameters)
     except RunFailed as exc:
@@ -209,6 +242,7 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         check = check_against_fmus(structure, lenient_parameters=args.lenient_parameters)
         problems += check.errors
         warnings = list(check.warnings)
+    warnings = list(structure.warnings) + warnings
     de = structure.default_experiment
     if de.base_step_size is not None:
         base = ssp.seconds_to_ns(de.base_step_size)
@@ -225,9 +259,39 @@ def _cmd_validate(args: argparse.Namespace) -> int:
         more = f" (and {len(problems) - 1} more, listed above)" if len(problems) > 1 else ""
         print(f"{PROG}: error: {_one_line(problems[0])}{more}", file=sys.stderr)
         return 1
-    print(f"{structure.ssd_path.name}: valid ({len(structure.components)} components, "
+    systems = ""
+    if structure.hierarchical:
+        for line in _hierarchy_lines(structure):
+            print(line)
+        systems = f" in {len(structure.systems)} systems"
+    print(f"{structure.ssd_path.name}: valid ({len(structure.components)} components{systems}, "
           f"{len(structure.connections)} connections)")
     return 0
+
+
+def _connector_text(c: ssp.Connector) -> str:
+    return f"{c.kind} {c.name}:{c.type or '?'}{f' [{c.unit}]' if c.unit else ''}"
+
+
+def _hierarchy_lines(s: ssp.SystemStructure) -> list[str]:
+    """The systems and components of ``s`` as an indented tree, each by its flat name, with its connectors."""
+    systems = {n.path: n for n in s.systems}
+    components = {c.element_path: c for c in s.components}
+    lines = ["hierarchy:"]
+
+    def walk(node: ssp.SystemNode, indent: str) -> None:
+        label = node.flat_name or repr(node.name)
+        conns = f": {', '.join(_connector_text(c) for c in node.connectors)}" if node.connectors else ""
+        lines.append(f"{indent}system {label}{conns}")
+        for kind, local in node.elements:
+            path = (*node.path, local)
+            if kind == "System":
+                walk(systems[path], indent + "  ")
+            else:
+                lines.append(f"{indent}  component {components[path].name} ({components[path].source})")
+
+    walk(systems[()], "  ")
+    return lines
 
 
 def _origin(origin: str, ssd_dir: Path) -> str:
@@ -317,12 +381,18 @@ def _cmd_info(args: argparse.Namespace) -> int:
           f"{'-' if de.stop_time is None else f'{de.stop_time:g} s'}, base step "
           f"{'-' if de.base_step_size is None else f'{de.base_step_size:g} s'}")
     print(f"execution order: {' -> '.join(s.order)}")
+    if s.hierarchical:
+        for line in _hierarchy_lines(s):
+            print(line)
     for c in s.components:
         _print_component(c, ssd_dir)
     print(f"connections ({len(s.connections)}):")
     for conn in s.connections:
+        via = f" (via {', '.join(conn.via)})" if conn.via else ""
         tf = "" if conn.transformation is None else f"  [{conn.transformation}]"
-        print(f"  {conn.label}{tf}")
+        print(f"  {conn.label}{via}{tf}")
+    for w in s.warnings:
+        print(f"warning: {w}")
     return 0
 
 
