@@ -6,10 +6,9 @@ and ``campaign run | replay | report`` (Monte Carlo campaigns on Dask, :mod:`orc
 folder of the checkout's ``ssp/`` (whose ``resources/...`` the build makes) runs
 on the build's FMUs (``build/fmus``) and the SSV files of ``ssp/``.
 
-A parameter value whose name matches no variable is an error by default
-(``--strict-parameters``); ``--lenient-parameters`` ignores it with a warning
-naming it and the closest names, as SSP 1.0 section 5.2.3 reads
-(``LENIENT_BY_DEFAULT``).  ``info`` and ``validate`` show the hierarchy of a
+A parameter value whose name matches no variable is not applied, as SSP 1.0
+section 5.2.3 says, with a warning naming it and the closest names (the default,
+``--lenient-parameters``); ``--strict-parameters`` makes it an error.  ``info`` and ``validate`` show the hierarchy of a
 system with nested systems, whose components are named by
 :func:`orchestration.ssp.element_path_name`.
 
@@ -36,7 +35,7 @@ PROG = "microraptor"
 BUILD_FMUS = ROOT / "build" / "fmus"
 """Where ``python -m fmus.build`` puts the FMUs that a source SSD folder of ``ssp/`` runs."""
 BUILD_COMMAND = "python -m fmus.build"
-LENIENT_BY_DEFAULT = False
+LENIENT_BY_DEFAULT = True  # SSP 1.0 section 5.2.3: a value matching no variable is not applied
 """Whether a parameter value that matches no variable is ignored (with a warning) unless ``--strict-parameters``."""
 
 log = logging.getLogger(PROG)

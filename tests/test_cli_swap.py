@@ -174,8 +174,8 @@ def test_a_replacement_that_does_not_fit_is_one_line_before_any_run(
     old, new, pattern = MISMATCHES[case]
     other = edited(fmus["exact"], tmp_path / "Other.fmu", old, new)
     out = tmp_path / "r.csv"
-    code, _, err = run(["run", str(ssd_dir), "--replace", f"A={other}", "--output-file", str(out),
-                        "--no-progress"], capsys)
+    code, _, err = run(["run", str(ssd_dir), "--strict-parameters", "--replace", f"A={other}", "--output-file",
+                        str(out), "--no-progress"], capsys)
     line = one_error_line(code, err)
     assert line.startswith(f"microraptor: error: --replace A={other}: "), line
     assert re.search(pattern, line), line
@@ -244,7 +244,8 @@ def test_unknown_ssv_names_get_the_closest_ones(ssd_dir: Path, tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     w.write_ssv("typo", {"taux": 0.2}, tmp_path / "typo.ssv")
     w.write_ssv("typo2", {"Aa.tau": 0.2}, tmp_path / "typo2.ssv")
-    code, _, err = run(["run", str(ssd_dir), "--ssv", f"A={tmp_path / 'typo.ssv'}", "--no-progress"], capsys)
+    code, _, err = run(["run", str(ssd_dir), "--strict-parameters", "--ssv", f"A={tmp_path / 'typo.ssv'}",
+                        "--no-progress"], capsys)
     assert re.search(r"typo\.ssv:\d+: parameter 'taux' matches no variable of Component 'A'; did you mean "
                      r"'tau'\?", one_error_line(code, err)), err
     code, text, err = run(["validate", "--lenient-parameters", str(ssd_dir), ], capsys)

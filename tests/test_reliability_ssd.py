@@ -243,14 +243,14 @@ BAD_INPUTS: dict[str, Case] = {
     # parameters
     "binding to an unknown parameter": ssd_case(
         ssd_text(a_bindings=inline('<ssv:Parameter name="rat"><ssv:Real value="1"/></ssv:Parameter>')),
-        r"pair\.ssd:\d+: parameter 'rat' matches no variable of Component 'A'"),
+        r"pair\.ssd:\d+: parameter 'rat' matches no variable of Component 'A'", ("--strict-parameters",)),
     "binding to an unknown element": ssd_case(
         ssd_text(system_extra="").replace(
             '<ssd:Elements>',
             '<ssd:ParameterBindings>'
             + inline('<ssv:Parameter name="C.rate"><ssv:Real value="1"/></ssv:Parameter>')
             + '</ssd:ParameterBindings><ssd:Elements>'),
-        r"pair\.ssd:\d+: C\.rate: matches no element"),
+        r"pair\.ssd:\d+: C\.rate: matches no element", ("--strict-parameters",)),
     "binding to an output": ssd_case(
         ssd_text(a_bindings=inline('<ssv:Parameter name="y"><ssv:Real value="1"/></ssv:Parameter>')),
         r"pair\.ssd:\d+: A\.y \(causality output, variability continuous\) cannot be parameterised"),
@@ -403,14 +403,15 @@ def test_validate_reports_the_algebraic_loop_too(folder: Path, capsys: pytest.Ca
     assert code == 1 and "algebraic loop A.yf -> B.yf -> A.yf" in err
 
 
-def test_lenient_parameters_restores_the_standards_ignore(folder: Path,
-                                                          capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_unknown_parameter_is_ignored_with_a_warning(folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """SSP 1.0 section 5.2.3: a value whose name matches no variable is not applied (the default)."""
     BAD_INPUTS["binding to an unknown parameter"].make(folder)
     out = folder / "r.csv"
-    code = main(["run", str(folder / "pair.ssd"), "--lenient-parameters", "--output-file", str(out),
-                 "--no-progress", "--quiet"])
-    assert code == 0, capsys.readouterr().err
+    code = main(["run", str(folder / "pair.ssd"), "--output-file", str(out), "--no-progress", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 0, err
     assert out.exists()
+    assert re.search(r"parameter 'rat' matches no variable of Component 'A'; did you mean 'rate'\?", err), err
 
 
 def test_a_loop_broken_by_a_declared_delay_runs(folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
