@@ -13,7 +13,11 @@ controller, allocator, plant, with the FMUs' timing conventions:
   outputs from parameters; the controller and the allocator each evaluate once
   on the inputs propagated in initialisation mode (the allocator sees the
   controller's not-yet-evaluated zero outputs), publish that as their t0
-  outputs, and reset their internal state.
+  outputs, and reset their internal state;
+* the master's steps (:func:`microraptor.timegrid.communication_step`): at ``t_k`` each unit
+  gets the ``h`` for which ``t_k + h`` is ``t_{k+1}`` exactly (it differs from the nominal
+  step by a rounding unit at some steps); the controller, like its FMU, keeps its period
+  for an ``h`` within :data:`CONTROLLER_DT_REL` of it.
 
 Parameters come as ``{component: {parameter: value}}`` with the FMUs' own
 parameter names (for example read from the SSV files of ``ssp/``).
@@ -22,6 +26,7 @@ Results are columns named ``Component.variable`` like the master's.
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -40,10 +45,11 @@ from .ndi import default_config as default_ctrl_config
 from .params import default_params, param_table
 from .plant import CMD_NAMES, OUTPUT_NAMES, Plant
 from .scenario import Scenario, ScenarioData, scenario_param_table
+from .timegrid import NS_PER_S, communication_step
 from .trim import trim
 
-NS_PER_S = 1_000_000_000
 ALLOC_INIT_STEP = 0.01  # s: the Allocator FMU's control period for its t0 outputs
+CONTROLLER_DT_REL = 1e-12  # the Controller FMU keeps its period for steps this close to it (relative)
 _BALANCE = ("minus_gamma", "zero")
 _STATE = [s.name for s in signals.PLANT_STATE_OUTPUTS]
 _EFFECTORS = [s.name for s in signals.PLANT_EFFECTOR_OUTPUTS]
@@ -126,7 +132,6 @@ class ReferenceLoop:
         t_wall = _time.perf_counter()
         h_ns = int(round(step_size * NS_PER_S))
         n_steps = int(round(stop_time * NS_PER_S)) // h_ns
-        h = h_ns / NS_PER_S
         rows: list[list[float]] = []
         times: list[float] = []
         names: list[str] = []
@@ -157,10 +162,10 @@ class ReferenceLoop:
                  + [f"Plant.{n}" for n in OUTPUT_NAMES])
         record(0.0)
         for k in range(n_steps):
-            t = (k * h_ns) / NS_PER_S
+            t, h = communication_step(k * h_ns, (k + 1) * h_ns)
             stage1 = (a.stage1.alpha_c, a.stage1.beta_c, a.stage1.mu_c)
             sc = self.scenario.outputs(t + h)
-            if self.controller.dt != h:
+            if not math.isclose(self.controller.dt, h, rel_tol=CONTROLLER_DT_REL):
                 self.controller.dt = h
             c = self._controller(sc, y, stage1)
             a = self._allocator(c, y, bool(sc["fan_on"]), h)

@@ -6,6 +6,13 @@ with a :class:`~orchestration.errors.SimulationError` naming the component, the
 function or variable and the time; the observers are told first, so the
 rows recorded so far are kept.
 
+Steps land on the grid exactly: the step ``h`` handed to an FMU at ``t`` is the
+one for which ``fl(t + h)`` is the master's next grid time for that FMU (its
+step multiple's next point, the last one the stop time given to
+``fmi2SetupExperiment``); see :mod:`microraptor.timegrid`, shared with
+:class:`microraptor.closed_loop.ReferenceLoop`.  ``fmi2SetupExperiment`` gets the
+tolerance of the FMU's own ``DefaultExperiment`` when it declares one.
+
 - **Slave adapter** (:class:`FmuSlave`): one FMI 2.0 Co-Simulation instance
   through ``fmpy.fmi2.FMU2Slave``, with batched get/set on preallocated ctypes
   buffers and every FMI status checked (errors name component, function,
@@ -16,7 +23,8 @@ rows recorded so far are kept.
   never accumulated as floats).
 - **Algorithm** (:class:`FixedStepAlgorithm`): fixed base step ``h`` and a
   step multiple (decimation) ``d_i`` per slave; slave ``i`` steps at base steps
-  ``n`` with ``n % d_i == 0`` over ``d_i * h``.
+  ``n`` with ``n % d_i == 0`` over ``d_i * h`` (a last step that would pass the
+  stop time is cut at it).
 
 Call order of :class:`FixedStepAlgorithm`
 ------------------------------------------
@@ -32,11 +40,13 @@ Call order of :class:`FixedStepAlgorithm`
        are the outputs at ``t0`` that the first step uses; observers record ``t0``.
 ``do_step`` (base step ``n``, ``t = t0 + n h``)
     - ``gauss-seidel``: for each slave in order with ``n % d_i == 0``: set its
-      inputs from the latest outputs, ``fmi2DoStep(t, d_i h)``, read its
-      outputs, so later slaves in the order see them in the same step;
+      inputs from the latest outputs, ``fmi2DoStep(t, h_i)`` with ``fl(t + h_i)``
+      the grid time ``t0 + (n + d_i) h``, read its outputs, so later slaves in the
+      order see them in the same step;
     - ``jacobi``: the inputs of every due slave are set from the outputs
       published at ``t``, then every due slave steps; outputs are published
-      when a slave's step ends (at ``n + 1`` with ``(n + 1) % d_i == 0``).
+      when a slave's step ends (at ``n + 1`` with ``(n + 1) % d_i == 0``, or at
+      the stop time).
     Observers record after each base step.
 
 The controller/allocator double meeting (DESIGN.md)
@@ -67,6 +77,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from microraptor.timegrid import communication_step
 from orchestration.errors import SimulationError, SspError
 
 from .ssp import (
@@ -325,6 +336,23 @@ def _quoted(text: str, first_line: bool) -> str:
     return text if len(text) <= MAX_REASON_CHARS else text[:MAX_REASON_CHARS - 3] + "..."
 
 
+def _default_tolerance(md: Any, where: str) -> float | None:
+    """The ``tolerance`` of the model description's DefaultExperiment (None if it declares none)."""
+    de = getattr(md, "defaultExperiment", None)
+    raw = getattr(de, "tolerance", None) if de is not None else None
+    if raw is None:
+        return None
+    try:
+        tol = float(raw)
+    except (TypeError, ValueError):
+        tol = math.nan
+    if not (math.isfinite(tol) and tol > 0.0):
+        log.warning("%s: DefaultExperiment tolerance %r is not a positive number; fmi2SetupExperiment is "
+                    "given none", where, raw)
+        return None
+    return tol
+
+
 class FmuSlave:
     """One FMI 2.0 Co-Simulation FMU instance through fmpy.
 
@@ -364,6 +392,8 @@ class FmuSlave:
         self.model_description = md
         self.variables: dict[str, VariableInfo] = variables_of(md)
         self.feedthrough = feedthrough_of(md)
+        self.tolerance = _default_tolerance(md, f"Component {name!r}: {self.path}")
+        """The tolerance of the FMU's DefaultExperiment, passed to fmi2SetupExperiment (None: not defined)."""
         self._tmp: str | None = None
         self._fmu: Any = None
         self._state = "loaded"
@@ -432,7 +462,7 @@ class FmuSlave:
         if self._state == "loaded":
             self.instantiate()
         self.time = start_time
-        status = self._fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
+        status = self._fmu.setupExperiment(tolerance=self.tolerance, startTime=start_time, stopTime=stop_time)
         self._check("fmi2SetupExperiment", status)
 
     def instantiate(self) -> None:
@@ -639,6 +669,7 @@ class Execution:
         self.values: list[dict[str, list[Any]]] = []
         self._out_pos: list[dict[tuple[str, int], int]] = []
         self._index: dict[str, int] = {}
+        self.stop_ns: int | None = None
 
     # -- building -------------------------------------------------------------
     def add_slave(self, slave: Any, decimation: int = 1) -> int:
@@ -754,6 +785,7 @@ class Execution:
         self.bounds = [(i, self._out_vrs[i]["Real"].index(self.variable(i, name).vr), b)
                        for i, name, b in self._bound_specs]
         self._bounds_of = [[(p, b) for j, p, b in self.bounds if j == i] for i in range(len(self.slaves))]
+        self.stop_ns = stop_ns
         self.algorithm.setup(self)
         self.algorithm.initialize(self, stop_ns)
         self.initialized = True
@@ -797,6 +829,9 @@ class Execution:
         if remaining < 0 or remaining % h:
             raise SimulationError(f"stop time {stop_ns / NS_PER_S} s is not a whole number of base steps "
                                   f"({h / NS_PER_S} s) after t = {self.time} s")
+        if self.stop_ns is not None and stop_ns > self.stop_ns:
+            raise SimulationError(f"cannot simulate until t = {stop_ns / NS_PER_S:.9g} s: past the stop time "
+                                  f"{self.stop_ns / NS_PER_S:.9g} s given to fmi2SetupExperiment")
         for _ in range(remaining // h):
             self.step()
             if progress is not None:
@@ -863,6 +898,9 @@ class FixedStepAlgorithm:
         # per slave and type: the input values last set while stepping (an FMU keeps the value of
         # an input until it is set again, so an unchanged batch is not sent again)
         self._sent: list[dict[str, list[Any]]] = [{} for _ in range(n)]
+        self._stop_ns: int | None = None
+        self._uniform = all(d == 1 for d in ex.decimation)
+        self._ends = [ex.start_ns] * n  # Jacobi: where each slave's step in progress ends (ns)
 
     @staticmethod
     def _make_plans(ex: Execution, links: Sequence[_Link]) -> list[Any]:
@@ -874,6 +912,25 @@ class FixedStepAlgorithm:
             vrs.append(lk.dst_var.vr)
             srcs.append((lk.src, lk.src_var.type, pos, lk.transform))
         return [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
+
+    def _check_last_steps(self, ex: Execution, stop_ns: int) -> None:
+        """Refuse a stop time inside the step of an FMU that cannot shorten its last step.
+
+        A slave whose step multiple does not divide the run ends with a step cut at the stop
+        time (FMI 2.0 section 2.1.6: no FMU computes past it), which needs
+        ``canHandleVariableCommunicationStepSize``.
+        """
+        for i in self._order:
+            span = ex.decimation[i] * self.base_step_ns
+            if (stop_ns - ex.start_ns) % span == 0:
+                continue
+            md = getattr(ex.slaves[i], "model_description", None)
+            cs = getattr(md, "coSimulation", None)
+            if cs is not None and not cs.canHandleVariableCommunicationStepSize:
+                raise SspError(
+                    f"Component {ex.slaves[i].name!r}: stop time {stop_ns / NS_PER_S:.9g} s is not a whole number "
+                    f"of its steps of {span / NS_PER_S:.9g} s from t = {ex.start_ns / NS_PER_S:.9g} s, and its FMU "
+                    "cannot shorten the last one (canHandleVariableCommunicationStepSize is false)")
 
     def _set_inputs(self, ex: Execution, i: int, plans: Any = None) -> None:
         """Set slave ``i``'s connected inputs from the current outputs.
@@ -897,6 +954,9 @@ class FixedStepAlgorithm:
     def initialize(self, ex: Execution, stop_ns: int | None) -> None:
         t0 = ex.start_ns / NS_PER_S
         stop = None if stop_ns is None else stop_ns / NS_PER_S
+        self._stop_ns = stop_ns
+        if stop_ns is not None:
+            self._check_last_steps(ex, stop_ns)
         for i in self._order:
             slave = ex.slaves[i]
             if hasattr(slave, "instantiate") and getattr(slave, "_state", None) == "loaded":
@@ -922,38 +982,61 @@ class FixedStepAlgorithm:
         for i in self._order:
             ex.read_outputs(i)
 
+    def _steps(self, t_ns: int, due_multiples: Iterable[int]) -> dict[int, tuple[int, float]]:
+        """Step multiple ``d`` -> (end of the step (ns), step h (s)) from ``t_ns``.
+
+        The step ends at the next grid point of multiple ``d``, or at the stop time if that comes
+        first; ``h`` is the step for which ``fl(t + h)`` is that end time exactly
+        (:func:`microraptor.timegrid.communication_step`).
+        """
+        stop = self._stop_ns
+        out: dict[int, tuple[int, float]] = {}
+        for d in due_multiples:
+            if d not in out:
+                end = t_ns + d * self.base_step_ns
+                if stop is not None and end > stop:
+                    end = stop
+                try:
+                    out[d] = (end, communication_step(t_ns, end)[1])
+                except ValueError as exc:
+                    raise SimulationError(f"step of {d} base steps at t = {t_ns / NS_PER_S!r} s: {exc}") from None
+        return out
+
     def do_step(self, ex: Execution) -> None:
         n = ex.step_count
-        h = self.base_step_ns
-        t = (ex.start_ns + n * h) / NS_PER_S
+        t_ns = ex.start_ns + n * self.base_step_ns
+        t = t_ns / NS_PER_S
         dec = ex.decimation
         cpu = ex.cpu_time
         clock = _time.perf_counter
         slaves = ex.slaves
+        due = self._order if self._uniform else [i for i in self._order if n % dec[i] == 0]
+        steps = self._steps(t_ns, (1,) if self._uniform else [dec[i] for i in due])
         if self.schedule == "gauss-seidel":
-            for i in self._order:
-                d = dec[i]
-                if n % d:
-                    continue
+            for i in due:
+                end, h = steps[dec[i]]
                 t_a = clock()
                 self._set_inputs(ex, i)
-                slaves[i].do_step(t, d * h / NS_PER_S)
-                ex.read_outputs(i, ex.start_ns + (n + d) * h)
+                slaves[i].do_step(t, h)
+                ex.read_outputs(i, end)
                 cpu[i] += clock() - t_a
             ex.step_count = n + 1
         else:
-            due = [i for i in self._order if n % dec[i] == 0]
+            ends = self._ends
             for i in due:
                 t_a = clock()
                 self._set_inputs(ex, i)
                 cpu[i] += clock() - t_a
             for i in due:
+                end, h = steps[dec[i]]
                 t_a = clock()
-                slaves[i].do_step(t, dec[i] * h / NS_PER_S)
+                slaves[i].do_step(t, h)
+                ends[i] = end
                 cpu[i] += clock() - t_a
             ex.step_count = n + 1
+            now = t_ns + self.base_step_ns
             for i in self._order:
-                if (n + 1) % dec[i] == 0:
+                if ends[i] == now:  # the slave's step ends here: publish its outputs
                     t_a = clock()
                     ex.read_outputs(i)
                     cpu[i] += clock() - t_a

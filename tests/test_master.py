@@ -112,9 +112,14 @@ def test_exact_step_spacing_in_integer_time() -> None:
     ex.initialize()
     ex.simulate_until(7 * NS + 1000 * h_ns)
     assert ex.time_ns == 7 * NS + 1000 * h_ns
+    nominal_misses = 0
     for k, (t, h) in enumerate(m.steps):
+        t_next = (7 * NS + (k + 1) * h_ns) / NS
         assert t == (7 * NS + k * h_ns) / NS
-        assert h == h_ns / NS
+        assert t + h == t_next  # each step lands on the next grid point exactly
+        assert abs(h - h_ns / NS) <= math.ulp(t_next)  # and is the nominal step to a rounding unit
+        nominal_misses += t + h_ns / NS != t_next
+    assert nominal_misses > 50  # the nominal step would have missed the grid at these points (87 of 1000)
 
 
 def test_no_drift_after_a_million_steps() -> None:
@@ -128,7 +133,8 @@ def test_no_drift_after_a_million_steps() -> None:
     assert s.count == steps
     assert ex.time_ns == steps * h_ns
     assert ex.time == 1000.0
-    assert s.last == ((steps - 1) * h_ns / NS, 0.001)
+    t, h = s.last
+    assert t == (steps - 1) * h_ns / NS and t + h == 1000.0  # the last step ends on the stop time
     drifting = 0.0
     for _ in range(steps):
         drifting += 0.001
@@ -156,7 +162,8 @@ def test_step_multiples_are_honoured(schedule: str) -> None:
     ex.simulate_until(20 * h_ns)
     for m, d in ((fast, 1), (slow, 2), (slower, 5)):
         assert len(m.steps) == 20 // d
-        assert m.steps == [(k * d * h_ns / NS, d * h_ns / NS) for k in range(20 // d)]
+        assert [t for t, _ in m.steps] == [k * d * h_ns / NS for k in range(20 // d)]
+        assert [t + h for t, h in m.steps] == [(k + 1) * d * h_ns / NS for k in range(20 // d)]
 
 
 def test_jacobi_publishes_a_slow_output_when_its_step_ends() -> None:
@@ -280,3 +287,21 @@ def test_an_unchanged_input_batch_is_not_sent_again_while_stepping() -> None:
     ys = [row[0] for row in rec._rows]
     assert ys[1:] == [3.0] * 5 + [4.0, 5.0, 6.0, 7.0, 8.0]  # B's y is the u of its step
     assert b.calls.count("setReal") - n0 == 1 + 5  # 3.0 once, then each of the five changes
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_a_slow_slaves_last_step_is_cut_at_the_stop_time(schedule: str) -> None:
+    h_ns = NS // 10
+    ex = Execution(FixedStepAlgorithm(h_ns, schedule))
+    fast, slow = Mock("fast"), Mock("slow", step_fn=lambda u, y, t, h: t + h)
+    ex.add_slave(fast, 1)
+    ex.add_slave(slow, 4)
+    rec = TimeSeriesObserver({"slow": ["y"]})
+    ex.observers.append(rec)
+    ex.initialize(10 * h_ns)
+    ex.simulate_until(10 * h_ns)
+    assert [t for t, _ in slow.steps] == [0.0, 0.4, 0.8]
+    assert [t + h for t, h in slow.steps] == [0.4, 0.8, 1.0]  # the last one ends on the stop time
+    assert rec.result()["slow.y"][-1] == 1.0  # and its outputs there are in the last row
+    with pytest.raises(SimulationError, match=r"past the stop time 1 s given to fmi2SetupExperiment"):
+        ex.simulate_until(11 * h_ns)
