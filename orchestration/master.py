@@ -6,6 +6,18 @@ with a :class:`~orchestration.errors.SimulationError` naming the component, the
 function or variable and the time; the observers are told first, so the
 rows recorded so far are kept.
 
+FMI 2.0 statuses of ``fmi2DoStep`` (sections 2.1.3 and 4.2.3):
+
+- ``fmi2Warning``: logged (component, function, time); the run goes on.
+- ``fmi2Discard`` with ``fmi2GetBooleanStatus(fmi2Terminated)`` true: the FMU asks
+  to end the simulation.  The run ends normally at the grid point the step
+  started from, the last communication point every FMU completed (nothing
+  later is recorded); :attr:`Execution.early_end` says when and at whose request,
+  with the FMU's ``fmi2LastSuccessfulTime``.
+- ``fmi2Discard`` otherwise: an error (this master does not retry a step).
+- ``fmi2Pending`` (an asynchronous step): refused; the step is cancelled
+  (``fmi2CancelStep``) and the instance freed.
+
 Steps land on the grid exactly: the step ``h`` handed to an FMU at ``t`` is the
 one for which ``fl(t + h)`` is the master's next grid time for that FMU (its
 step multiple's next point, the last one the stop time given to
@@ -94,6 +106,8 @@ from .ssp import (
 log = logging.getLogger(__name__)
 
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+FMI2_LAST_SUCCESSFUL_TIME = 2
+FMI2_TERMINATED = 3
 SCHEDULES = ("gauss-seidel", "jacobi")
 VAR_TYPES = ("Real", "Integer", "Boolean", "String")
 
@@ -148,8 +162,62 @@ def read_variables(path: Path, where: str) -> dict[str, VariableInfo]:
     return variables_of(md)
 
 
+class EndRequested(Exception):
+    """Raised by a slave's ``do_step``: the FMU asks to end the simulation (FMI 2.0 section 4.2.3).
+
+    ``fmi2DoStep`` returned ``fmi2Discard`` and ``fmi2GetBooleanStatus(fmi2Terminated)`` is true.
+    Not an error: :meth:`Execution.step` ends the run and records an :class:`EarlyEnd`.
+
+    Parameters
+    ----------
+    component
+        The slave's name.
+    step_start
+        Communication point of the discarded step (s).
+    last_successful_time
+        The FMU's ``fmi2LastSuccessfulTime`` (s), None if it gave none.
+    """
+
+    def __init__(self, component: str, step_start: float, last_successful_time: float | None) -> None:
+        super().__init__(f"Component {component!r} asks to end the simulation (fmi2Terminated) in its step "
+                         f"from t = {step_start:.9g} s")
+        self.component = component
+        self.step_start = step_start
+        self.last_successful_time = last_successful_time
+
+
+@dataclass(frozen=True)
+class EarlyEnd:
+    """A run that ended before its stop time because an FMU asked it to (``fmi2Terminated``).
+
+    ``time`` (s) is where the run ended: the grid point the requesting FMU's step started
+    from, the last communication point every FMU completed, and the time of the last
+    recorded row.  ``last_successful_time`` (s) is what the FMU reported
+    (``fmi2LastSuccessfulTime``), None if it reported nothing.
+    """
+
+    time: float
+    component: str
+    last_successful_time: float | None = None
+
+    @property
+    def status(self) -> str:
+        """One short line for a table cell: ``ended early at t = 0.5 s at the request of 'C'``."""
+        return f"ended early at t = {self.time:.9g} s at the request of {self.component!r}"
+
+    def __str__(self) -> str:
+        last = ("" if self.last_successful_time is None
+                else f"; its last successful time {self.last_successful_time:.9g} s")
+        return (f"ended early at t = {self.time:.9g} s: Component {self.component!r} asked to end the "
+                f"simulation (fmi2Terminated{last})")
+
+
 class Slave(Protocol):
-    """What the algorithm needs of a slave (an FMU instance, or a mock in tests)."""
+    """What the algorithm needs of a slave (an FMU instance, or a mock in tests).
+
+    ``do_step`` raises :class:`EndRequested` when the FMU asks to end the simulation, and
+    :class:`~orchestration.errors.SimulationError` when the step failed.
+    """
 
     name: str
     variables: Mapping[str, VariableInfo]
@@ -381,7 +449,7 @@ class FmuSlave:
         """Error and Fatal messages since the FMU last completed a step or its initialisation:
         (number of the message, status label, text)."""
         self.failed_status: int | None = None
-        """FMI status of the call that failed (2 Discard, 3 Error, 4 Fatal), None while healthy."""
+        """FMI status of the call that failed (2 Discard, 3 Error, 4 Fatal, 5 Pending), None while healthy."""
         inspect_fmu_archive(self.path, f"Component {name!r}")
         try:
             md = read_model_description(str(self.path), validate=False)
@@ -560,9 +628,25 @@ class FmuSlave:
         return self._names(vrs, typ)
 
     def do_step(self, t: float, h: float) -> None:
+        """``fmi2DoStep(t, h)``; see the module docstring for what each status does.
+
+        Raises
+        ------
+        EndRequested
+            ``fmi2Discard`` with ``fmi2Terminated`` true: the FMU asks to end the simulation.
+        SimulationError
+            Any other status above Warning (``fmi2Pending``: the step is cancelled first).
+        """
         self.time = t
         status = self._fns["fmi2DoStep"](self._c, t, h, 1)
         if status:
+            if status == 2 and self._status_true(FMI2_TERMINATED):
+                self._errors.clear()
+                raise EndRequested(self.name, t, self._real_status(FMI2_LAST_SUCCESSFUL_TIME))
+            if status == 5:
+                self._fns["fmi2CancelStep"](self._c)
+                self._fail("fmi2DoStep", status, f" (step {t:.9g} s + {h:.9g} s: an asynchronous step, which "
+                                                 "this master does not support; cancelled)")
             if status != 1:
                 self._fail("fmi2DoStep", status, f" (step {t:.9g} s + {h:.9g} s)")
             self._check("fmi2DoStep", status)
@@ -570,15 +654,28 @@ class FmuSlave:
             self._errors.clear()
         self.time = t + h
 
+    def _status_true(self, kind: int) -> bool:
+        """``fmi2GetBooleanStatus(kind)``; false when the FMU cannot tell (any status but OK)."""
+        value = ctypes.c_int(0)
+        return self._fns["fmi2GetBooleanStatus"](self._c, kind, ctypes.byref(value)) == 0 and bool(value.value)
+
+    def _real_status(self, kind: int) -> float | None:
+        """``fmi2GetRealStatus(kind)``, None when the FMU cannot tell (any status but OK)."""
+        value = ctypes.c_double(math.nan)
+        if self._fns["fmi2GetRealStatus"](self._c, kind, ctypes.byref(value)) != 0:
+            return None
+        return value.value if math.isfinite(value.value) else None
+
     def terminate(self) -> None:
         """``fmi2Terminate``, where FMI 2.0 allows it: once initialised, and not after Error or Fatal.
 
         After ``fmi2Error`` or ``fmi2Fatal`` FMI 2.0 allows no call but
         ``fmi2FreeInstance`` (Error: also ``fmi2Reset``); after ``fmi2Discard``
         of a step, ``fmi2Terminate`` is allowed.  Before initialisation ends,
-        only ``fmi2FreeInstance`` is.
+        only ``fmi2FreeInstance`` is; after a cancelled asynchronous step
+        (``fmi2Pending``) the instance is only freed.
         """
-        if self.failed_status in (3, 4):
+        if self.failed_status in (3, 4, 5):
             return
         if self._state == "stepping":
             status = self._fns["fmi2Terminate"](self._c)
@@ -661,6 +758,8 @@ class Execution:
     cpu_time: list[float] = field(default_factory=list)
     step_count: int = 0
     initialized: bool = False
+    early_end: EarlyEnd | None = None
+    """Set when an FMU asked to end the simulation (see :class:`EarlyEnd`); the run then steps no more."""
 
     def __post_init__(self) -> None:
         self.bounds: list[tuple[int, int, Bound]] = []  # (slave, position among its Real outputs, bound)
@@ -816,14 +915,26 @@ class Execution:
                         f"{'below' if side == 'min' else 'above'} its bound {side} = {limit:g} at "
                         f"t = {t:.9g} s (diverged; envelope declared at {b.location})")
 
-    def step(self) -> None:
-        """Advance one base step."""
-        self.algorithm.do_step(self)
+    def step(self) -> bool:
+        """Advance one base step; False (nothing recorded) if an FMU asked to end the simulation in it.
+
+        The run then ends at the step's start, the last communication point every FMU
+        completed: :attr:`early_end` says so, and a later call refuses to step.
+        """
+        if self.early_end is not None:
+            raise SimulationError(f"the run {self.early_end}; it cannot step on")
+        try:
+            self.algorithm.do_step(self)
+        except EndRequested as req:
+            self.early_end = EarlyEnd(self.time, req.component, req.last_successful_time)
+            log.info("%s", self.early_end)
+            return False
         for obs in self.observers:
             obs.record(self)
+        return True
 
     def simulate_until(self, stop_ns: int, progress: Callable[[int], None] | None = None) -> None:
-        """Step until ``time_ns == stop_ns`` (must be a whole number of base steps ahead)."""
+        """Step until ``time_ns == stop_ns`` (a whole number of base steps ahead) or an FMU ends the run."""
         h = self.algorithm.base_step_ns
         remaining = stop_ns - self.time_ns
         if remaining < 0 or remaining % h:
@@ -833,7 +944,8 @@ class Execution:
             raise SimulationError(f"cannot simulate until t = {stop_ns / NS_PER_S:.9g} s: past the stop time "
                                   f"{self.stop_ns / NS_PER_S:.9g} s given to fmi2SetupExperiment")
         for _ in range(remaining // h):
-            self.step()
+            if not self.step():
+                return
             if progress is not None:
                 progress(self.step_count)
 

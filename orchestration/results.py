@@ -12,13 +12,16 @@ import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from orchestration.errors import OrchestrationError
 
 from .ssp import NS_PER_S
+
+if TYPE_CHECKING:
+    from .master import EarlyEnd
 
 _DTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_, "String": object}
 FORMATS = ("csv", "parquet")
@@ -243,7 +246,8 @@ class RunSummary:
     ``real_time_factor`` is simulated time over wall time (> 1: faster than real
     time).  ``component_time`` (s) is the wall time spent in each component's
     FMI calls (set inputs, do step, get outputs); ``component_share`` is its
-    fraction of the total wall time.
+    fraction of the total wall time.  ``early_end`` is set when an FMU ended the run before
+    ``stop_time`` (``fmi2Terminated``); ``steps`` then counts the steps up to that point.
     """
 
     algorithm: str
@@ -256,6 +260,7 @@ class RunSummary:
     component_time: Mapping[str, float] = field(default_factory=dict)
     ok: bool = True
     error: str | None = None
+    early_end: EarlyEnd | None = None
 
     @property
     def simulated_time(self) -> float:
@@ -272,8 +277,9 @@ class RunSummary:
 
     def format(self) -> str:
         """A few human-readable lines."""
+        state = "FAILED" if not self.ok else "ended early" if self.early_end is not None else "completed"
         lines = [
-            f"{'completed' if self.ok else 'FAILED'}: {self.steps} steps of {self.step_size:g} s "
+            f"{state}: {self.steps} steps of {self.step_size:g} s "
             f"({self.algorithm}), t = {self.start_time:g} .. {self.start_time + self.simulated_time:g} s",
             f"wall time {self.wall_time:.3f} s (initialisation {self.initialization_time:.3f} s), "
             f"real-time factor {self.real_time_factor:.1f}x",
@@ -284,6 +290,8 @@ class RunSummary:
         master = self.wall_time - sum(self.component_time.values())
         lines.append(f"  {'(master, observers)':<20s} {master:8.3f} s  "
                      f"{100.0 * master / self.wall_time if self.wall_time > 0 else 0.0:5.1f} %")
+        if self.early_end is not None:
+            lines.append(f"{self.early_end}, before the stop time {self.stop_time:g} s")
         if self.error:
             lines.append(f"error: {self.error}")
         return "\n".join(lines)

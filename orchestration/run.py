@@ -12,18 +12,23 @@ import numpy as np
 
 from orchestration.errors import OrchestrationError, SimulationError, SspError
 
-from .master import apply_start_values, build_execution
+from .master import EarlyEnd, apply_start_values, build_execution
 from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_result
 from .ssp import NS_PER_S, ParameterValue, SystemStructure, did_you_mean, seconds_to_ns
 
 
 @dataclass(frozen=True)
 class RunResult:
-    """Recorded series (structured array, first field ``time``) and the run summary."""
+    """Recorded series (structured array, first field ``time``) and the run summary.
+
+    ``ended_early`` is set when an FMU asked to end the simulation before the stop time
+    (``fmi2Terminated``, FMI 2.0 section 4.2.3): when the run ended and at whose request.
+    """
 
     result: np.ndarray
     summary: RunSummary
     output_file: Path | None
+    ended_early: EarlyEnd | None = None
 
 
 class RunFailed(SimulationError):
@@ -83,6 +88,13 @@ def simulate(
     lenient_parameters
         Ignore parameter bindings that match no variable (default: an error).
 
+    Returns
+    -------
+    RunResult
+        Also for a run that an FMU ended before ``stop_time`` (``fmi2Discard`` with
+        ``fmi2Terminated``): it ends normally at the last communication point every FMU
+        completed, and ``ended_early`` says when and at whose request.
+
     Raises
     ------
     SspError
@@ -130,18 +142,22 @@ def simulate(
         except OrchestrationError as exc:
             error = error or exc
     wall = _time.perf_counter() - t_wall0
+    early = ex.early_end
     summary = RunSummary(
         algorithm=algorithm, step_size=h_ns / NS_PER_S, start_time=ex.start_ns / NS_PER_S,
         stop_time=stop_ns / NS_PER_S, steps=ex.step_count, wall_time=wall, initialization_time=t_init,
         component_time={s.name: t for s, t in zip(ex.slaves, ex.cpu_time, strict=False)}, ok=error is None,
-        error=None if error is None else str(error),
+        error=None if error is None else str(error), early_end=early,
     )
     result = recorder.result()
     out = Path(output_file) if output_file is not None else None
     if out is not None and fmt == "parquet":
-        write_result(out, result, {"algorithm": algorithm, "ssd": structure.ssd_path.name,
-                                   "complete": str(error is None)})
-    run = RunResult(result, summary, out)
+        meta = {"algorithm": algorithm, "ssd": structure.ssd_path.name, "complete": str(error is None),
+                "ended_early": str(early is not None)}
+        if early is not None:
+            meta.update(end_time=repr(early.time), ended_by=early.component, end_reason=str(early))
+        write_result(out, result, meta)
+    run = RunResult(result, summary, out, early)
     if error is not None:
         if isinstance(error, SspError):
             raise error

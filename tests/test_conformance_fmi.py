@@ -1,24 +1,30 @@
 """The master against the FMI 2.0 Co-Simulation text, one test per clause, each citing its section.
 
 Every test runs the ``Strict`` C FMU of :mod:`cfmu` (compiled here with gcc), which checks
-its communication points strictly.
+its communication points strictly and answers ``fmi2DoStep`` with the status it is told to.
 The runs are a few steps long, except the exact-step one (1,000 steps of a C FMU).
 """
 
 from __future__ import annotations
 
+import logging
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
-from cfmu import STRICT_CONNECTORS, STRICT_TOLERANCE, build_strict_fmu, have_gcc
+from cfmu import STRICT_CONNECTORS, STRICT_MODES, STRICT_TOLERANCE, build_strict_fmu, have_gcc
 
 from orchestration import ssd_writer as w
 from orchestration import ssp
-from orchestration.run import simulate
+from orchestration.cli import main
+from orchestration.master import EarlyEnd
+from orchestration.results import read_csv, read_parquet
+from orchestration.run import RunFailed, simulate
 
 H = 0.1
 STOP = 1.0
+AT = 0.5
 NS = 1_000_000_000
 
 
@@ -50,8 +56,137 @@ def starts(**values: object) -> list[ssp.ParameterValue]:
     return [ssp.parse_start_value(f"{k.replace('__', '.')}={v}") for k, v in values.items()]
 
 
+def trace_of(path: Path) -> dict[str, list[str]]:
+    calls: dict[str, list[str]] = {}
+    for line in path.read_text().splitlines() if path.exists() else ():
+        name, call = line.split()
+        calls.setdefault(name, []).append(call)
+    return calls
+
+
 def grid(n: int, step: float = H) -> np.ndarray:
     return np.array([round(k * step * NS) / NS for k in range(n)])
+
+
+# ----------------------------------------------------------------------------- 4.2.3 fmi2Discard
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_discard_with_terminated_ends_the_run_at_the_last_common_point(
+        tmp_path: Path, strict: dict[str, Path], algorithm: str) -> None:
+    """FMI 2.0 section 4.2.3: ``fmi2DoStep`` returned ``fmi2Discard`` and
+    ``fmi2GetBooleanStatus(fmi2Terminated)`` is true: the slave wants to terminate the
+    simulation (``fmi2LastSuccessfulTime`` says when).  The run ends normally at the step's
+    start, the last communication point every FMU completed, with every row up to it kept,
+    and says when and at whose request: in the RunResult, the summary and the Parquet metadata.
+    """
+    ssd = write_system(tmp_path, strict["variable"])
+    trace, out = tmp_path / "trace.txt", tmp_path / "r.parquet"
+    values = starts(S__mode=STRICT_MODES["terminate"], S__at=AT,
+                    **{f"{n}__trace": trace for n in "ASB"}, **{f"{n}__grid_ns": round(H * NS) for n in "ASB"})
+    run = simulate(ssp.load(ssd), algorithm=algorithm, output_file=out, start_values=values, progress=False)
+    assert run.ended_early == EarlyEnd(AT, "S", AT)
+    assert run.summary.ok and run.summary.early_end == run.ended_early and run.summary.steps == 5
+    assert "ended early at t = 0.5 s: Component 'S' asked to end the simulation" in run.summary.format()
+    n = round(AT / H) + 1  # the rows 0, 0.1, ..., 0.5
+    np.testing.assert_array_equal(run.result["time"], grid(n))
+    kept = read_parquet(out)
+    np.testing.assert_array_equal(kept["time"], grid(n))
+    # the rows are the FMUs' own: each stepped exactly to the grid, nothing past 0.5 s is recorded
+    for name in "ASB":
+        np.testing.assert_array_equal(kept[f"{name}.t_end"], grid(n))
+        np.testing.assert_array_equal(kept[f"{name}.n"], np.arange(n))
+    import pyarrow.parquet as pq
+
+    meta = {k.decode(): v.decode() for k, v in pq.read_schema(out).metadata.items()}
+    assert meta["complete"] == "True" and meta["ended_early"] == "True"
+    assert float(meta["end_time"]) == AT and meta["ended_by"] == "S"
+    # every instance terminated and freed (FMI 2.0 allows fmi2Terminate after fmi2Discard)
+    assert trace_of(trace) == {n: ["terminate", "free"] for n in "ASB"}
+
+
+def test_an_fmu_that_shortens_its_step_ends_the_run_and_the_command_line_exits_0(
+        tmp_path: Path, strict: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    """FMI 2.0 section 4.2.3: a slave that computed only part of the step (up to its own end,
+    ``fmi2LastSuccessfulTime`` inside the step) and wants to terminate returns ``fmi2Discard``
+    with ``fmi2Terminated`` true.  ``microraptor run`` exits 0 and its summary says so.
+    """
+    ssd = write_system(tmp_path, strict["variable"], names=("S",))
+    out = tmp_path / "r.csv"
+    code = main(["run", str(ssd), "--output-file", str(out), "--no-progress",
+                 "--start", f"S.mode={STRICT_MODES['shorten']}", "--start", "S.at=0.55"])
+    printed, err = capsys.readouterr()
+    assert code == 0, err
+    assert re.search(r"ended early at t = 0\.5 s: Component 'S' asked to end the simulation \(fmi2Terminated; "
+                     r"its last successful time 0\.55 s\)", printed), printed
+    assert "5 steps of 0.1 s" in printed
+    np.testing.assert_array_equal(read_csv(out)["time"], grid(6))
+
+
+def test_discard_without_terminated_stays_an_error(tmp_path: Path, strict: dict[str, Path],
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """FMI 2.0 section 4.2.3: ``fmi2Discard`` without ``fmi2Terminated`` means the step was not
+    computed as asked; this master does not retry it, so the run fails, in one line naming the
+    component, the function, the step and the time, with the rows up to the step kept.
+    """
+    ssd = write_system(tmp_path, strict["variable"], names=("S", "B"))
+    out = tmp_path / "r.csv"
+    code = main(["run", str(ssd), "--output-file", str(out), "--no-progress", "--quiet",
+                 "--start", f"S.mode={STRICT_MODES['discard']}", "--start", f"S.at={AT}"])
+    _, err = capsys.readouterr()
+    assert code == 1
+    assert len(err.strip().splitlines()) == 1, err
+    assert re.search(r"Component 'S': fmi2DoStep returned Discard \(step 0\.5 s \+ 0\.1 s\) at t = 0\.5 s; "
+                     r"last FMU message: \[Warning\] step from t = 0\.5 s discarded", err), err
+    np.testing.assert_array_equal(read_csv(out)["time"], grid(6))
+
+
+# ----------------------------------------------------------------------------- 2.1.3 status codes
+def test_warning_is_logged_and_the_run_goes_on(tmp_path: Path, strict: dict[str, Path],
+                                               caplog: pytest.LogCaptureFixture) -> None:
+    """FMI 2.0 section 2.1.3: ``fmi2Warning``, "everything worked fine, but a warning
+    message was logged": the master logs it, naming the component, the function and the
+    time, and the run goes on to its stop time.
+    """
+    ssd = write_system(tmp_path, strict["variable"], names=("S", "B"))
+    with caplog.at_level(logging.WARNING, logger="orchestration.master"):
+        run = simulate(ssp.load(ssd), start_values=starts(S__mode=STRICT_MODES["warning"], S__at=AT),
+                       progress=False)
+    assert run.ended_early is None and run.summary.ok
+    np.testing.assert_array_equal(run.result["time"], grid(11))
+    np.testing.assert_array_equal(run.result["S.n"], np.arange(11))
+    logged = [r.getMessage() for r in caplog.records]
+    for t in ("0.5", "0.6", "0.9"):
+        assert f"S: fmi2DoStep returned Warning at t = {t} s" in logged, logged
+        assert f"S: [Warning] injected warning at t = {t}" in logged, logged
+    assert not any("at t = 0.4 s" in m for m in logged)
+
+
+def test_pending_is_refused_clearly(tmp_path: Path, strict: dict[str, Path],
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """FMI 2.0 sections 2.1.3 and 4.2.3: ``fmi2Pending`` means the slave runs the step
+    asynchronously.  This master steps synchronously: it cancels the step (``fmi2CancelStep``),
+    frees the instance without ``fmi2Terminate``, and fails in one line that says so.
+    """
+    ssd = write_system(tmp_path, strict["variable"], names=("S", "B"))
+    trace, out = tmp_path / "trace.txt", tmp_path / "r.csv"
+    code = main(["run", str(ssd), "--output-file", str(out), "--no-progress", "--quiet",
+                 "--start", f"S.mode={STRICT_MODES['pending']}", "--start", f"S.at={AT}",
+                 "--start", f"S.trace={trace}", "--start", f"B.trace={trace}"])
+    _, err = capsys.readouterr()
+    assert code == 1
+    assert len(err.strip().splitlines()) == 1, err
+    assert ("Component 'S': fmi2DoStep returned Pending (step 0.5 s + 0.1 s: an asynchronous step, which "
+            "this master does not support; cancelled) at t = 0.5 s") in err, err
+    assert trace_of(trace) == {"S": ["cancel", "free"], "B": ["terminate", "free"]}
+    np.testing.assert_array_equal(read_csv(out)["time"], grid(6))
+
+
+def test_pending_with_the_python_api_is_a_run_failure(tmp_path: Path, strict: dict[str, Path]) -> None:
+    """FMI 2.0 section 2.1.3: the refusal of ``fmi2Pending`` is a failed run, not an early end."""
+    ssd = write_system(tmp_path, strict["variable"], names=("S",))
+    with pytest.raises(RunFailed, match="returned Pending") as info:
+        simulate(ssp.load(ssd), start_values=starts(S__mode=STRICT_MODES["pending"], S__at=0.2), progress=False)
+    assert info.value.partial.ended_early is None and not info.value.partial.summary.ok
+    np.testing.assert_array_equal(info.value.partial.result["time"], grid(3))
 
 
 # ----------------------------------------------------------------------------- 2.1.6 stop time
@@ -69,7 +204,7 @@ def test_every_step_ends_exactly_on_the_next_grid_point_and_the_last_on_the_stop
     assert sum(a != b for a, b in zip(nominal, exact, strict=True)) > 100
     ssd = write_system(tmp_path, strict["variable"], names=("S",), start=0.029, stop=0.03, step=1e-6)
     run = simulate(ssp.load(ssd), start_values=starts(S__grid_ns=step_ns), progress=False)
-    assert run.summary.ok
+    assert run.summary.ok and run.ended_early is None
     assert run.result["S.n"][-1] == 1000
     assert run.result["S.t_end"][-1] == 0.03 == stop_ns / NS  # the stop time, to the bit
     np.testing.assert_array_equal(run.result["S.t_end"], [t0_ns / NS, *exact])

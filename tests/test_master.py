@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from orchestration.errors import SimulationError, SspError
-from orchestration.master import Execution, FixedStepAlgorithm, VariableInfo
+from orchestration.master import EarlyEnd, EndRequested, Execution, FixedStepAlgorithm, VariableInfo
 from orchestration.results import TimeSeriesObserver
 
 NS = 1_000_000_000
@@ -287,6 +287,41 @@ def test_an_unchanged_input_batch_is_not_sent_again_while_stepping() -> None:
     ys = [row[0] for row in rec._rows]
     assert ys[1:] == [3.0] * 5 + [4.0, 5.0, 6.0, 7.0, 8.0]  # B's y is the u of its step
     assert b.calls.count("setReal") - n0 == 1 + 5  # 3.0 once, then each of the five changes
+
+
+# ----------------------------------------------------------------------------- an FMU ends the run
+class Ender(Mock):
+    """A Mock that asks to end the simulation (raises EndRequested) in its step from ``t = at``."""
+
+    def __init__(self, name: str, at: float) -> None:
+        super().__init__(name)
+        self.at = at
+
+    def do_step(self, t: float, h: float) -> None:
+        if t >= self.at - 1e-12:
+            raise EndRequested(self.name, t, t + h / 2)
+        super().do_step(t, h)
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_an_fmu_asking_to_end_stops_the_run_at_its_step_start(schedule: str) -> None:
+    h_ns = NS // 10
+    ex = Execution(FixedStepAlgorithm(h_ns, schedule, ("A", "E", "B")))
+    a, e, b = Mock("A"), Ender("E", 0.3), Mock("B")
+    for m in (a, e, b):
+        ex.add_slave(m)
+    rec = TimeSeriesObserver({"B": ["n"]})
+    ex.observers.append(rec)
+    ex.initialize(NS)
+    ex.simulate_until(NS)
+    assert ex.early_end == EarlyEnd(0.3, "E", 0.35) and ex.time_ns == 3 * h_ns and ex.step_count == 3
+    assert list(rec.result()["time"]) == [0.0, 0.1, 0.2, 0.3]  # nothing recorded past 0.3 s
+    assert [t for t, _ in e.steps] == [0.0, 0.1, 0.2]
+    assert len(b.steps) == 3  # B, after E in the order, did not take its step from 0.3 s
+    with pytest.raises(SimulationError, match=r"the run ended early at t = 0\.3 s: Component 'E' asked"):
+        ex.step()
+    ex.terminate(None)
+    assert all(m.calls[-2:] == ["terminate", "free"] for m in (a, e, b))
 
 
 @pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
