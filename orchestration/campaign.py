@@ -30,7 +30,8 @@ Besides its specification, a run's result depends on the process that runs it:
   one thread each (``distributed.nanny.pre-spawn-environ``), a shell by default with
   one per CPU;
 - the solver back end of each FMU: compiled (generated C libraries) or interpreted;
-- the versions of NumPy, SciPy, CasADi, FMPy and pythonfmu, the host and its CPUs.
+- the versions of NumPy, SciPy, CasADi, FMPy and pythonfmu, the sources of this
+  package (the master), the FMUs (their GUIDs), the host and its CPUs.
 
 Every row records these as seen by its worker (columns ``backends``, ``versions``,
 ``threads``, and all of it as JSON in ``environment``, see :func:`run_environment`),
@@ -113,6 +114,7 @@ import contextlib
 import ctypes
 import dataclasses
 import functools
+import hashlib
 import json
 import logging
 import math
@@ -1010,6 +1012,27 @@ def _blas_threads() -> dict[str, int | None]:
     return out
 
 
+_CODE_HASHES: dict[str, str] = {}
+
+
+def _code_fingerprint() -> dict[str, str]:
+    """This package's code that ran here: SHA-256 (16 hex digits) of the sources of its loaded modules.
+
+    Each module's source is hashed the first time it is seen loaded (a worker runs the code
+    it imported, whatever the files hold later)."""
+    pkg = __name__.split(".")[0]
+    h = hashlib.sha256()
+    for name in sorted(m for m in list(sys.modules) if m == pkg or m.startswith(pkg + ".")):
+        if name not in _CODE_HASHES:
+            file = getattr(sys.modules.get(name), "__file__", None)
+            try:
+                _CODE_HASHES[name] = hashlib.sha256(Path(file).read_bytes()).hexdigest() if file else ""
+            except OSError:
+                _CODE_HASHES[name] = ""
+        h.update(f"{name} {_CODE_HASHES[name]}\n".encode())
+    return {pkg: h.hexdigest()[:16]}
+
+
 def _versions() -> dict[str, str | None]:
     """Versions of :data:`VERSIONED_PACKAGES`: of the module loaded here, else of the one installed."""
     from importlib import metadata
@@ -1057,6 +1080,7 @@ def run_environment(folders: Mapping[str, str] | None = None,
     """What a run's result depends on besides its specification, as seen by this process.
 
     ``host``, ``platform``, ``python``, ``cpus``; ``versions`` of :data:`VERSIONED_PACKAGES`;
+    ``code``: a hash of the sources of this package's modules that ran (the master);
     ``environ``: each of :data:`REPLAY_ENVIRONMENT` (``None``: unset); ``blas_threads``: the
     thread count of each BLAS / OpenMP runtime loaded (by library file name; read from the
     library); and per element of the run (``folders``: element -> FMU folder): ``fmus`` (the
@@ -1068,6 +1092,7 @@ def run_environment(folders: Mapping[str, str] | None = None,
     libraries of a row are those its element's runs in the worker loaded so far.
     """
     env = _host_environment()
+    env["code"] = _code_fingerprint()
     env["blas_threads"] = _blas_threads()
     folders = dict(folders or {})
     libraries = dict(libraries or {})
@@ -1112,7 +1137,8 @@ def environment_differences(recorded: Mapping[str, Any], here: Mapping[str, Any]
     for key, what in (("host", "host"), ("platform", "platform"), ("python", "Python"), ("cpus", "CPUs")):
         if key in here and recorded.get(key) != here.get(key):
             out.append(f"{what}: {recorded.get(key)} in the run, {here.get(key)} here")
-    for key, what in (("versions", "version of {}"), ("environ", "{}"), ("blas_threads", "threads of {}"),
+    for key, what in (("versions", "version of {}"), ("code", "sources of {}"), ("environ", "{}"),
+                      ("blas_threads", "threads of {}"),
                       ("fmus", "FMU {} (GUID)"), ("backends", "back end of {}"),
                       ("libraries", "solver libraries of {}")):
         if key not in here:
@@ -1280,13 +1306,17 @@ def _execute_in_fresh_process(spec: RunSpec, environ: Mapping[str, str]) -> dict
         spec_file.write_text(spec.to_json(), encoding="utf-8")
         code = (f"import sys; from {__name__} import _replay_child; "
                 "sys.exit(_replay_child(sys.argv[1], sys.argv[2]))")
-        proc = subprocess.run([sys.executable, "-c", code, str(spec_file), str(row_file)], env=dict(environ),
-                              capture_output=True, text=True)
-        if proc.returncode != 0 or not row_file.is_file():
-            tail = " ".join((proc.stderr or proc.stdout or "").split())[-1500:]
+        proc = subprocess.run([sys.executable, "-X", "faulthandler", "-c", code, str(spec_file), str(row_file)],
+                              env=dict(environ), capture_output=True, text=True)
+        tail = " ".join((proc.stderr or proc.stdout or "").split())[-1500:]
+        if not row_file.is_file():
             raise CampaignError(f"replay of run {spec.run_id}: the replay process ended with status "
-                                f"{proc.returncode}: {tail}")
-        return json.loads(row_file.read_text(encoding="utf-8"))
+                                f"{proc.returncode} before writing its row: {tail}")
+        row = json.loads(row_file.read_text(encoding="utf-8"))
+        # a process that wrote its row and then failed (a crash in native code at exit) still ran
+        # the whole run: its row stands, and the failure is told (replay_exit)
+        row["replay_exit"] = "" if proc.returncode == 0 else f"status {proc.returncode} after writing its row: {tail}"
+        return row
 
 
 def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = None, *,
@@ -1309,7 +1339,9 @@ def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = No
     (and listed in the new row's ``replay_differences``), or with ``strict=True`` a
     :class:`CampaignError` (before the run, for what is known then).  A row without
     a recorded environment (an older table) is replayed in this process's environment,
-    with a warning (an error with ``strict``).
+    with a warning (an error with ``strict``).  A replay process that fails after it
+    wrote its row (a crash in native code at exit) gives that row, with the failure in
+    ``replay_exit`` and a :class:`ReplayWarning`; one that fails before is an error.
     """
     row = _row_of(row_or_table, run_id)
     spec = RunSpec.from_json(row["spec"])
@@ -1329,6 +1361,10 @@ def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = No
         warnings.warn(f"{where}: {text}", ReplayWarning, stacklevel=2)
     new = (_execute_in_fresh_process(spec, _replay_environ(recorded)) if fresh_process
            else execute_run(spec))
+    new.setdefault("replay_exit", "")
+    if new["replay_exit"]:
+        warnings.warn(f"{where}: the replay process failed at exit, {new['replay_exit']}", ReplayWarning,
+                      stacklevel=2)
     after: list[str] = []
     if recorded is not None:
         mine = recorded_environment(new) or {}
@@ -1548,6 +1584,9 @@ def main(args: argparse.Namespace) -> int:
             print(f"{c:<20s} {rows[0][c]!s:>24s} {new[c]!s:>24s}{note}")
         for text in filter(None, new.get("replay_differences", "").split("; ")):
             print(f"warning: replay of run {args.run_id}: {text}", file=sys.stderr)
+        if new.get("replay_exit"):
+            print(f"warning: replay of run {args.run_id}: the replay process failed at exit, {new['replay_exit']}",
+                  file=sys.stderr)
         if diff:
             print(f"replay of run {args.run_id} differs in: {', '.join(diff)}", file=sys.stderr)
             return 1
