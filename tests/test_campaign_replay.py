@@ -60,7 +60,7 @@ def test_every_row_of_a_two_worker_campaign_replays_bit_for_bit(ssp_archives: di
     assert "wall_time" in clock and not clock & set(camp.metrics.columns())
     for r, new in zip(rows, again, strict=True):
         assert new["worker"] not in set(workers) and not new["worker"].endswith(f":{os.getpid()}")
-        assert new["replay_differences"] == ""
+        assert new["replay_differences"] == "", new["replay_differences"]
         assert cp.same_metrics(r, new) == [], (r["run_id"], cp.same_metrics(r, new))
         for c in ("steps", *camp.metrics.columns()):  # bit for bit
             assert _bits(new[c]) == _bits(r[c]), (r["run_id"], c, r[c], new[c])
@@ -86,6 +86,9 @@ def test_replay_refuses_an_environment_it_cannot_reproduce() -> None:
     with pytest.raises(cp.CampaignError, match=f"{var}: [78] in the run"):
         cp.replay(_row(other), strict=True, fresh_process=False)
     assert cp.environment_differences(here, cp.run_environment()) == []
+    # the master's own sources are part of what a row depends on
+    assert cp.environment_differences({"code": {"orchestration": "a1"}}, {"code": {"orchestration": "b2"}}) == [
+        "sources of orchestration: a1 in the run, b2 here"]
 
 
 def test_wall_clock_metrics_are_not_compared() -> None:
