@@ -1418,14 +1418,35 @@ def same_metrics(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
 
 # --------------------------------------------------------------------------- the campaign (client side)
 def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
-    """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one thread each."""
+    """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one thread each.
+
+    distributed's nannies set the thread variables (``pre-spawn-environ``) in *this* process's
+    environment before they spawn a worker; they are put back as they were, so that nothing a
+    later child of this process inherits depends on a campaign having run here.
+    """
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
     opts: dict[str, Any] = {"n_workers": n, "threads_per_worker": 1, "processes": True,
                             "dashboard_address": ":0", "silence_logs": 40}
     opts.update(kwargs)
-    return LocalCluster(**opts)
+    saved = _thread_environment()
+    try:
+        return LocalCluster(**opts)
+    finally:
+        _restore_thread_environment(saved)
+
+
+def _thread_environment() -> dict[str, str | None]:
+    return {k: os.environ.get(k) for k in THREAD_ENVIRONMENT}
+
+
+def _restore_thread_environment(saved: Mapping[str, str | None]) -> None:
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 def _worker_count(client: Any) -> int:
@@ -1474,6 +1495,7 @@ def run_campaign(
         logging.getLogger("distributed").setLevel(root)
     specs = plan(campaign, runs)
     own_cluster = own_client = None
+    thread_environment = _thread_environment()  # a restarted worker's nanny sets it again
     if client is None:
         if scheduler is not None:
             client = own_client = Client(scheduler)
@@ -1513,6 +1535,7 @@ def run_campaign(
             own_client.close()
         if own_cluster is not None:
             own_cluster.close()
+        _restore_thread_environment(thread_environment)
     wall = _time.perf_counter() - t0
     ordered = tuple(rows[s.run_id] for s in specs)
     table = report_path = None

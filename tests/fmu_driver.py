@@ -188,7 +188,7 @@ def simulate_default(fmu: str | Path) -> dict[str, Any]:
     return {name: res[name] for name in res.dtype.names}
 
 
-def simulate_for(fmu: str | Path, stop_time: float, output_interval: float) -> np.ndarray:
+def simulate_for(fmu: str | Path, stop_time: float, output_interval: float) -> Any:
     """``fmpy.simulate_fmu`` from 0 to ``stop_time`` (fmpy's default: extract, run, delete)."""
     from fmpy import simulate_fmu
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
+from wrappers import wrapper_class
 
 from microraptor import frames
 from microraptor.allocation import (
@@ -18,7 +19,6 @@ from microraptor.allocation import (
     TwoStageAllocator,
 )
 from microraptor.signals import ALLOCATOR_COMMANDS, ALLOCATOR_DIAGNOSTICS, ALLOCATOR_INPUTS, STAGE1_OUTPUTS
-from wrappers import wrapper_class
 
 REAL_OUT = [s.name for s in STAGE1_OUTPUTS + ALLOCATOR_COMMANDS]
 DIAG_OUT = [s.name for s in ALLOCATOR_DIAGNOSTICS if s.type != "Real" or not s.name.endswith("solve_time")]

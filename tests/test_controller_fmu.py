@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
+from wrappers import wrapper_class
 
 from microraptor.ndi import FlightState, NDIController, ReferenceState, outputs_dict
 from microraptor.signals import CONTROLLER_DIAGNOSTICS, CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
-from wrappers import wrapper_class
 
 OUT = [s.name for s in CONTROLLER_OUTPUTS + CONTROLLER_DIAGNOSTICS]
 IN = [s.name for s in CONTROLLER_INPUTS]

@@ -37,9 +37,9 @@ from native_host.native import (
     run_fmpy,
     run_native,
 )
+from wrappers import load_wrapper, wrapper_class
 
 from fmus.build import REGISTRY, RUNTIME_CONTRACT, FmuSource, build_id, build_one
-from wrappers import load_wrapper, wrapper_class
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBE_SOURCE = Path(__file__).with_name("native_host") / "microraptor_casadi_probe.py"

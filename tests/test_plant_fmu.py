@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
+from wrappers import wrapper_class
 
 from microraptor.signals import PLANT_INPUTS, PLANT_OUTPUTS
-from wrappers import wrapper_class
 
 OUT = [s.name for s in PLANT_OUTPUTS]
 ROUND_OFF = 1e-12
@@ -122,8 +122,9 @@ def test_exception_in_step_is_logged_with_traceback_and_reported():
 @pytest.mark.fmu
 def test_built_fmu_runs_beside_the_checkout_core(built_fmus):
     """This process has imported the checkout's core and wrapper: the built FMU runs its own copy."""
-    import microraptor.plant
     from fmu_driver import FmuRunner
+
+    import microraptor.plant
 
     built = FmuRunner(built_fmus["Plant"])
     try:

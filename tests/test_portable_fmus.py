@@ -139,3 +139,4 @@ def test_load_run_free_cycles_keep_libraries_and_modules_bounded(built_fmus, tmp
     rss = [float(r[1]) for r in rows]
     assert len(rows) == 3 and all(r[3] == "0" for r in rows), proc.stdout
     assert rss[-1] - rss[0] < 16.0, f"resident memory grew by {rss[-1] - rss[0]:.1f} MiB in 16 cycles"
+

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 from fmu_driver import SlaveRunner, isolated, run_sequence, simulate_default
+from wrappers import wrapper_class
 
 from microraptor.scenario import Scenario as Core
 from microraptor.signals import SCENARIO_OUTPUTS
-from wrappers import wrapper_class
 
 OUT = [s.name for s in SCENARIO_OUTPUTS]
 ROUND_OFF = 1e-12

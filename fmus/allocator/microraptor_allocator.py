@@ -33,10 +33,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
-from .pythonfmu.default_experiment import DefaultExperiment
-
 from .microraptor import signals
 from .microraptor.allocation import (
     EffectorState,
@@ -48,7 +44,9 @@ from .microraptor.allocation import (
 from .microraptor.allocation.allocator import solver_choice
 from .microraptor.allocation.config import config_with_flat, default_config, flat_table
 from .microraptor.params import default_params, param_table
-
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {
     "Vdot_des": 0.2, "m_c": 0.3, "V": 20.0, "alpha": 0.03,

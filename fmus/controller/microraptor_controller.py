@@ -31,10 +31,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
-from .pythonfmu.default_experiment import DefaultExperiment
-
 from .microraptor import signals
 from .microraptor.ndi import (
     FlightState,
@@ -45,7 +41,9 @@ from .microraptor.ndi import (
     outputs_dict,
 )
 from .microraptor.params import default_params, param_table
-
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {
     "x_c": 0.0, "y_c": 0.0, "z_c": -51.0, "vx_c": 20.0, "vy_c": 0.0, "vz_c": 0.0,

@@ -64,16 +64,15 @@ import math
 import sys
 import traceback
 import weakref
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
+from ..microraptor.errors import ParameterError
 from ..pythonfmu import Fmi2Slave
 from ..pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from ..pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
-
-from ..microraptor.errors import ParameterError
 from ._build import BUILD_ID as FMI_BUILD_ID
 from .host_logger import HostLogger
 from .units import unit_definitions
@@ -197,7 +196,8 @@ class MicroraptorSlave(Fmi2Slave):
             if bad:
                 raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables")
             ns = tuple(names[vr] for vr in key)
-            plan = (ns, *zip(*(self._bounds(n) for n in ns)))  # type: ignore[assignment]
+            bounds = [self._bounds(n) for n in ns]
+            plan = (ns, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds))
             if len(self._plans) < _MAX_PLANS:
                 self._plans[key] = plan
         return plan

@@ -13,6 +13,7 @@ import sys
 import types
 
 import casadi as ca
+
 from .microraptor.signals import Signal
 from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
 from .microraptor_fmi.base import ParamSpec
