@@ -33,6 +33,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+# isort: off
+# The FMI glue first: it checks the host's packages before the core imports any of them.
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+# isort: on
 from .microraptor import signals
 from .microraptor.allocation import (
     EffectorState,
@@ -44,8 +49,6 @@ from .microraptor.allocation import (
 from .microraptor.allocation.allocator import solver_choice
 from .microraptor.allocation.config import config_with_flat, default_config, flat_table
 from .microraptor.params import default_params, param_table
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
 from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {

@@ -31,6 +31,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+# isort: off
+# The FMI glue first: it checks the host's packages before the core imports any of them.
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+# isort: on
 from .microraptor import signals
 from .microraptor.ndi import (
     FlightState,
@@ -41,8 +46,6 @@ from .microraptor.ndi import (
     outputs_dict,
 )
 from .microraptor.params import default_params, param_table
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
 from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {

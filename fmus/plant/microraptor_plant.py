@@ -22,13 +22,16 @@ from __future__ import annotations
 
 import dataclasses
 
+# isort: off
+# The FMI glue first: it checks the host's packages before the core imports any of them.
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+# isort: on
 from .microraptor import frames, signals
 from .microraptor.params import VehicleParams, default_params, param_table
 from .microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
 from .microraptor.plant import Plant as PlantModel
 from .microraptor.trim import trim
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
 from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_V0 = (20.0, 0.0, 0.0)

@@ -18,11 +18,14 @@ DefaultExperiment plays Example 1 (280 s).
 
 from __future__ import annotations
 
+# isort: off
+# The FMI glue first: it checks the host's packages before the core imports any of them.
+from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
+from .microraptor_fmi.base import ParamSpec
+# isort: on
 from .microraptor import signals
 from .microraptor.scenario import Scenario as ScenarioModel
 from .microraptor.scenario import ScenarioData, scenario_param_table
-from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
-from .microraptor_fmi.base import ParamSpec
 from .pythonfmu.default_experiment import DefaultExperiment
 
 _OUT_NAMES = [s.name for s in signals.SCENARIO_OUTPUTS]
