@@ -43,11 +43,12 @@ def _assert_same(a: np.ndarray, b: np.ndarray, what: str) -> None:
 def test_fmpy_simulates_each_fmu_in_turn_in_one_process(built_fmus):
     """fmpy.simulate_fmu on the four FMUs in turn and again in reverse, in this one process."""
     fresh = {name: isolated(simulate_for, str(built_fmus[name]), STOP, H) for name in ORDER}
+    loaded = set(sys.modules)  # wrapper classes of other tests stay loaded in this process
     for order in (ORDER, ORDER[::-1]):
         for name in order:
             _assert_same(simulate_for(built_fmus[name], STOP, H), fresh[name], f"{name} after {order}")
     gc.collect()
-    left = [m for m in sys.modules if m.startswith("_microraptor_fmu_")]
+    left = [m for m in set(sys.modules) - loaded if m.startswith("_microraptor_fmu_")]
     assert not left, f"freed instances left their modules loaded: {left[:5]}"
     assert not [p for p in sys.path if "resources" in p and not os.path.isdir(p)], "stale folders on sys.path"
 
