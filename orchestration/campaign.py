@@ -151,6 +151,9 @@ MODES = ("absolute", "relative", "offset")
 SIDES = ("both", "low", "high")
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
+STATUS_ENDED_EARLY = "ended early"
+"""A run an FMU ended before the stop time (FMI 2.0 section 4.2.3, ``fmi2Terminated``): not a
+failure; ``error`` says when and at whose request, the metrics cover the time it ran."""
 Value = float | int | bool | str
 
 THREAD_ENVIRONMENT = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
@@ -358,7 +361,7 @@ class CampaignResult:
 
     @property
     def failed(self) -> tuple[dict[str, Any], ...]:
-        return tuple(r for r in self.rows if r["status"] != STATUS_OK)
+        return tuple(r for r in self.rows if r["status"] == STATUS_FAILED)
 
     @property
     def runs_per_minute(self) -> float:
@@ -1165,8 +1168,8 @@ def _base_row(spec: RunSpec) -> dict[str, Any]:
 def execute_run(spec: RunSpec) -> dict[str, Any]:
     """Run one co-simulation of a campaign and return its row; never raises for a failed run.
 
-    The row holds the run's identity and seed, ``status`` (``"ok"`` or ``"failed"``),
-    ``error`` (empty on success), the metric columns (computed from what was recorded,
+    The row holds the run's identity and seed, ``status`` (``"ok"``, ``"failed"`` or
+    ``"ended early"``), ``error`` (empty on success; for a run an FMU ended, when and at whose request), the metric columns (computed from what was recorded,
     also for a run that failed midway), the simulated time (s), the steps, the wall time
     (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON); and what
     the result depends on besides ``spec``, as this process sees it: ``environment``
@@ -1195,7 +1198,9 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
                            algorithm=spec.algorithm, variables=variables or None, progress=False,
                            slave_factory=lambda comp: _WatchedSlave(comp.name, _folder(comp), watch))
             result, summary = run.result, run.summary
-            row["status"] = STATUS_OK
+            row["status"] = STATUS_OK if run.ended_early is None else STATUS_ENDED_EARLY
+            if run.ended_early is not None:
+                row["error"] = run.ended_early.status
         except RunFailed as exc:
             result, summary = exc.partial.result, exc.partial.summary
             row["error"] = " ".join(str(exc).split())
@@ -1522,7 +1527,7 @@ def run_campaign(
                 except Exception as exc:  # the task itself was lost (worker died)
                     row = failed_row(spec, exc)
                 rows[spec.run_id] = row
-                failed += row["status"] != STATUS_OK
+                failed += row["status"] == STATUS_FAILED
                 bar.set_postfix(failed=failed, refresh=False)
                 bar.update(1)
                 if on_row is not None:

@@ -144,7 +144,7 @@ def format_report(name: str, rows: Sequence[Mapping[str, Any]], plots: Sequence[
         lines.append("")
     failed = [r for r in rows if r["status"] != STATUS_OK]
     if failed:
-        lines += ["## Failed runs", ""]
+        lines += ["## Failed runs and runs that ended early", ""]
         for r in failed:
             lines.append(f"- run {r['run_id']} ({r['variant']}, sample {r['sample']}, seed {r['seed']}): "
                          f"{r['error']}")

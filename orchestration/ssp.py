@@ -31,8 +31,8 @@ Parameter bindings follow the standard (SSP 1.0 section 5.2.3, ``ParameterBindin
   system wins over the bindings of the systems and components inside it;
 - names that match no variable are ignored as the standard says (listed in
   :attr:`SystemStructure.unbound`, or found against the FMUs by
-  :func:`orchestration.master.check_against_fmus`); the command line makes
-  them errors unless told to be lenient.
+  :func:`orchestration.master.check_against_fmus`); the command line warns of
+  them with the closest names (``--strict-parameters``: an error).
 
 Connections may carry ``ssc:LinearTransformation`` (``target = factor * source
 + offset``, Real only), ``ssc:BooleanMappingTransformation``,

@@ -121,6 +121,23 @@ def test_an_fmu_that_shortens_its_step_ends_the_run_and_the_command_line_exits_0
     np.testing.assert_array_equal(read_csv(out)["time"], grid(6))
 
 
+def test_a_campaign_row_says_the_run_ended_early_when_and_at_whose_request(
+        tmp_path: Path, strict: dict[str, Path]) -> None:
+    """FMI 2.0 section 4.2.3: an early end at a slave's request is a completed run, so a
+    campaign counts it as no failure; its row's status says it ended early and its ``error``
+    cell when and at whose request, and the row covers the time that was simulated.
+    """
+    from orchestration import campaign as cp
+
+    ssd = write_system(tmp_path, strict["variable"], names=("S",))
+    spec = cp.RunSpec("c", 0, "v", 0, 1, str(ssd),
+                      (("S.mode", STRICT_MODES["terminate"]), ("S.at", AT)), cp.Metrics())
+    row = cp.execute_run(spec)
+    assert row["status"] == cp.STATUS_ENDED_EARLY, row
+    assert row["error"] == "ended early at t = 0.5 s at the request of 'S'"
+    assert row["sim_time"] == AT and row["steps"] == 5
+
+
 def test_discard_without_terminated_stays_an_error(tmp_path: Path, strict: dict[str, Path],
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     """FMI 2.0 section 4.2.3: ``fmi2Discard`` without ``fmi2Terminated`` means the step was not
