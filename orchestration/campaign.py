@@ -24,11 +24,11 @@ Besides its specification, a run's result depends on the process that runs it:
 
 - the thread counts of the BLAS/LAPACK libraries (OpenBLAS, MKL, OpenMP), which
   they read from ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS``
-  ... once, when they load.  SciPy's SLSQP (the plant's initial trim, the
-  allocator's stage-2 rescue solve) returns other last bits with another OpenBLAS
-  thread count, and the closed loop amplifies them: Dask's worker processes run with
-  one thread each (``distributed.nanny.pre-spawn-environ``), a shell by default with
-  one per CPU;
+  ... once, when they load.  SciPy's SLSQP (the allocator's stage-2 rescue solve)
+  returns other last bits with another OpenBLAS thread count, and the closed loop
+  amplifies them.  The workers of :func:`local_cluster` inherit the thread settings
+  of the process that starts them (Dask's own default would give them one thread
+  each), so a run gives in a worker what it gives in that process's shell;
 - the solver back end of each FMU: compiled (generated C libraries) or interpreted;
 - the versions of NumPy, SciPy, CasADi, FMPy and pythonfmu, the sources of this
   package (the master), the FMUs (their GUIDs), the host and its CPUs.
@@ -1169,8 +1169,9 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     """Run one co-simulation of a campaign and return its row; never raises for a failed run.
 
     The row holds the run's identity and seed, ``status`` (``"ok"``, ``"failed"`` or
-    ``"ended early"``), ``error`` (empty on success; for a run an FMU ended, when and at whose request), the metric columns (computed from what was recorded,
-    also for a run that failed midway), the simulated time (s), the steps, the wall time
+    ``"ended early"``), ``error`` (empty on success; for a run an FMU ended, when and at
+    whose request), the metric columns (computed from what was recorded, also for a run
+    that failed midway), the simulated time (s), the steps, the wall time
     (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON); and what
     the result depends on besides ``spec``, as this process sees it: ``environment``
     (JSON, :func:`run_environment`) and its readable summary ``backends``, ``versions``,
@@ -1423,30 +1424,43 @@ def same_metrics(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
 
 # --------------------------------------------------------------------------- the campaign (client side)
 def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
-    """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one thread each.
+    """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one task each.
 
-    distributed's nannies set the thread variables (``pre-spawn-environ``) in *this* process's
-    environment before they spawn a worker; they are put back as they were, so that nothing a
-    later child of this process inherits depends on a campaign having run here.
+    The workers inherit this process's BLAS/OpenMP thread settings: Dask's default
+    ``pre-spawn-environ`` (one thread each) is applied without its thread variables.
+    The nannies write what remains of it into *this* process's environment before each
+    spawn; it is put back as it was once the cluster is up (and, by :func:`run_campaign`,
+    once the campaign ends), so that nothing a later child of this process inherits
+    depends on a campaign having run here.
     """
+    import dask
     from distributed import LocalCluster
 
     n = workers or os.cpu_count() or 1
     opts: dict[str, Any] = {"n_workers": n, "threads_per_worker": 1, "processes": True,
                             "dashboard_address": ":0", "silence_logs": 40}
     opts.update(kwargs)
-    saved = _thread_environment()
+    saved = _nanny_environment()
+    # the nannies read this when made and apply it before every (re)spawn: no thread settings
+    spawn = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
+             if k not in THREAD_ENVIRONMENT}
     try:
-        return LocalCluster(**opts)
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+            return LocalCluster(**opts)
     finally:
-        _restore_thread_environment(saved)
+        _restore_environment(saved)
 
 
-def _thread_environment() -> dict[str, str | None]:
-    return {k: os.environ.get(k) for k in THREAD_ENVIRONMENT}
+NANNY_ENVIRONMENT = (*THREAD_ENVIRONMENT, "MALLOC_TRIM_THRESHOLD_", "PYTHONHASHSEED")
+"""What distributed's nannies write into the environment of the process that starts them
+(``pre-spawn-environ``, and a hash seed) before each spawn, and never put back."""
 
 
-def _restore_thread_environment(saved: Mapping[str, str | None]) -> None:
+def _nanny_environment() -> dict[str, str | None]:
+    return {k: os.environ.get(k) for k in NANNY_ENVIRONMENT}
+
+
+def _restore_environment(saved: Mapping[str, str | None]) -> None:
     for k, v in saved.items():
         if v is None:
             os.environ.pop(k, None)
@@ -1500,7 +1514,7 @@ def run_campaign(
         logging.getLogger("distributed").setLevel(root)
     specs = plan(campaign, runs)
     own_cluster = own_client = None
-    thread_environment = _thread_environment()  # a restarted worker's nanny sets it again
+    nanny_environment = _nanny_environment()  # a restarted worker's nanny sets it again
     if client is None:
         if scheduler is not None:
             client = own_client = Client(scheduler)
@@ -1540,7 +1554,7 @@ def run_campaign(
             own_client.close()
         if own_cluster is not None:
             own_cluster.close()
-        _restore_thread_environment(thread_environment)
+        _restore_environment(nanny_environment)
     wall = _time.perf_counter() - t0
     ordered = tuple(rows[s.run_id] for s in specs)
     table = report_path = None
@@ -1628,7 +1642,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 __all__ = [
-    "REPLAY_ENVIRONMENT", "THREAD_ENVIRONMENT", "WALL_CLOCK_COLUMNS", "WALL_CLOCK_SIGNAL_SUFFIXES",
+    "NANNY_ENVIRONMENT", "REPLAY_ENVIRONMENT", "THREAD_ENVIRONMENT", "WALL_CLOCK_COLUMNS", "WALL_CLOCK_SIGNAL_SUFFIXES",
     "Campaign", "CampaignError", "CampaignResult", "Dispersion", "Metrics", "ReplayWarning", "RunSpec",
     "Saturation", "Variant",
     "campaign_from_dict", "compute_metrics", "environment_differences", "execute_run", "failed_row",

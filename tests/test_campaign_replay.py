@@ -38,11 +38,11 @@ def test_every_row_of_a_two_worker_campaign_replays_bit_for_bit(ssp_archives: di
                                                                 tmp_path: Path) -> None:
     camp = dataclasses.replace(cp.load_campaign(ROOT / "campaigns" / "example1_seeds.toml"),
                                system=str(ssp_archives["example1_strategy1_disturbed"]), stop_time=STOP)
-    before = {k: os.environ.get(k) for k in cp.THREAD_ENVIRONMENT}
+    before = {k: os.environ.get(k) for k in cp.NANNY_ENVIRONMENT}
     res = cp.run_campaign(camp, workers=2, runs=3, output=tmp_path, progress=False, report=False)
-    # the workers ran on one BLAS thread, but this process's environment is as it was (a child
-    # started after the campaign must not inherit the nannies' thread settings)
-    assert {k: os.environ.get(k) for k in cp.THREAD_ENVIRONMENT} == before
+    # this process's environment is as it was (a child started after the campaign must not
+    # inherit what the nannies set before they spawned the workers)
+    assert {k: os.environ.get(k) for k in cp.NANNY_ENVIRONMENT} == before
     rows = cp.read_table(res.table)
     assert [r["status"] for r in rows] == ["ok"] * 6, [r["error"] for r in rows]
     workers = [r["worker"] for r in rows]
@@ -50,6 +50,8 @@ def test_every_row_of_a_two_worker_campaign_replays_bit_for_bit(ssp_archives: di
     for r in rows:  # what the result depends on, as the worker saw it
         env = cp.recorded_environment(r)
         assert env is not None and set(env["environ"]) == set(cp.REPLAY_ENVIRONMENT)
+        # the workers ran with this process's thread settings, not Dask's one thread each
+        assert {k: env["environ"][k] for k in cp.THREAD_ENVIRONMENT} == {k: before[k] for k in cp.THREAD_ENVIRONMENT}
         assert set(env["versions"]) == set(cp.VERSIONED_PACKAGES) and all(env["versions"].values())
         assert set(env["backends"]) == {"Scenario", "Controller", "Allocator", "Plant"}
         if os.path.exists("/proc/self/maps"):  # the loaded libraries are read on Linux
