@@ -117,6 +117,7 @@ class Model(Fmi2Slave):
             unload(package)
             raise
         weakref.finalize(slave, _release, package, resources)
+        _guard_library_exit(resources)
         return slave
 
     def do_step(self, current_time: float, step_size: float) -> bool:  # pragma: no cover - never an instance
@@ -144,3 +145,41 @@ def _keep_native_objects_at_teardown() -> None:
 
 if not getattr(sys, "orig_argv", [""]):  # an interpreter that a native host started
     atexit.register(_keep_native_objects_at_teardown)
+
+
+# ---------------------------------------------------------------------------- process exit
+# pythonfmu 0.7.0's library keeps its interpreter state in a function-local static
+# ``std::shared_ptr`` (``pyState()``) and resets it again from its library destructor
+# (``finalizePythonInterpreter``, an ``__attribute__((destructor))``).  At process exit
+# glibc first runs the exit handlers, which destroy that static (freeing the state when
+# it held the last reference), and only then the library destructors, so the reset
+# writes into the freed block: "corrupted double-linked list" and the like, now and
+# then, in any process that ever hosted one of these FMUs.  Every such library stays
+# loaded until then (its C++ symbols of GNU "unique" binding make glibc ignore
+# dlclose), whoever the host is.  So, once a library has made its state, its own
+# ``finalizePythonInterpreter`` is registered as an exit handler as well: registered
+# later, it runs earlier, empties the static while it is whole, and leaves nothing for
+# the two later calls to do.
+_GUARDED: set[int] = set()
+
+
+def _guard_library_exit(resources: str) -> None:
+    if not sys.platform.startswith("linux"):
+        return
+    binaries = os.path.join(os.path.dirname(os.path.normpath(resources)), "binaries", "linux64")
+    try:
+        names = [n for n in os.listdir(binaries) if n.endswith(".so")]
+        libc = ctypes.CDLL(None)
+        cxa_atexit = libc.__cxa_atexit
+    except (OSError, AttributeError):
+        return
+    cxa_atexit.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
+    for name in names:
+        try:  # the library this host has loaded: RTLD_NOLOAD finds it, or fails
+            lib = ctypes.CDLL(os.path.join(binaries, name), mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+            address = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p).value
+        except (OSError, AttributeError):
+            continue
+        if address and address not in _GUARDED:
+            _GUARDED.add(address)
+            cxa_atexit(address, None, None)
