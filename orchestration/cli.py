@@ -201,7 +201,7 @@ def _print_warnings(structure: ssp.SystemStructure, lenient: bool) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .run import RunFailed, simulate
+    from .run import RunFailed, RunInterrupted, simulate
 
     structure = _load(args.path)
     structure, done = _replaced(structure, args.replace)
@@ -219,6 +219,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                        variables=variables, start_values=starts,
                        progress=False if args.no_progress else None,
                        lenient_parameters=args.lenient_parameters)
+    except RunInterrupted as exc:
+        reached = exc.partial.summary.start_time + exc.partial.summary.simulated_time
+        print(f"{PROG}: interrupted at t = {exc.interrupt.time:g} s; results up to t = {reached:g} s kept in "
+              f"{output}", file=sys.stderr)
+        return exc.interrupt.exit_status
     except RunFailed as exc:
         print(f"{PROG}: error: {_one_line(exc)} (results up to t = "
               f"{exc.partial.summary.start_time + exc.partial.summary.simulated_time:g} s kept in {output})",

@@ -92,6 +92,7 @@ from typing import Any, Protocol
 from microraptor.timegrid import communication_step
 from orchestration.errors import SimulationError, SspError
 
+from .interrupts import Interrupted, Signals
 from .ssp import (
     NS_PER_S,
     Bound,
@@ -760,6 +761,9 @@ class Execution:
     initialized: bool = False
     early_end: EarlyEnd | None = None
     """Set when an FMU asked to end the simulation (see :class:`EarlyEnd`); the run then steps no more."""
+    signals: Signals | None = None
+    """Signals noted during the run (:func:`orchestration.interrupts.held`): checked at every
+    communication point, where a noted SIGINT or SIGTERM stops the run (:class:`Interrupted`)."""
 
     def __post_init__(self) -> None:
         self.bounds: list[tuple[int, int, Bound]] = []  # (slave, position among its Real outputs, bound)
@@ -888,6 +892,7 @@ class Execution:
         self.algorithm.setup(self)
         self.algorithm.initialize(self, stop_ns)
         self.initialized = True
+        log.info("%d components initialised at t = %.9g s", len(self.slaves), self.time)
         for obs in self.observers:
             obs.record(self)
 
@@ -944,6 +949,8 @@ class Execution:
             raise SimulationError(f"cannot simulate until t = {stop_ns / NS_PER_S:.9g} s: past the stop time "
                                   f"{self.stop_ns / NS_PER_S:.9g} s given to fmi2SetupExperiment")
         for _ in range(remaining // h):
+            if self.signals is not None and self.signals.received is not None:
+                raise Interrupted(self.signals.received, self.time)
             if not self.step():
                 return
             if progress is not None:

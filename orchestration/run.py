@@ -12,8 +12,9 @@ import numpy as np
 
 from orchestration.errors import OrchestrationError, SimulationError, SspError
 
+from .interrupts import Interrupted, held
 from .master import EarlyEnd, apply_start_values, build_execution
-from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_result
+from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_parquet
 from .ssp import NS_PER_S, ParameterValue, SystemStructure, did_you_mean, seconds_to_ns
 
 
@@ -37,6 +38,23 @@ class RunFailed(SimulationError):
     def __init__(self, message: str, partial: RunResult) -> None:
         super().__init__(message)
         self.partial = partial
+
+
+class RunInterrupted(RunFailed):
+    """SIGINT or SIGTERM stopped the run at a communication point; every FMU was freed."""
+
+    def __init__(self, interrupt: Interrupted, partial: RunResult) -> None:
+        super().__init__(str(interrupt), partial)
+        self.interrupt = interrupt
+
+
+def partial_path(output: Path) -> Path:
+    """Where a run writes its results until it ends: ``<output>.partial``, renamed to ``output`` then.
+
+    A run that ends, completed, failed or interrupted, leaves ``output``; a process that
+    dies (a crash, SIGKILL) leaves the ``.partial`` file, which says so by its name.
+    """
+    return output.with_name(output.name + ".partial")
 
 
 def _check_recorded(ex: Any, variables: Mapping[str, Sequence[str]] | None) -> None:
@@ -76,8 +94,11 @@ def simulate(
     algorithm
         ``"gauss-seidel"`` or ``"jacobi"``.
     output_file
-        ``.csv`` (streamed while running) or ``.parquet`` (written at the end); on a
-        failure the rows recorded so far are kept in it.
+        ``.csv`` (streamed while running) or ``.parquet`` (written at the end), both
+        into :func:`partial_path` first and renamed when the run ends; on a failure or
+        an interrupt the rows recorded so far are kept in it.  SIGINT and SIGTERM
+        (main thread) stop the run at the next communication point
+        (:class:`RunInterrupted`).
     variables
         ``{element: [variable, ...]}`` to record; default every output of every component.
         Unknown names are errors naming the closest names.
@@ -124,23 +145,27 @@ def simulate(
         for s in ex.slaves:
             s.free()
         raise
-    recorder = TimeSeriesObserver(variables, csv_path=output_file if fmt == "csv" else None)
+    out = Path(output_file) if output_file is not None else None
+    partial = partial_path(out) if out is not None else None
+    recorder = TimeSeriesObserver(variables, csv_path=partial if fmt == "csv" else None)
     ex.observers.append(recorder)
     if progress is not False:
         ex.observers.append(ProgressObserver(stop_ns, disable=None if progress is None else not progress))
     error: BaseException | None = None
     t_init = 0.0
-    try:
-        ex.initialize(stop_ns)
-        t_init = _time.perf_counter() - t_wall0
-        ex.simulate_until(stop_ns)
-    except BaseException as exc:
-        error = exc
-    finally:
+    with held() as signals:
+        ex.signals = signals
         try:
-            ex.terminate(error)
-        except OrchestrationError as exc:
-            error = error or exc
+            ex.initialize(stop_ns)
+            t_init = _time.perf_counter() - t_wall0
+            ex.simulate_until(stop_ns)
+        except BaseException as exc:
+            error = exc
+        finally:
+            try:
+                ex.terminate(error)
+            except OrchestrationError as exc:
+                error = error or exc
     wall = _time.perf_counter() - t_wall0
     early = ex.early_end
     summary = RunSummary(
@@ -150,18 +175,24 @@ def simulate(
         error=None if error is None else str(error), early_end=early,
     )
     result = recorder.result()
-    out = Path(output_file) if output_file is not None else None
-    if out is not None and fmt == "parquet":
-        meta = {"algorithm": algorithm, "ssd": structure.ssd_path.name, "complete": str(error is None),
-                "ended_early": str(early is not None)}
-        if early is not None:
-            meta.update(end_time=repr(early.time), ended_by=early.component, end_reason=str(early))
-        write_result(out, result, meta)
+    if out is not None and partial is not None:
+        if fmt == "parquet":
+            meta = {"algorithm": algorithm, "ssd": structure.ssd_path.name, "complete": str(error is None),
+                    "ended_early": str(early is not None), "interrupted": str(isinstance(error, Interrupted))}
+            if early is not None:
+                meta.update(end_time=repr(early.time), ended_by=early.component, end_reason=str(early))
+            elif error is not None and len(result):
+                meta.update(end_time=repr(float(result["time"][-1])), end_reason=str(error))
+            write_parquet(partial, result, meta)
+        if partial.exists():
+            partial.replace(out)
     run = RunResult(result, summary, out, early)
     if error is not None:
         if isinstance(error, SspError):
             raise error
         if isinstance(error, KeyboardInterrupt):
             raise error
+        if isinstance(error, Interrupted):
+            raise RunInterrupted(error, run) from error
         raise RunFailed(str(error), run) from error
     return run
