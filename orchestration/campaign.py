@@ -358,6 +358,10 @@ class CampaignResult:
     report: Path | None
     wall_time: float
     workers: int
+    planned: int = 0
+    """Runs the campaign plans; more than ``rows`` when it was interrupted."""
+    interrupted: int | None = None
+    """The signal (SIGINT, SIGTERM) that stopped the campaign before every run finished, else None."""
 
     @property
     def failed(self) -> tuple[dict[str, Any], ...]:
@@ -1237,8 +1241,12 @@ def failed_row(spec: RunSpec, error: BaseException | str) -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- the results table
 def write_table(rows: Sequence[Mapping[str, Any]], path: str | Path,
-                campaign: Campaign | None = None) -> Path:
-    """Write the rows (one per run) as one Parquet table; campaign identity in the schema metadata."""
+                campaign: Campaign | None = None, status: str = "complete") -> Path:
+    """Write the rows (one per run) as one Parquet table; campaign identity in the schema metadata.
+
+    ``status`` (``microraptor.campaign_status``) says whether every planned run is in it.
+    The file is written under a temporary name and moved into place: never half-written.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -1256,13 +1264,15 @@ def write_table(rows: Sequence[Mapping[str, Any]], path: str | Path,
         except (pa.ArrowInvalid, pa.ArrowTypeError):
             arrays[k] = pa.array([None if v is None else str(v) for v in vals])
     table = pa.table(arrays)
-    meta = {"microraptor.campaign_table": TABLE_VERSION}
+    meta = {"microraptor.campaign_table": TABLE_VERSION, "microraptor.campaign_status": status}
     if campaign is not None:
         meta["microraptor.campaign"] = json.dumps(dataclasses.asdict(campaign), sort_keys=True)
     table = table.replace_schema_metadata(meta)
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    pq.write_table(table, str(p))
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    pq.write_table(table, str(tmp))
+    os.replace(tmp, p)
     return p
 
 
@@ -1487,13 +1497,16 @@ def run_campaign(
     progress: bool | None = None,
     report: bool = True,
     on_row: Callable[[dict[str, Any]], None] | None = None,
+    resume: bool = False,
 ) -> CampaignResult:
     """Run every run of ``campaign`` as a Dask task and gather one results table.
 
     Parameters
     ----------
     output
-        Folder for ``<name>.parquet`` (and the report); ``None`` writes nothing.
+        Folder for ``<name>.parquet`` (and the report); ``None`` writes nothing.  The
+        table is written as rows finish, to ``<name>.parquet.partial``, and renamed when
+        the campaign ends (its ``microraptor.campaign_status`` says whether complete).
     client, scheduler, workers
         An existing ``distributed.Client``; else a scheduler address (``tcp://host:8786``)
         to connect to; else a new local cluster of ``workers`` processes, closed at the end.
@@ -1504,37 +1517,99 @@ def run_campaign(
         A progress bar over the runs (``None``: on a terminal).
     report
         Write the summary report and plots next to the table.
+    resume
+        Keep the rows of the table already in ``output`` (or of its ``.partial`` file, which
+        a killed campaign leaves) and run only the planned runs it lacks; a kept row whose
+        specification is not the planned run's is refused.
+
+    SIGINT or SIGTERM (in the main thread) cancels the runs not yet finished, keeps every
+    finished row and returns with ``interrupted`` set.
     """
-    from distributed import Client, as_completed
+    from distributed import Client
+
+    from .interrupts import held
+    from .run import partial_path
 
     # distributed sets its loggers to INFO when imported; below the host's own level (the command
     # line logs errors only unless told -v) its cluster start and shutdown chatter stays out.
     root = logging.getLogger().getEffectiveLevel()
     if root > logging.INFO:
         logging.getLogger("distributed").setLevel(root)
-    specs = plan(campaign, runs)
+    planned = plan(campaign, runs)
+    table_path = Path(output) / f"{campaign.name}.parquet" if output is not None else None
+    partial = partial_path(table_path) if table_path is not None else None
+    rows: dict[int, dict[str, Any]] = _resumed_rows(planned, table_path) if resume and table_path else {}
+    specs = [s for s in planned if s.run_id not in rows]
+
+    def ordered() -> tuple[dict[str, Any], ...]:
+        return tuple(rows[s.run_id] for s in planned if s.run_id in rows)
+
     own_cluster = own_client = None
     nanny_environment = _nanny_environment()  # a restarted worker's nanny sets it again
-    if client is None:
-        if scheduler is not None:
-            client = own_client = Client(scheduler)
-        else:
-            own_cluster = local_cluster(workers)
-            client = own_client = Client(own_cluster)
-    n_workers = _worker_count(client)
     t0 = _time.perf_counter()
-    rows: dict[int, dict[str, Any]] = {}
-    try:
-        futures = client.map(execute_run, specs, pure=False,
-                             key=[f"{campaign.name}-run-{s.run_id}-{os.getpid()}-{t0}" for s in specs])
-        by_key = {f.key: s for f, s in zip(futures, specs, strict=True)}
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(specs), unit="run", desc=campaign.name, leave=True,
-                   disable=None if progress is None else not progress, file=sys.stderr)
-        failed = 0
+    n_workers = 0
+    with held() as signals:
         try:
-            for fut in as_completed(futures):
+            if specs and client is None:
+                if scheduler is not None:
+                    client = own_client = Client(scheduler)
+                else:
+                    own_cluster = local_cluster(workers)
+                    client = own_client = Client(own_cluster)
+            n_workers = _worker_count(client) if client is not None else 0
+            if specs:
+                _gather(client, campaign, specs, rows, signals, progress,
+                        lambda row: _row_written(row, on_row, partial, ordered(), campaign))
+        finally:
+            if own_client is not None:
+                own_client.close()
+            if own_cluster is not None:
+                own_cluster.close()
+            _restore_environment(nanny_environment)
+    wall = _time.perf_counter() - t0
+    done = ordered()
+    table = report_path = None
+    if table_path is not None and partial is not None:
+        status = "complete" if len(done) == len(planned) else f"interrupted: {len(done)} of {len(planned)} runs"
+        write_table(done, partial, campaign, status)
+        partial.replace(table_path)
+        table = table_path
+        if report and signals.received is None:
+            from .campaign_report import write_report
+
+            report_path = write_report(table, Path(output))  # type: ignore[arg-type]
+    return CampaignResult(campaign, done, table, report_path, wall, n_workers, len(planned), signals.received)
+
+
+def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dict[int, dict[str, Any]],
+            signals: Any, progress: bool | None, on_row: Callable[[dict[str, Any]], None]) -> None:
+    """Submit ``specs``, put each row in ``rows`` as it finishes; stop at a noted signal.
+
+    The wait is a poll, not a blocking ``as_completed``, so a signal is acted on within a
+    fraction of a second; the runs not yet finished are then cancelled.
+    """
+    from distributed import wait
+    from tqdm import tqdm
+
+    t0 = _time.perf_counter()
+    futures = client.map(execute_run, specs, pure=False,
+                         key=[f"{campaign.name}-run-{s.run_id}-{os.getpid()}-{t0}" for s in specs])
+    by_key = {f.key: s for f, s in zip(futures, specs, strict=True)}
+    pending = set(futures)
+    bar = tqdm(total=len(specs), unit="run", desc=campaign.name, leave=True,
+               disable=None if progress is None else not progress, file=sys.stderr)
+    failed = 0
+    try:
+        while pending:
+            if signals.received is not None:
+                client.cancel(list(pending))
+                return
+            try:
+                finished = wait(list(pending), timeout=0.25, return_when="FIRST_COMPLETED").done
+            except TimeoutError:  # none finished in the time
+                continue
+            for fut in finished:
+                pending.discard(fut)
                 spec = by_key[fut.key]
                 try:
                     row = fut.result()
@@ -1544,27 +1619,36 @@ def run_campaign(
                 failed += row["status"] == STATUS_FAILED
                 bar.set_postfix(failed=failed, refresh=False)
                 bar.update(1)
-                if on_row is not None:
-                    on_row(row)
+                on_row(row)
                 fut.release()
-        finally:
-            bar.close()
     finally:
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-        _restore_environment(nanny_environment)
-    wall = _time.perf_counter() - t0
-    ordered = tuple(rows[s.run_id] for s in specs)
-    table = report_path = None
-    if output is not None:
-        table = write_table(ordered, Path(output) / f"{campaign.name}.parquet", campaign)
-        if report:
-            from .campaign_report import write_report
+        bar.close()
 
-            report_path = write_report(table, Path(output))
-    return CampaignResult(campaign, ordered, table, report_path, wall, n_workers)
+
+def _row_written(row: dict[str, Any], on_row: Callable[[dict[str, Any]], None] | None, partial: Path | None,
+                 done: Sequence[Mapping[str, Any]], campaign: Campaign) -> None:
+    if partial is not None:
+        write_table(done, partial, campaign, f"running: {len(done)} runs finished")
+    if on_row is not None:
+        on_row(row)
+
+
+def _resumed_rows(planned: Sequence[RunSpec], table: Path) -> dict[int, dict[str, Any]]:
+    """The rows of ``table`` (else of its ``.partial`` file) that ``planned`` runs would give again."""
+    from .run import partial_path
+
+    source = table if table.exists() else partial_path(table)
+    if not source.exists():
+        return {}
+    by_id = {s.run_id: s for s in planned}
+    kept: dict[int, dict[str, Any]] = {}
+    for r in read_table(source):
+        spec = by_id.get(r["run_id"])
+        if spec is None or r.get("spec") != spec.to_json():
+            raise CampaignError(f"{source}: run {r['run_id']} is not a run of this campaign as planned "
+                                "(another campaign file, run count or system): resume into another folder")
+        kept[r["run_id"]] = r
+    return kept
 
 
 # --------------------------------------------------------------------------- command line
@@ -1581,6 +1665,8 @@ def add_parser(sub: Any) -> None:
     r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-report", action="store_true", help="table only, no report")
+    r.add_argument("--resume", action="store_true",
+                   help="keep the rows already in the output folder's table and run only the others")
     p = csub.add_parser("replay", help="run one row of a results table again, in a fresh process with the "
                                        "row's thread settings, and compare its metrics")
     p.add_argument("table", help="results table (.parquet)")
@@ -1601,7 +1687,12 @@ def main(args: argparse.Namespace) -> int:
             camp = dataclasses.replace(camp, stop_time=args.stop_time)
         out = Path(args.output_dir or camp.name)
         res = run_campaign(camp, output=out, scheduler=args.scheduler, workers=args.workers, runs=args.runs,
-                           progress=False if args.no_progress else None, report=not args.no_report)
+                           progress=False if args.no_progress else None, report=not args.no_report,
+                           resume=args.resume)
+        if res.interrupted is not None:
+            print(f"microraptor: interrupted: {len(res.rows)} of {res.planned} runs finished, kept in {res.table}; "
+                  "--resume runs the others", file=sys.stderr)
+            return 128 + res.interrupted
         n_failed = len(res.failed)
         print(f"{camp.name}: {len(res.rows)} runs ({n_failed} failed) in {res.wall_time:.1f} s on "
               f"{res.workers} worker(s), {res.runs_per_minute:.1f} runs/min")
