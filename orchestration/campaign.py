@@ -121,6 +121,7 @@ import math
 import os
 import platform
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -151,9 +152,12 @@ MODES = ("absolute", "relative", "offset")
 SIDES = ("both", "low", "high")
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
+STATUS_TIMEOUT = "timeout"
+"""A run that had no result within the campaign's ``run_timeout``: its worker process was stopped."""
 STATUS_ENDED_EARLY = "ended early"
 """A run an FMU ended before the stop time (FMI 2.0 section 4.2.3, ``fmi2Terminated``): not a
 failure; ``error`` says when and at whose request, the metrics cover the time it ran."""
+FAILURES = (STATUS_FAILED, STATUS_TIMEOUT)
 Value = float | int | bool | str
 
 THREAD_ENVIRONMENT = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
@@ -294,6 +298,8 @@ class Campaign:
     stop_time: float | None = None
     step_size: float | None = None
     algorithm: str = "gauss-seidel"
+    run_timeout: float | None = None
+    """s of wall clock a run may take before its worker process is stopped (None: no limit)."""
 
     @property
     def total_runs(self) -> int:
@@ -365,7 +371,7 @@ class CampaignResult:
 
     @property
     def failed(self) -> tuple[dict[str, Any], ...]:
-        return tuple(r for r in self.rows if r["status"] == STATUS_FAILED)
+        return tuple(r for r in self.rows if r["status"] in FAILURES)
 
     @property
     def runs_per_minute(self) -> float:
@@ -500,6 +506,9 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     stop = head.pop("stop_time", None)
     step = head.pop("step_size", None)
     algorithm = head.pop("algorithm", "gauss-seidel")
+    timeout = head.pop("run_timeout", None)
+    if timeout is not None and not (isinstance(timeout, int | float) and math.isfinite(timeout) and timeout > 0):
+        raise CampaignError(f"{where}: run_timeout = {timeout!r}: expected a positive number of seconds")
     if algorithm not in SCHEDULES:
         raise CampaignError(f"{where}: algorithm {algorithm!r} is not one of {', '.join(SCHEDULES)}")
     if head:
@@ -532,7 +541,8 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     if not sys_path.is_absolute():
         sys_path = Path(base_dir) / sys_path
     return Campaign(name, str(sys_path.resolve()), runs, seed, tuple(variants), fixed, dispersions, metrics,
-                    None if stop is None else float(stop), None if step is None else float(step), algorithm)
+                    None if stop is None else float(stop), None if step is None else float(step), algorithm,
+                    None if timeout is None else float(timeout))
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -699,8 +709,8 @@ def compute_metrics(result: np.ndarray, metrics: Metrics,
         if len(e2):
             out["track_rms"] = float(np.sqrt(np.mean(e2)))
             out["track_max"] = float(np.sqrt(np.max(e2)))
-    for name, signal in metrics.peaks:
-        out[f"peak_{name}"] = float(np.max(np.abs(np.asarray(result[signal], float))))
+    for name, column in metrics.peaks:
+        out[f"peak_{name}"] = float(np.max(np.abs(np.asarray(result[column], float))))
     dt = np.append(np.diff(t), 0.0)
     lim = {name: (lo, hi) for name, lo, hi in limits}
     for s in metrics.saturation:
@@ -1169,6 +1179,21 @@ def _base_row(spec: RunSpec) -> dict[str, Any]:
     return row
 
 
+RUN_STARTED = "microraptor-run-started"
+"""The event topic on which a run tells the client when and where it started (for ``run_timeout``)."""
+
+
+def _announce_start(worker: str) -> None:
+    try:
+        from distributed import get_worker
+
+        w = get_worker()
+    except (ImportError, ValueError):  # not in a Dask worker (a replay, a test)
+        return
+    w.log_event(RUN_STARTED, {"key": w.get_current_task(), "address": w.address, "worker": worker,
+                              "host": socket.gethostname(), "pid": os.getpid()})
+
+
 def execute_run(spec: RunSpec) -> dict[str, Any]:
     """Run one co-simulation of a campaign and return its row; never raises for a failed run.
 
@@ -1186,6 +1211,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     t0 = _time.perf_counter()
     row = _base_row(spec)
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    _announce_start(row["worker"])
     result = None
     watch = _LibraryWatch({})
     try:
@@ -1586,7 +1612,11 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
     """Submit ``specs``, put each row in ``rows`` as it finishes; stop at a noted signal.
 
     The wait is a poll, not a blocking ``as_completed``, so a signal is acted on within a
-    fraction of a second; the runs not yet finished are then cancelled.
+    fraction of a second; the runs not yet finished are then cancelled.  A run still
+    going ``campaign.run_timeout`` s after it started (each run announces its start,
+    :data:`RUN_STARTED`) is cancelled, its worker process restarted by its nanny (the
+    one way to stop code stuck in an FMU: killed, on this host), and its row recorded as
+    ``timeout``.
     """
     from distributed import wait
     from tqdm import tqdm
@@ -1599,11 +1629,19 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
     bar = tqdm(total=len(specs), unit="run", desc=campaign.name, leave=True,
                disable=None if progress is None else not progress, file=sys.stderr)
     failed = 0
+    started: dict[str, tuple[float, dict[str, Any]]] = {}
     try:
         while pending:
             if signals.received is not None:
                 client.cancel(list(pending))
                 return
+            for fut in _overdue(client, campaign.run_timeout, pending, started):
+                pending.discard(fut)
+                row = _timeout_row(by_key[fut.key], campaign.run_timeout, started[fut.key][1])
+                rows[row["run_id"]] = row
+                failed += 1
+                bar.update(1)
+                on_row(row)
             try:
                 finished = wait(list(pending), timeout=0.25, return_when="FIRST_COMPLETED").done
             except TimeoutError:  # none finished in the time
@@ -1616,13 +1654,52 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
                 except Exception as exc:  # the task itself was lost (worker died)
                     row = failed_row(spec, exc)
                 rows[spec.run_id] = row
-                failed += row["status"] == STATUS_FAILED
+                failed += row["status"] in FAILURES
                 bar.set_postfix(failed=failed, refresh=False)
                 bar.update(1)
                 on_row(row)
                 fut.release()
     finally:
         bar.close()
+
+
+def _overdue(client: Any, limit: float | None, pending: set[Any],
+             started: dict[str, tuple[float, dict[str, Any]]]) -> list[Any]:
+    """The pending futures running for more than ``limit`` s: cancelled, their workers restarted."""
+    if limit is None:
+        return []
+    for when, msg in client.get_events(RUN_STARTED):
+        if isinstance(msg, dict) and msg.get("key") not in started:
+            started[msg["key"]] = (when, msg)
+    now = _time.time()
+    late = [f for f in pending if f.key in started and now - started[f.key][0] > limit]
+    if late:
+        client.cancel(late)
+        remote = set()
+        for f in late:  # a worker of this host is killed (its nanny starts another at once)
+            msg = started[f.key][1]
+            if msg.get("host") == socket.gethostname() and isinstance(msg.get("pid"), int):
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(msg["pid"], signal.SIGKILL)
+            else:
+                remote.add(msg["address"])
+        if remote:  # elsewhere, its nanny is asked to restart it
+            try:
+                client.restart_workers(sorted(remote), raise_for_error=False)
+            except Exception as exc:  # a worker already gone: the scheduler forgets it anyway
+                logging.getLogger(__name__).warning("restarting worker(s) %s after a timeout failed: %s",
+                                                    ", ".join(sorted(remote)), exc)
+    return late
+
+
+def _timeout_row(spec: RunSpec, limit: float | None, started: Mapping[str, Any]) -> dict[str, Any]:
+    row = failed_row(spec, "")
+    row["status"] = STATUS_TIMEOUT
+    row["worker"] = started.get("worker", "")
+    row["error"] = (f"no result within the run timeout of {limit:g} s: the run was cancelled and its worker "
+                    f"process ({row['worker']}) restarted")
+    row["wall_time"] = limit
+    return row
 
 
 def _row_written(row: dict[str, Any], on_row: Callable[[dict[str, Any]], None] | None, partial: Path | None,
@@ -1665,6 +1742,9 @@ def add_parser(sub: Any) -> None:
     r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-report", action="store_true", help="table only, no report")
+    r.add_argument("--run-timeout", type=float, help="s of wall clock a run may take, after which its worker "
+                                                     "process is restarted and its row is a timeout "
+                                                     "(default: the file's run_timeout, else none)")
     r.add_argument("--resume", action="store_true",
                    help="keep the rows already in the output folder's table and run only the others")
     p = csub.add_parser("replay", help="run one row of a results table again, in a fresh process with the "
@@ -1685,6 +1765,10 @@ def main(args: argparse.Namespace) -> int:
         camp = load_campaign(args.file)
         if args.stop_time is not None:
             camp = dataclasses.replace(camp, stop_time=args.stop_time)
+        if args.run_timeout is not None:
+            if not (math.isfinite(args.run_timeout) and args.run_timeout > 0):
+                raise CampaignError(f"--run-timeout {args.run_timeout:g}: expected a positive number of seconds")
+            camp = dataclasses.replace(camp, run_timeout=args.run_timeout)
         out = Path(args.output_dir or camp.name)
         res = run_campaign(camp, output=out, scheduler=args.scheduler, workers=args.workers, runs=args.runs,
                            progress=False if args.no_progress else None, report=not args.no_report,

@@ -284,6 +284,7 @@ STRICT_MODES = {
     "warning": 3,  # fmi2Warning (the step is taken)
     "pending": 4,  # fmi2Pending (an asynchronous step)
     "shorten": 5,  # a step that would pass `at`: computed up to `at`, fmi2Discard, fmi2Terminated true
+    "hang": 6,  # the step from `at` never returns (a hung FMU)
 }
 
 STRICT_GUID = "{3a0c5d8e-61f2-4b7a-9c3d-5e2f1a4b6c70}"
@@ -293,6 +294,7 @@ STRICT_SOURCE = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include "fmi2Functions.h"
 
 typedef struct {
@@ -410,6 +412,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSet
         case 2: snprintf(msg, sizeof msg, "step from t = %g s discarded", t); say(m, fmi2Warning, msg);
             return fmi2Discard;
         case 4: return fmi2Pending;
+        case 6: for (;;) sleep(1);
         default: break;
         }
     }

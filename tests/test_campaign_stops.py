@@ -1,6 +1,6 @@
-"""Ctrl-C on ``microraptor campaign run``: finished rows kept, the rest cancelled; ``--resume`` runs the rest.
+"""Stopping campaign runs: Ctrl-C keeps the finished rows and ``--resume`` runs the rest; a hung run times out.
 
-The campaign runs in a session of its own and the signal goes to its whole process
+The Ctrl-C campaign runs in a session of its own and the signal goes to its whole process
 group, as a terminal's Ctrl-C does (the Dask workers get it too).
 """
 
@@ -94,3 +94,40 @@ def test_resume_refuses_a_table_of_another_campaign(tmp_path: Path) -> None:
     cp.write_table([{"run_id": spec.run_id, "status": "ok", "error": "", "spec": other.to_json()}], table)
     with pytest.raises(cp.CampaignError, match=re.escape(f"{table}: run {spec.run_id} is not a run of this campaign")):
         cp.run_campaign(camp, output=tmp_path, runs=1, resume=True, progress=False, report=False)
+
+
+@pytest.mark.fmu
+def test_a_run_that_hangs_times_out_and_the_campaign_goes_on(tmp_path: Path) -> None:
+    """The Strict C FMU never returns from its step at 0.2 s in the ``hang`` variant: each such
+    run is cancelled after the run timeout, its worker process restarted, its row a timeout;
+    the other variant's runs, before and after, complete on the restarted worker."""
+    from cfmu import STRICT_CONNECTORS, STRICT_MODES, build_strict_fmu, have_gcc
+
+    from orchestration import ssd_writer as w
+
+    if not have_gcc():
+        pytest.fail("gcc is needed to build the C test FMUs")
+    fmu = build_strict_fmu(tmp_path)
+    conns = tuple(w.ConnectorSpec(n, k, t) for n, k, t in STRICT_CONNECTORS)
+    spec = w.SystemSpec("hangs", (w.ComponentSpec("S", fmu.name, conns),), (), stop_time=1.0, base_step_size=0.1)
+    ssd = w.write_ssd(spec, tmp_path / "hangs.ssd")
+    camp = cp.campaign_from_dict({
+        "campaign": {"name": "hangs", "system": str(ssd), "runs": 2, "seed": 1, "run_timeout": 5.0},
+        "parameters": {"S.at": 0.2},
+        "variant": [{"name": "steps", "parameters": {"S.mode": STRICT_MODES["none"]}},
+                    {"name": "hangs", "parameters": {"S.mode": STRICT_MODES["hang"]}}],
+    }, tmp_path)
+    res = cp.run_campaign(camp, output=tmp_path / "out", workers=1, progress=False, report=False)
+    by_variant = {v: [r for r in res.rows if r["variant"] == v] for v in ("steps", "hangs")}
+    assert [r["status"] for r in by_variant["steps"]] == ["ok", "ok"], [r["error"] for r in res.rows]
+    for r in by_variant["hangs"]:
+        assert r["status"] == cp.STATUS_TIMEOUT and "no result within the run timeout of 5 s" in r["error"]
+        assert r["worker"] and r["worker"] in r["error"]
+    assert len(res.failed) == 2 and res.interrupted is None
+    assert [r["status"] for r in cp.read_table(res.table)] == [r["status"] for r in res.rows]
+
+
+def test_a_run_timeout_must_be_a_positive_number_of_seconds(tmp_path: Path) -> None:
+    with pytest.raises(cp.CampaignError, match=r"c: run_timeout = -1: expected a positive number of seconds"):
+        cp.campaign_from_dict({"campaign": {"name": "c", "system": "s.ssd", "runs": 1, "seed": 1,
+                                            "run_timeout": -1}}, tmp_path, "c")
