@@ -150,36 +150,67 @@ if not getattr(sys, "orig_argv", [""]):  # an interpreter that a native host sta
 # ---------------------------------------------------------------------------- process exit
 # pythonfmu 0.7.0's library keeps its interpreter state in a function-local static
 # ``std::shared_ptr`` (``pyState()``) and resets it again from its library destructor
-# (``finalizePythonInterpreter``, an ``__attribute__((destructor))``).  At process exit
-# glibc first runs the exit handlers, which destroy that static (freeing the state when
-# it held the last reference), and only then the library destructors, so the reset
-# writes into the freed block: "corrupted double-linked list" and the like, now and
-# then, in any process that ever hosted one of these FMUs.  Every such library stays
-# loaded until then (its C++ symbols of GNU "unique" binding make glibc ignore
-# dlclose), whoever the host is.  So, once a library has made its state, its own
-# ``finalizePythonInterpreter`` is registered as an exit handler as well: registered
-# later, it runs earlier, empties the static while it is whole, and leaves nothing for
-# the two later calls to do.
+# (``finalizePythonInterpreter``, an ``__attribute__((destructor))``).  A library that is
+# unloaded (dlclose) runs that destructor first, then destroys the static: no harm.  One
+# still loaded when the process exits meets the other order: glibc first runs the exit
+# handlers, which destroy the static (freeing the state when it held the last reference),
+# and only then the library destructors, whose reset writes into the freed block
+# ("corrupted double-linked list" and the like, now and then).  So the static is emptied
+# before then, while it is whole, by calling the library's own finalizePythonInterpreter:
+#
+# - in a Python host, from this interpreter's atexit, which runs before the process's exit
+#   handlers: for each library that made an instance here and is still loaded (looked up
+#   by its path, without loading it again or holding it in between);
+# - in a native host, the interpreter is pythonfmu's own and is finalised by those very exit
+#   handlers, so the function is registered as a C exit handler of its own (registered
+#   later, it runs earlier); the library is held loaded for it (a native host keeps it to
+#   the end anyway).
+_LIBRARIES: set[str] = set()
 _GUARDED: set[int] = set()
+
+
+def _fmu_libraries(resources: str) -> list[str]:
+    binaries = os.path.join(os.path.dirname(os.path.normpath(resources)), "binaries", "linux64")
+    try:
+        return [os.path.join(binaries, n) for n in os.listdir(binaries) if n.endswith(".so")]
+    except OSError:
+        return []
+
+
+def _loaded(path: str) -> ctypes.CDLL | None:
+    """The library at ``path`` if this process has it loaded (RTLD_NOLOAD: never loads it)."""
+    try:
+        return ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+    except OSError:
+        return None
 
 
 def _guard_library_exit(resources: str) -> None:
     if not sys.platform.startswith("linux"):
         return
-    binaries = os.path.join(os.path.dirname(os.path.normpath(resources)), "binaries", "linux64")
+    if getattr(sys, "orig_argv", [""]):  # a Python host
+        if not _LIBRARIES:
+            atexit.register(_empty_library_states)
+        _LIBRARIES.update(_fmu_libraries(resources))
+        return
     try:
-        names = [n for n in os.listdir(binaries) if n.endswith(".so")]
-        libc = ctypes.CDLL(None)
-        cxa_atexit = libc.__cxa_atexit
+        cxa_atexit = ctypes.CDLL(None).__cxa_atexit
     except (OSError, AttributeError):
         return
     cxa_atexit.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
-    for name in names:
-        try:  # the library this host has loaded: RTLD_NOLOAD finds it, or fails
-            lib = ctypes.CDLL(os.path.join(binaries, name), mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
-            address = ctypes.cast(lib.finalizePythonInterpreter, ctypes.c_void_p).value
-        except (OSError, AttributeError):
-            continue
+    for path in _fmu_libraries(resources):
+        lib = _loaded(path)
+        fn = getattr(lib, "finalizePythonInterpreter", None) if lib is not None else None
+        address = ctypes.cast(fn, ctypes.c_void_p).value if fn is not None else None
         if address and address not in _GUARDED:
             _GUARDED.add(address)
+            _KEPT_AT_TEARDOWN.append(lib)  # held: the handler must find its code mapped
             cxa_atexit(address, None, None)
+
+
+def _empty_library_states() -> None:
+    for path in sorted(_LIBRARIES):
+        lib = _loaded(path)
+        fn = getattr(lib, "finalizePythonInterpreter", None) if lib is not None else None
+        if fn is not None:
+            fn()  # ctypes lets go of the GIL for the call: pythonfmu's thread may take it
