@@ -201,6 +201,13 @@ def _print_warnings(structure: ssp.SystemStructure, lenient: bool) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from .interrupts import held
+
+    with held():  # SIGINT/SIGTERM noted from the start: the run stops at its next communication point
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from .run import RunFailed, RunInterrupted, simulate
 
     structure = _load(args.path)

@@ -44,17 +44,26 @@ class Signals:
         self.received: int | None = None
 
 
+_held: Signals | None = None
+
+
 @contextlib.contextmanager
 def held() -> Iterator[Signals]:
     """Note SIGINT and SIGTERM instead of acting on them, inside the block (main thread only).
 
-    Outside the main thread (signals are delivered to it alone) nothing is installed and
-    ``received`` stays None.
+    A block inside another shares its note (a command holds them from its start, the run
+    it makes holds them again: a signal during the loading stops the run at its first
+    communication point).  Outside the main thread (signals are delivered to it alone)
+    nothing is installed and ``received`` stays None.
     """
-    state = Signals()
+    global _held
     if threading.current_thread() is not threading.main_thread():
-        yield state
+        yield Signals()
         return
+    if _held is not None:
+        yield _held
+        return
+    state = _held = Signals()
 
     def note(signum: int, frame: FrameType | None) -> None:
         if state.received == signum:  # asked twice: the default action after all
@@ -66,5 +75,6 @@ def held() -> Iterator[Signals]:
     try:
         yield state
     finally:
+        _held = None
         for s, h in previous.items():
             signal.signal(s, h)

@@ -15,11 +15,11 @@ vector, aerodynamic lift); it never loads an FMU, so it may import the core.
 from __future__ import annotations
 
 import argparse
+import json
 import math
-import multiprocessing as mp
+import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,7 @@ _DEG_COLS = {"alpha", "beta", "mu", "delta_L", "delta_R", "delta_F"}
 
 # --------------------------------------------------------------------------- running
 def _run_one(archive: str, out: str) -> dict[str, Any]:
-    """One co-simulation (in a worker process); returns its summary as a dict."""
+    """One co-simulation (in a process of its own); returns its summary as a dict."""
     from .run import RunFailed, simulate
     from .ssp import load
 
@@ -54,32 +54,71 @@ def _run_one(archive: str, out: str) -> dict[str, Any]:
                 "error": str(exc)}
 
 
-def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers: int = 2
-                 ) -> dict[str, dict[str, Any]]:
-    """Run each variant's archive into ``out_dir/<variant>.parquet``; return the summaries."""
+def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers: int = 2,
+                 resume: bool = False) -> tuple[dict[str, dict[str, Any]], int | None]:
+    """Run each variant's archive into ``out_dir/<variant>.parquet``; return the summaries and the signal.
+
+    Each co-simulation is a process of its own (``--run-one``), ``workers`` at a time, in a
+    session of its own.  SIGINT or SIGTERM here cancels the ones not started and is passed
+    to the running ones, which stop at their next communication point and keep what they
+    recorded; the signal is returned (else None).  ``resume`` skips the variants whose
+    file is already there and was not interrupted.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     missing = [v.name for v in variants if not (ssp_dir / f"{v.name}.ssp").exists()]
     if missing:
         raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(missing)}.ssp: run python -m fmus.build first")
     from tqdm import tqdm
 
+    from .interrupts import held
+
+    queue = [v for v in variants if not (resume and finished(out_dir / f"{v.name}.parquet"))]
     done: dict[str, dict[str, Any]] = {}
-    ctx = mp.get_context("spawn")
-    # one co-simulation per worker process: an interpreter that has loaded one copy of the FMUs
-    # cannot load another copy (another unzip folder) of the same FMUs
-    with ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx, max_tasks_per_child=1) as pool:
-        futs = {pool.submit(_run_one, str(ssp_dir / f"{v.name}.ssp"), str(out_dir / f"{v.name}.parquet")): v
-                for v in variants}
-        bar = tqdm(total=len(futs), desc="co-simulations", unit="run", disable=None)
-        for f in as_completed(futs):
-            v = futs[f]
-            done[v.name] = f.result()
-            bar.update(1)
-            s = done[v.name]
-            bar.write(f"  {v.name}: {'ok' if s['ok'] else 'FAILED'} in {s['wall']:.1f} s"
-                      + (f" ({s['rtf']:.1f}x real time)" if s["ok"] else f": {s['error']}"))
-        bar.close()
-    return done
+    running: dict[str, tuple[subprocess.Popen[bytes], Path]] = {}
+    bar = tqdm(total=len(queue), desc="co-simulations", unit="run", disable=None)
+    passed_on = False
+    with held() as signals:
+        while queue or running:
+            if signals.received is not None:
+                queue.clear()
+                if not passed_on:
+                    for proc, _ in running.values():
+                        proc.send_signal(signals.received)
+                    passed_on = True
+            while queue and len(running) < max(1, workers):
+                v = queue.pop(0)
+                summary = out_dir / f".{v.name}.summary.json"
+                summary.unlink(missing_ok=True)
+                proc = subprocess.Popen([sys.executable, "-m", "orchestration.paper", "--run-one",
+                                         str(ssp_dir / f"{v.name}.ssp"), str(out_dir / f"{v.name}.parquet"),
+                                         str(summary)], start_new_session=True)
+                running[v.name] = (proc, summary)
+            for name, (proc, summary) in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                del running[name]
+                s = (json.loads(summary.read_text()) if summary.exists() else
+                     {"ok": False, "wall": 0.0, "rtf": 0.0, "share": {},
+                      "error": f"the co-simulation process ended with status {proc.returncode}"})
+                summary.unlink(missing_ok=True)
+                done[name] = s
+                bar.update(1)
+                bar.write(f"  {name}: {'ok' if s['ok'] else 'FAILED'} in {s['wall']:.1f} s"
+                          + (f" ({s['rtf']:.1f}x real time)" if s["ok"] else f": {s['error']}"))
+            time.sleep(0.2)
+    bar.close()
+    return done, signals.received
+
+
+def finished(parquet: Path) -> bool:
+    """A result file of a run that ended (completed, ended early or stopped), not interrupted."""
+    import pyarrow.parquet as pq
+
+    try:
+        meta = pq.read_schema(parquet).metadata or {}
+    except (OSError, ValueError):
+        return False
+    return meta.get(b"interrupted", b"False") != b"True"
 
 
 def load_results(out_dir: Path, variants: list[Variant]) -> dict[str, np.ndarray]:
@@ -557,7 +596,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "results")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--skip-run", action="store_true", help="re-make figures and report from existing results")
+    ap.add_argument("--resume", action="store_true",
+                    help="run only the variants whose results are missing or were interrupted")
+    ap.add_argument("--run-one", nargs=3, metavar=("ARCHIVE", "OUT", "SUMMARY"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.run_one:  # one co-simulation, for run_variants; a signal from the start stops it at a step
+        from .interrupts import held
+
+        archive, out, summary = a.run_one
+        with held():
+            Path(summary).write_text(json.dumps(_run_one(archive, out)))
+        return 0
     known = {v.name: v for v in VARIANTS}
     bad = [n for n in a.variants if n not in known]
     if bad:
@@ -566,7 +615,12 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [known[n] for n in a.variants]
     summaries: dict[str, dict[str, Any]] = {}
     if not a.skip_run:
-        summaries = run_variants(chosen, a.ssp_dir, a.out, a.workers)
+        summaries, interrupted = run_variants(chosen, a.ssp_dir, a.out, a.workers, resume=a.resume)
+        if interrupted is not None:
+            kept = sum(1 for v in chosen if finished(a.out / f"{v.name}.parquet"))
+            print(f"paper: interrupted: {kept} of {len(chosen)} co-simulations finished, results in {a.out}; "
+                  "--resume runs the others", file=sys.stderr)
+            return 128 + interrupted
     results = load_results(a.out, chosen)
     figs = figures(results, a.out)
     rep = report(results, summaries, figs, a.out)
