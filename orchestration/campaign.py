@@ -170,8 +170,8 @@ REPLAY_ENVIRONMENT = THREAD_ENVIRONMENT + SOLVER_ENVIRONMENT
 """The environment variables a row records and :func:`replay` sets (or unsets) as the row had them."""
 VERSIONED_PACKAGES = ("numpy", "scipy", "casadi", "fmpy", "pythonfmu")
 """Packages whose versions a row records."""
-WALL_CLOCK_COLUMNS = ("wall_time",)
-"""Row columns that are wall-clock measurements: never compared bit for bit."""
+WALL_CLOCK_COLUMNS = ("wall_time", "worker_rss_mib")
+"""Row columns that measure the process, not the run (time, memory): never compared bit for bit."""
 WALL_CLOCK_SIGNAL_SUFFIXES = ("_solve_time",)
 """Recorded signals named so are wall-clock diagnostics (the allocator's ``stage1_solve_time``,
 ``stage2_solve_time``): a metric computed from one is never compared bit for bit."""
@@ -1201,7 +1201,8 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     ``"ended early"``), ``error`` (empty on success; for a run an FMU ended, when and at
     whose request), the metric columns (computed from what was recorded, also for a run
     that failed midway), the simulated time (s), the steps, the wall time
-    (s), the worker (host:pid), every parameter value set, and ``spec`` (JSON); and what
+    (s) and the worker's resident memory after it (``worker_rss_mib``, MiB), the worker
+    (host:pid), every parameter value set, and ``spec`` (JSON); and what
     the result depends on besides ``spec``, as this process sees it: ``environment``
     (JSON, :func:`run_environment`) and its readable summary ``backends``, ``versions``,
     ``threads``.  ``wall_time`` is a wall-clock diagnostic (:data:`WALL_CLOCK_COLUMNS`).
@@ -1253,7 +1254,19 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     except Exception as exc:  # never lose the run's row for its record of the environment
         row["environment"] = json.dumps({"error": f"{type(exc).__name__}: {exc}"})
     row["wall_time"] = _time.perf_counter() - t0
+    row["worker_rss_mib"] = _resident_mib()
     return row
+
+
+def _resident_mib() -> float:
+    """This process's resident memory (MiB) now: Linux's VmRSS, elsewhere the peak (getrusage)."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:"))
+    except (OSError, StopIteration):
+        import resource
+
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def failed_row(spec: RunSpec, error: BaseException | str) -> dict[str, Any]:
