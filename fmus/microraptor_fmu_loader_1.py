@@ -159,8 +159,10 @@ if not getattr(sys, "orig_argv", [""]):  # an interpreter that a native host sta
 # before then, while it is whole, by calling the library's own finalizePythonInterpreter:
 #
 # - in a Python host, from this interpreter's atexit, which runs before the process's exit
-#   handlers: for each library that made an instance here and is still loaded (looked up
-#   by its path, without loading it again or holding it in between);
+#   handlers: for each library that made an instance here and is still loaded, looked up by
+#   the name the host loaded it under (its file may be gone by then), without holding it in
+#   between.  Some always are: the first of these libraries a process loads provides the
+#   C++ symbols of GNU "unique" binding to the later ones, and glibc never unloads it;
 # - in a native host, the interpreter is pythonfmu's own and is finalised by those very exit
 #   handlers, so the function is registered as a C exit handler of its own (registered
 #   later, it runs earlier); the library is held loaded for it (a native host keeps it to
@@ -185,13 +187,41 @@ def _loaded(path: str) -> ctypes.CDLL | None:
         return None
 
 
+class _LinkMap(ctypes.Structure):
+    _fields_ = (("l_addr", ctypes.c_void_p), ("l_name", ctypes.c_char_p))  # the first two of glibc's
+
+
+_RTLD_DI_LINKMAP = 2
+
+
+def _loaded_name(path: str) -> str | None:
+    """The name under which this process loaded the library at ``path`` (its ``l_name``), if it did."""
+    lib = _loaded(path)
+    if lib is None:
+        return None
+    entry = ctypes.POINTER(_LinkMap)()
+    try:
+        found = ctypes.CDLL(None).dlinfo(ctypes.c_void_p(lib._handle), _RTLD_DI_LINKMAP, ctypes.byref(entry)) == 0
+    except AttributeError:  # no dlinfo: not glibc
+        found = False
+    name = entry.contents.l_name if found and entry else None
+    _dlclose(lib._handle)  # the lookup took a reference: given back, the host alone decides
+    return os.fsdecode(name) if name else None
+
+
+def _dlclose(handle: int) -> None:
+    from _ctypes import dlclose  # POSIX builds of CPython
+
+    dlclose(handle)
+
+
 def _guard_library_exit(resources: str) -> None:
     if not sys.platform.startswith("linux"):
         return
     if getattr(sys, "orig_argv", [""]):  # a Python host
         if not _LIBRARIES:
             atexit.register(_empty_library_states)
-        _LIBRARIES.update(_fmu_libraries(resources))
+        _LIBRARIES.update(n for n in map(_loaded_name, _fmu_libraries(resources)) if n)
         return
     try:
         cxa_atexit = ctypes.CDLL(None).__cxa_atexit
