@@ -131,6 +131,7 @@ class Model(Fmi2Slave):
 # the host never freed) would crash the host.  The atexit handler runs first in
 # Py_FinalizeEx and keeps them alive; the process is ending and the memory goes with it.
 # Installed once per process, here, because this module is imported once per process.
+_PYTHON_HOST = bool(getattr(sys, "orig_argv", [""]))  # the interpreter a native host started has no command line
 _NATIVE_MODULES = ("casadi",)
 _KEPT_AT_TEARDOWN: list[Any] = []
 
@@ -143,7 +144,7 @@ def _keep_native_objects_at_teardown() -> None:
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(keep))
 
 
-if not getattr(sys, "orig_argv", [""]):  # an interpreter that a native host started
+if not _PYTHON_HOST:
     atexit.register(_keep_native_objects_at_teardown)
 
 
@@ -218,9 +219,7 @@ def _dlclose(handle: int) -> None:
 def _guard_library_exit(resources: str) -> None:
     if not sys.platform.startswith("linux"):
         return
-    if getattr(sys, "orig_argv", [""]):  # a Python host
-        if not _LIBRARIES:
-            atexit.register(_empty_library_states)
+    if _PYTHON_HOST:
         _LIBRARIES.update(n for n in map(_loaded_name, _fmu_libraries(resources)) if n)
         return
     try:
@@ -244,3 +243,7 @@ def _empty_library_states() -> None:
         fn = getattr(lib, "finalizePythonInterpreter", None) if lib is not None else None
         if fn is not None:
             fn()  # ctypes lets go of the GIL for the call: pythonfmu's thread may take it
+
+
+if _PYTHON_HOST:  # once per process: this module is imported once per process
+    atexit.register(_empty_library_states)
