@@ -99,9 +99,9 @@ def test_replay_refuses_an_environment_it_cannot_reproduce() -> None:
 
 def test_wall_clock_metrics_are_not_compared() -> None:
     m = cp.Metrics(peaks=(("t2", "Allocator.stage2_solve_time"), ("alpha", "Plant.alpha")))
-    assert set(cp.wall_clock_columns(m)) == {"wall_time", "peak_t2"}
+    assert set(cp.wall_clock_columns(m)) == {"wall_time", "worker_rss_mib", "peak_t2"}
     spec = cp.RunSpec("c", 0, "v", 0, 1, "s.ssp", (), m).to_json()
     a = {"spec": spec, "status": "ok", "error": "", "steps": 5, "sim_time": 1.0, "track_rms": math.nan,
          "track_max": math.nan, "peak_t2": 1e-3, "peak_alpha": 0.1, "solver_failures": 0.0, "wall_time": 2.0}
-    assert cp.same_metrics(a, dict(a, peak_t2=2e-3, wall_time=3.0)) == []
+    assert cp.same_metrics(a, dict(a, peak_t2=2e-3, wall_time=3.0, worker_rss_mib=300.0)) == []
     assert cp.same_metrics(a, dict(a, peak_alpha=math.nextafter(0.1, 1.0))) == ["peak_alpha"]
