@@ -1435,7 +1435,7 @@ def replay(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None = No
 def wall_clock_columns(metrics: Metrics) -> tuple[str, ...]:
     """The columns of a row that are wall-clock diagnostics, never compared bit for bit.
 
-    :data:`WALL_CLOCK_COLUMNS` (the run's ``wall_time``) and every metric computed from a
+    :data:`WALL_CLOCK_COLUMNS` (the run's ``wall_time``, the worker's memory) and every metric computed from a
     signal named ``*_solve_time`` (:data:`WALL_CLOCK_SIGNAL_SUFFIXES`: the allocator's
     solve times), such as ``peak_<name>`` of ``Allocator.stage2_solve_time``.
     """
