@@ -1476,7 +1476,8 @@ def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
     """A ``dask.distributed`` local cluster of ``workers`` processes (default: CPU count), one task each.
 
     The workers inherit this process's BLAS/OpenMP thread settings: Dask's default
-    ``pre-spawn-environ`` (one thread each) is applied without its thread variables.
+    ``pre-spawn-environ`` (one thread each) is applied without its thread variables.  Dask's
+    statistical profiler is off in them (its trees grew with every run).
     The nannies write what remains of it into *this* process's environment before each
     spawn; it is put back as it was once the cluster is up (and, by :func:`run_campaign`,
     once the campaign ends), so that nothing a later child of this process inherits
@@ -1493,8 +1494,12 @@ def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
     # the nannies read this when made and apply it before every (re)spawn: no thread settings
     spawn = {k: v for k, v in dask.config.get("distributed.nanny.pre-spawn-environ", {}).items()
              if k not in THREAD_ENVIRONMENT}
+    # Dask's statistical profiler samples a worker's stacks every 10 ms and keeps the trees for
+    # an hour; every FMU instance runs code from a folder of its own, so no two runs' frames
+    # merge and a worker grew by about 1.5 MiB a run.  The workers take this config with them.
+    settings = {"distributed.nanny.pre-spawn-environ": spawn, "distributed.worker.profile.enabled": False}
     try:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+        with dask.config.set(settings):
             return LocalCluster(**opts)
     finally:
         _restore_environment(saved)

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import shutil
 import sys
 import tempfile
 from collections import defaultdict
@@ -35,12 +37,16 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     camp = cp.load_campaign(ROOT / "campaigns" / "example1_seeds.toml")
     camp = dataclasses.replace(camp, stop_time=a.stop_time)
-    tmp = Path(tempfile.gettempdir())
+    # a temporary folder of the campaign's own (the workers inherit TMPDIR): what other
+    # processes of the machine leave in theirs does not count
+    tmp = Path(tempfile.mkdtemp(prefix="campaign_memory_tmp_"))
+    os.environ["TMPDIR"] = str(tmp)
+    tempfile.tempdir = None
     before = set(tmp.iterdir())
     with tempfile.TemporaryDirectory(prefix="campaign_memory_") as out:
         res = cp.run_campaign(camp, output=out, workers=a.workers, runs=max(1, a.runs // len(camp.variants)),
                               progress=None, report=False)
-    after = set(tmp.iterdir())
+    after = set(tmp.iterdir()) - {Path(out)}
     by_worker: dict[str, list[tuple[int, float]]] = defaultdict(list)
     for r in res.rows:
         if r.get("worker_rss_mib") is not None:
@@ -61,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     new = sorted(str(p) for p in after - before)
     print(f"temporary folder {tmp}: {len(before)} entries before, {len(after)} after"
           + (f"; new: {', '.join(new[:10])}" if new else ""))
+    if not new:
+        shutil.rmtree(tmp, ignore_errors=True)
     return 1 if grown or new or res.failed else 0
 
 
