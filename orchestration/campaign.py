@@ -1497,7 +1497,10 @@ def local_cluster(workers: int | None = None, **kwargs: Any) -> Any:
     # Dask's statistical profiler samples a worker's stacks every 10 ms and keeps the trees for
     # an hour; every FMU instance runs code from a folder of its own, so no two runs' frames
     # merge and a worker grew by about 1.5 MiB a run.  The workers take this config with them.
-    settings = {"distributed.nanny.pre-spawn-environ": spawn, "distributed.worker.profile.enabled": False}
+    settings: dict[str, Any] = {"distributed.nanny.pre-spawn-environ": spawn,
+                                "distributed.worker.profile.enabled": False}
+    if opts.get("local_directory"):  # the scheduler's and nannies' scratch space too, not TMPDIR's
+        settings["temporary-directory"] = opts["local_directory"]
     try:
         with dask.config.set(settings):
             return LocalCluster(**opts)
@@ -1589,6 +1592,7 @@ def run_campaign(
         return tuple(rows[s.run_id] for s in planned if s.run_id in rows)
 
     own_cluster = own_client = None
+    scratch: str | None = None
     nanny_environment = _nanny_environment()  # a restarted worker's nanny sets it again
     t0 = _time.perf_counter()
     n_workers = 0
@@ -1597,8 +1601,9 @@ def run_campaign(
             if specs and client is None:
                 if scheduler is not None:
                     client = own_client = Client(scheduler)
-                else:
-                    own_cluster = local_cluster(workers)
+                else:  # its workers' scratch folder is removed with it (Dask leaves its own behind)
+                    scratch = tempfile.mkdtemp(prefix="microraptor_dask_")
+                    own_cluster = local_cluster(workers, local_directory=scratch)
                     client = own_client = Client(own_cluster)
             n_workers = _worker_count(client) if client is not None else 0
             if specs:
@@ -1609,6 +1614,8 @@ def run_campaign(
                 own_client.close()
             if own_cluster is not None:
                 own_cluster.close()
+            if scratch is not None:
+                shutil.rmtree(scratch, ignore_errors=True)
             _restore_environment(nanny_environment)
     wall = _time.perf_counter() - t0
     done = ordered()
