@@ -28,6 +28,7 @@ from .errors import MicroraptorError
 from .ops import MATH, casadi_ops
 from .params import VehicleParams, default_params
 from .plant import NA, PlantState, body_wrench, default_aero
+from .sqpmethod import sqpmethod_options
 
 # Penalties on the trim freedom (strategy-1 spirit: small attitude first):
 # theta, alpha (rad^-2), delta (rad^-2), T_F (N^-2), delta_e (rad^-2), T (N^-2)
@@ -122,11 +123,8 @@ def _solver(equalities: Callable[..., list[Any]], gamma: float) -> Any:
     theta, T, delta, T_F, de = (z[i] for i in range(5))
     cost = (_W[0] * theta**2 + _W[1] * (theta - gamma) ** 2 + _W[2] * delta**2 + _W[3] * T_F**2
             + _W[4] * de**2 + _W[5] * T**2)
-    quiet = {"print_header": False, "print_iteration": False, "print_time": False, "print_status": False,
-             "error_on_fail": False, "max_iter": 300, "tol_pr": 1e-12, "tol_du": 1e-12,
-             "qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False,
-                                                 "print_info": False, "error_on_fail": False}}
-    return ca.nlpsol("trim", "sqpmethod", {"x": z, "f": cost, "g": ca.vertcat(*equalities(z, casadi_ops()))}, quiet)
+    opts = sqpmethod_options({"max_iter": 300, "tol_pr": 1e-12, "tol_du": 1e-12})
+    return ca.nlpsol("trim", "sqpmethod", {"x": z, "f": cost, "g": ca.vertcat(*equalities(z, casadi_ops()))}, opts)
 
 
 def trim(v_ned: tuple[float, float, float], position: tuple[float, float, float] = (0.0, 0.0, 0.0),

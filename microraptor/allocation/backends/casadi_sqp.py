@@ -14,14 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from ...sqpmethod import sqpmethod_options
 from . import NLPDefinition, NLPSolution, bind_buffer
-
-_QUIET = {
-    "print_header": False, "print_iteration": False, "print_time": False, "print_status": False,
-    "error_on_fail": False,
-}
-_QP_QUIET = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
-
 
 # options of this project's, not CasADi's
 PROJECT_OPTIONS = ("codegen",)
@@ -29,11 +23,7 @@ PROJECT_OPTIONS = ("codegen",)
 
 def solver_options(options: Mapping[str, Any]) -> dict[str, Any]:
     """The sqpmethod options: qrqp, exact Hessian, quiet, then ``options`` (project keys removed)."""
-    opts: dict[str, Any] = {"qpsol": "qrqp", "hessian_approximation": "exact", **_QUIET}
-    user = {k: v for k, v in options.items() if k not in PROJECT_OPTIONS}
-    opts["qpsol_options"] = {**_QP_QUIET, **dict(user.pop("qpsol_options", {}))}
-    opts.update(user)
-    return opts
+    return sqpmethod_options({k: v for k, v in options.items() if k not in PROJECT_OPTIONS})
 
 
 class CasadiSQPBackend:
