@@ -507,8 +507,8 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     step = head.pop("step_size", None)
     algorithm = head.pop("algorithm", "gauss-seidel")
     timeout = head.pop("run_timeout", None)
-    if timeout is not None and not (isinstance(timeout, int | float) and math.isfinite(timeout) and timeout > 0):
-        raise CampaignError(f"{where}: run_timeout = {timeout!r}: expected a positive number of seconds")
+    if timeout is not None:
+        timeout = positive_seconds(timeout, f"{where}: run_timeout = {timeout!r}")
     if algorithm not in SCHEDULES:
         raise CampaignError(f"{where}: algorithm {algorithm!r} is not one of {', '.join(SCHEDULES)}")
     if head:
@@ -542,7 +542,14 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
         sys_path = Path(base_dir) / sys_path
     return Campaign(name, str(sys_path.resolve()), runs, seed, tuple(variants), fixed, dispersions, metrics,
                     None if stop is None else float(stop), None if step is None else float(step), algorithm,
-                    None if timeout is None else float(timeout))
+                    timeout)
+
+
+def positive_seconds(value: Any, what: str) -> float:
+    """``value`` as a finite, positive number of seconds; else a CampaignError naming ``what``."""
+    if not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        raise CampaignError(f"{what}: expected a positive number of seconds")
+    return float(value)
 
 
 def load_campaign(path: str | Path) -> Campaign:
@@ -1791,9 +1798,8 @@ def main(args: argparse.Namespace) -> int:
         if args.stop_time is not None:
             camp = dataclasses.replace(camp, stop_time=args.stop_time)
         if args.run_timeout is not None:
-            if not (math.isfinite(args.run_timeout) and args.run_timeout > 0):
-                raise CampaignError(f"--run-timeout {args.run_timeout:g}: expected a positive number of seconds")
-            camp = dataclasses.replace(camp, run_timeout=args.run_timeout)
+            timeout = positive_seconds(args.run_timeout, f"--run-timeout {args.run_timeout:g}")
+            camp = dataclasses.replace(camp, run_timeout=timeout)
         out = Path(args.output_dir or camp.name)
         res = run_campaign(camp, output=out, scheduler=args.scheduler, workers=args.workers, runs=args.runs,
                            progress=False if args.no_progress else None, report=not args.no_report,
