@@ -136,7 +136,7 @@ from typing import Any
 
 import numpy as np
 
-from orchestration.errors import OrchestrationError
+from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
 from .master import SCHEDULES, FmuSlave
@@ -823,12 +823,16 @@ def _extracted(element: str, path: Path) -> str:
     master's default does (one shared library per element: an FMU's logger
     proxy is per loaded library).
     """
-    from fmpy import extract
+    from .input_files import extract_archive
 
     st = path.stat()
     key = (element, str(path.resolve()), st.st_mtime_ns, st.st_size)
     if key not in _EXTRACTED:
-        _EXTRACTED[key] = str(Path(extract(str(path), unzipdir=tempfile.mkdtemp(dir=_cache_dir()))).resolve())
+        folder = tempfile.mkdtemp(dir=_cache_dir())
+        try:
+            _EXTRACTED[key] = str(extract_archive(path, folder, "FMU").resolve())
+        except SspError as exc:
+            raise SspError(f"Component {element!r}: cannot extract the FMU: {exc}") from None
     return _EXTRACTED[key]
 
 
@@ -1582,7 +1586,7 @@ def run_campaign(
     from distributed import Client
 
     from .interrupts import held
-    from .run import partial_path
+    from .output_files import table_partial
 
     # distributed sets its loggers to INFO when imported; below the host's own level (the command
     # line logs errors only unless told -v) its cluster start and shutdown chatter stays out.
@@ -1591,7 +1595,7 @@ def run_campaign(
         logging.getLogger("distributed").setLevel(root)
     planned = plan(campaign, runs)
     table_path = Path(output) / f"{campaign.name}.parquet" if output is not None else None
-    partial = partial_path(table_path) if table_path is not None else None
+    partial = table_partial(table_path) if table_path is not None else None
     rows: dict[int, dict[str, Any]] = _resumed_rows(planned, table_path) if resume and table_path else {}
     specs = [s for s in planned if s.run_id not in rows]
 
@@ -1744,9 +1748,9 @@ def _row_written(row: dict[str, Any], on_row: Callable[[dict[str, Any]], None] |
 
 def _resumed_rows(planned: Sequence[RunSpec], table: Path) -> dict[int, dict[str, Any]]:
     """The rows of ``table`` (else of its ``.partial`` file) that ``planned`` runs would give again."""
-    from .run import partial_path
+    from .output_files import table_partial
 
-    source = table if table.exists() else partial_path(table)
+    source = table if table.exists() else table_partial(table)
     if not source.exists():
         return {}
     by_id = {s.run_id: s for s in planned}

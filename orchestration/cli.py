@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -120,8 +121,15 @@ def _strictness_options(p: argparse.ArgumentParser) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from .run import MAX_OUTPUT_BYTES, MAX_STEPS
+
     p = argparse.ArgumentParser(prog=PROG, description="Run, validate and inspect SSP co-simulations.")
     p.add_argument("-v", "--verbose", action="store_true", help="log FMU messages and warnings")
+    p.add_argument("--max-unpacked", metavar="SIZE",
+                   help="largest total an archive (.ssp, .fmu) may unpack to, e.g. 8GiB (default 2GiB)")
+    p.add_argument("--max-members", metavar="N", help="most members an archive may hold (default 20000)")
+    p.add_argument("--max-ratio", metavar="R",
+                   help="largest compression ratio of an archive member over 1 MiB (default 200)")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a system (SSD folder, .ssd file or .ssp archive)")
@@ -143,6 +151,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="run ELEMENT on another FMU, checked first against the element's connectors and "
                         "parameter bindings (repeatable)")
     _strictness_options(r)
+    r.add_argument("--force", action="store_true",
+                   help=f"run even a run of more than {MAX_STEPS:.0e} steps or about "
+                        f"{MAX_OUTPUT_BYTES / 1e9:g} GB of results")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--quiet", action="store_true", help="no run summary")
 
@@ -225,16 +236,13 @@ def _run(args: argparse.Namespace) -> int:
                        start_time=args.start_time, algorithm=args.algorithm, output_file=output,
                        variables=variables, start_values=starts,
                        progress=False if args.no_progress else None,
-                       lenient_parameters=args.lenient_parameters)
+                       lenient_parameters=args.lenient_parameters, force=args.force,
+                       inputs=[args.path, *(spec.rpartition("=")[2] for spec in args.ssv + args.replace)])
     except RunInterrupted as exc:
-        reached = exc.partial.summary.start_time + exc.partial.summary.simulated_time
-        print(f"{PROG}: interrupted at t = {exc.interrupt.time:g} s; results up to t = {reached:g} s kept in "
-              f"{output}", file=sys.stderr)
+        print(f"{PROG}: interrupted at t = {exc.interrupt.time:g} s; {exc.partial.kept()}", file=sys.stderr)
         return exc.interrupt.exit_status
     except RunFailed as exc:
-        print(f"{PROG}: error: {_one_line(exc)} (results up to t = "
-              f"{exc.partial.summary.start_time + exc.partial.summary.simulated_time:g} s kept in {output})",
-              file=sys.stderr)
+        print(f"{PROG}: error: {_one_line(exc)} ({exc.partial.kept()})", file=sys.stderr)
         return 1
     if not args.quiet:
         print(run.summary.format())
@@ -413,6 +421,17 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return campaign_main(args)
 
 
+def _set_archive_limits(args: argparse.Namespace) -> None:
+    """The ``--max-*`` options, as the environment that this process and those it starts read."""
+    from .input_files import LIMIT_VARIABLES, archive_limits
+
+    for name, variable in LIMIT_VARIABLES.items():
+        option = {"total_bytes": args.max_unpacked, "members": args.max_members, "ratio": args.max_ratio}[name]
+        if option is not None:
+            os.environ[variable] = option
+    archive_limits()  # a bad value is refused now, naming the option's variable
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``microraptor`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
@@ -420,6 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format=f"{PROG}: %(levelname)s: %(message)s")
     commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "campaign": _cmd_campaign}
     try:
+        _set_archive_limits(args)
         return commands[args.command](args)
     except (OrchestrationError, OSError) as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)

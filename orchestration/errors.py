@@ -23,3 +23,10 @@ class SimulationError(OrchestrationError, RuntimeError):
 
     The message names the component, the FMI function or variable and the time.
     """
+
+
+class OutputError(OrchestrationError):
+    """Results cannot be written where asked: a folder, an input file, no permission, a full disk.
+
+    The message names the file and says what, if anything, of the run it holds.
+    """

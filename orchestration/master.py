@@ -92,7 +92,9 @@ from typing import Any, Protocol
 from microraptor.timegrid import communication_step
 from orchestration.errors import SimulationError, SspError
 
+from .input_files import extract_archive, open_archive, read_document, read_member
 from .interrupts import Interrupted, Signals
+from .names import file_stem
 from .ssp import (
     NS_PER_S,
     Bound,
@@ -269,46 +271,35 @@ def coerce(value: Any, typ: str, where: str) -> Any:
     raise SspError(f"{where}: value {value!r} does not fit the variable's type {typ}")
 
 
-MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024**2
-"""Largest ``modelDescription.xml`` read from an FMU (bytes)."""
-
-
 def inspect_fmu_archive(path: Path, where: str) -> None:
     """Refuse an FMU file that is not a zip, has no ``modelDescription.xml`` or a hostile one.
 
-    The model description is parsed with the secure parser of :mod:`orchestration.ssp`
-    (no DTD, no entities, no network) before fmpy reads it, so an XML external
-    entity or an entity-expansion bomb is never expanded.  ``where`` prefixes the message.
+    The archive is checked from its central directory (:mod:`orchestration.input_files`:
+    size, members, ratio, duplicate names) and the model description is parsed with the
+    secure parser of :mod:`orchestration.ssp` (no DTD, no entities, no network) before
+    fmpy reads it, so neither a decompression bomb nor an entity-expansion bomb is ever
+    expanded.  ``where`` prefixes the message.
 
     Raises
     ------
     SspError
         Naming ``where`` and the file.
     """
-    import zipfile
-
     from lxml import etree
 
     if path.is_dir():
         md_path = path / "modelDescription.xml"
-        if not md_path.is_file():
+        if not md_path.exists():
             raise SspError(f"{where}: {path} has no modelDescription.xml")
-        data = md_path.read_bytes()
+        data = _named(where, lambda: read_document(md_path, "modelDescription.xml"))
     else:
-        try:
-            zf = zipfile.ZipFile(path)
-        except (OSError, zipfile.BadZipFile) as exc:
-            raise SspError(f"{where}: {path} is not an FMU (not a zip archive: {exc})") from None
-        with zf:
-            try:
-                info = zf.getinfo("modelDescription.xml")
-            except KeyError:
-                raise SspError(f"{where}: {path} is not an FMU (no modelDescription.xml at its root)"
-                               ) from None
-            if info.file_size > MAX_MODEL_DESCRIPTION_BYTES:
-                raise SspError(f"{where}: {path}: modelDescription.xml is larger than "
-                               f"{MAX_MODEL_DESCRIPTION_BYTES} bytes")
-            data = zf.read(info)
+        def read() -> bytes:
+            with open_archive(path, "FMU") as zf:
+                if "modelDescription.xml" not in zf.NameToInfo:
+                    raise SspError(f"{path} is not an FMU (no modelDescription.xml at its root)")
+                return read_member(zf, "modelDescription.xml", path)
+
+        data = _named(where, read)
     refuse_doctype(data, f"{where}: {path}: modelDescription.xml")
     try:
         doc = etree.fromstring(data, secure_parser()).getroottree()
@@ -317,6 +308,14 @@ def inspect_fmu_archive(path: Path, where: str) -> None:
                        f"{exc.msg}") from None
     if doc.docinfo.doctype:
         raise SspError(f"{where}: {path}: modelDescription.xml: a DOCTYPE declaration is not allowed")
+
+
+def _named(where: str, read: Callable[[], bytes]) -> bytes:
+    """``read()``, its refusal prefixed with ``where`` (the component the file belongs to)."""
+    try:
+        return read()
+    except SspError as exc:
+        raise SspError(f"{where}: {exc}") from None
 
 
 def feedthrough_of(md: Any) -> dict[str, tuple[str, ...] | None]:
@@ -439,7 +438,7 @@ class FmuSlave:
 
     def __init__(self, name: str, fmu_path: str | Path, *, unzip_dir: str | Path | None = None,
                  logging_on: bool = True) -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
 
         self.name = name
         self.path = Path(fmu_path)
@@ -469,14 +468,14 @@ class FmuSlave:
         if self.path.is_dir():
             unzip = str(self.path)
         else:
-            if unzip_dir is None:
-                self._tmp = tempfile.mkdtemp(prefix=f"fmu_{name}_")
+            if unzip_dir is None:  # the folder's name is derived: an element may be called anything
+                self._tmp = tempfile.mkdtemp(prefix=f"fmu_{file_stem(name)}_")
                 unzip_dir = self._tmp
             try:
-                unzip = extract(str(self.path), unzipdir=str(unzip_dir))
-            except Exception as exc:  # a corrupt member (bad CRC, truncated archive)
+                unzip = str(extract_archive(self.path, unzip_dir, "FMU"))
+            except SspError as exc:
                 self.free()
-                raise SspError(f"Component {name!r}: cannot extract the FMU {self.path}: {exc}") from None
+                raise SspError(f"Component {name!r}: cannot extract the FMU: {exc}") from None
         self._unzip = unzip
         self._logging_on = logging_on
         self._fmu: Any = None

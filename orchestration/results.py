@@ -8,6 +8,7 @@ String -> object.
 
 from __future__ import annotations
 
+import os
 import time as _time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orchestration.errors import OrchestrationError
+from orchestration.errors import OrchestrationError, OutputError
 
 from .ssp import NS_PER_S
 
@@ -38,10 +39,23 @@ def output_format(path: str | Path) -> str:
 
 
 def _csv_literal(value: Any) -> str:
-    """``str()`` as fmpy writes, except Booleans as 1/0, so that ``fmpy.util.read_csv`` reads them back."""
+    """``str()`` as fmpy writes, except Booleans as 1/0 (so that ``fmpy.util.read_csv`` reads them
+    back) and a string that holds a comma, a quote or a line break quoted as RFC 4180 says."""
     if value is True or value is False:
         return "1" if value else "0"
+    if isinstance(value, str) and any(ch in value for ch in ',"\r\n'):
+        return _quoted(value)
     return str(value)
+
+
+def _quoted(text: str) -> str:
+    """An RFC 4180 quoted field: in double quotes, a quote inside doubled."""
+    return '"' + text.replace('"', '""') + '"'
+
+
+def csv_header(names: Sequence[str]) -> str:
+    """The header line: every name quoted (as fmpy writes it), so any name a column may have is safe."""
+    return ",".join(map(_quoted, names)) + "\n"
 
 
 class TimeSeriesObserver:
@@ -76,6 +90,12 @@ class TimeSeriesObserver:
         self._csv: Any = None
         self._last_flush = 0.0
         self.error: BaseException | None = None
+        self.write_error: OSError | None = None
+        """Why the CSV file could not be written (a full disk, a file-size limit), None while it could."""
+        self.kept_until: float | None = None
+        """Time (s) of the last row known to be in the CSV file, None before the first."""
+        self._kept_bytes = 0
+        self._pending_until: float | None = None
 
     def attach(self, execution: Any) -> None:
         handles = []
@@ -93,13 +113,48 @@ class TimeSeriesObserver:
             if unknown:
                 raise OrchestrationError(f"cannot record unknown component(s): {', '.join(sorted(unknown))}")
         self._handles = handles
-        # CSV columns (after time) that hold Booleans, written as 1/0; the rest are str() of the value
-        self._bool_cols = [k for k, t in enumerate(self.types) if t == "Boolean"]
+        # CSV columns (after time) that hold Booleans (written as 1/0) or Strings (quoted where they
+        # must be); the rest are str() of the value
+        self._literal_cols = [k for k, t in enumerate(self.types) if t in ("Boolean", "String")]
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
             self._csv = open(self.csv_path, "w", encoding="utf-8")
-            self._csv.write(",".join(f'"{n}"' for n in ["time", *self.columns]) + "\n")
+            self._write(csv_header(["time", *self.columns]), None)
             self._last_flush = _time.monotonic()
+
+    def _write(self, text: str | None, t: float | None) -> None:
+        """Write ``text`` (None: flush only); what is on disk is known after each flush.
+
+        A failed write leaves the file cut at the last row known to be whole, and stops the run.
+        """
+        try:
+            if text is not None:
+                self._csv.write(text)
+            if text is None or t is None:
+                self._csv.flush()
+                self._kept_bytes = self._csv.tell()
+                self.kept_until = self._pending_until
+        except OSError as exc:
+            self.write_error = exc
+            self._abandon_csv()
+            raise OutputError(f"cannot write the results to {self.csv_path}: "
+                                     f"{exc.strerror or exc}") from None
+
+    def _abandon_csv(self) -> None:
+        """Close the CSV file after a failed write, cut at the last row known to be whole."""
+        csv, self._csv = self._csv, None
+        try:
+            os.truncate(csv.fileno(), self._kept_bytes)
+        except OSError:
+            pass
+        try:
+            csv.close()
+        except OSError:
+            pass  # what the buffer held is lost: the file was cut before it
+        try:
+            os.truncate(self.csv_path, self._kept_bytes)
+        except OSError:
+            pass
 
     def record(self, execution: Any) -> None:
         if execution.step_count % self.interval:
@@ -110,23 +165,31 @@ class TimeSeriesObserver:
         self._times.append(t)
         self._rows.append(row)
         if self._csv is not None:
-            if self._bool_cols:
+            if self._literal_cols:
                 text = list(map(str, row))
-                for k in self._bool_cols:
+                for k in self._literal_cols:
                     text[k] = _csv_literal(row[k])
-                self._csv.write(f"{t},{','.join(text)}\n")
+                self._write(f"{t},{','.join(text)}\n", t)
             else:
-                self._csv.write(f"{t},{','.join(map(str, row))}\n")
+                self._write(f"{t},{','.join(map(str, row))}\n", t)
+            self._pending_until = t
             now = _time.monotonic()
             if now - self._last_flush > self.flush_seconds:
-                self._csv.flush()
+                self._write(None, None)
                 self._last_flush = now
 
     def finish(self, execution: Any, error: BaseException | None) -> None:
         self.error = error
         if self._csv is not None:
-            self._csv.close()
-            self._csv = None
+            try:
+                self._write(None, None)
+            except OutputError:
+                return  # write_error says why; the run's end reports it
+            csv, self._csv = self._csv, None
+            try:
+                csv.close()
+            except OSError as exc:
+                self.write_error = exc
 
     def result(self) -> np.ndarray:
         """The recorded series as a structured array whose first field is ``time``."""
@@ -142,7 +205,7 @@ class TimeSeriesObserver:
 def write_csv(path: str | Path, result: np.ndarray) -> None:
     """Write a structured array as fmpy does: quoted header, ``str()`` of each value (Booleans 1/0)."""
     with open(path, "w", encoding="utf-8") as f:
-        f.write(",".join(f'"{n}"' for n in result.dtype.names) + "\n")
+        f.write(csv_header(result.dtype.names))
         cols = [result[n].tolist() for n in result.dtype.names]
         for row in zip(*cols, strict=False):
             f.write(",".join(map(_csv_literal, row)) + "\n")

@@ -55,8 +55,8 @@ which other tools ignore:
   its start value.  A loop with no such connection is refused.
 
 XML is parsed with entity resolution, DTD loading and network access off, and
-documents with a DOCTYPE are refused.  Archives are extracted with every member
-path checked: no absolute paths, no ``..``, no links, bounded total size.
+documents with a DOCTYPE are refused; every file is read bounded, and archives
+are checked and extracted as :mod:`orchestration.input_files` says.
 """
 
 from __future__ import annotations
@@ -64,21 +64,21 @@ from __future__ import annotations
 import difflib
 import math
 import re
-import shutil
-import stat
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from decimal import Decimal, InvalidOperation
-from functools import cache, reduce
-from pathlib import Path, PurePosixPath
+from functools import cache, cached_property, reduce
+from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlparse
 
 from lxml import etree
 
 from orchestration.errors import SspError
+
+from .input_files import extract_archive, open_archive, read_document, read_member
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -101,9 +101,6 @@ DEFAULT_SSD_NAME = "SystemStructure.ssd"
 CONNECTOR_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 SOURCE_KINDS = ("output", "inout", "parameter", "calculatedParameter")
 SINK_KINDS = ("input", "inout")
-
-MAX_ARCHIVE_BYTES = 4 * 1024**3
-"""Upper bound of the total uncompressed size of an ``.ssp`` archive (bytes)."""
 
 NS_PER_S = 1_000_000_000
 
@@ -290,10 +287,12 @@ class Component:
     element_path: tuple[str, ...] = ()
 
     def connector(self, name: str) -> Connector | None:
-        for c in self.connectors:
-            if c.name == name:
-                return c
-        return None
+        return self._connectors_by_name.get(name)
+
+    @cached_property
+    def _connectors_by_name(self) -> dict[str, Connector]:
+        # A connection looks its connectors up by name: a dict keeps loading linear in the connections.
+        return {c.name: c for c in self.connectors}
 
 
 @dataclass(frozen=True)
@@ -593,10 +592,7 @@ def parse_xml(path: Path, kind: str, *, data: bytes | None = None) -> etree._Ele
         the message names the file, line and element.
     """
     if data is None:
-        try:
-            data = path.read_bytes()
-        except OSError as exc:
-            raise SspError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+        data = read_document(path, kind.upper())
     refuse_doctype(data, str(path))
     try:
         doc = etree.fromstring(data, secure_parser(), base_url=None).getroottree()
@@ -621,36 +617,6 @@ def parse_xml(path: Path, kind: str, *, data: bytes | None = None) -> etree._Ele
 
 
 # --------------------------------------------------------------------------- input
-def _safe_extract(archive: Path, dest: Path) -> None:
-    try:
-        zf = zipfile.ZipFile(archive)
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise SspError(f"{archive}: not a readable SSP (zip) archive: {exc}") from exc
-    with zf:
-        total = 0
-        dest_resolved = dest.resolve()
-        for info in zf.infolist():
-            name = info.filename
-            p = PurePosixPath(name.replace("\\", "/"))
-            mode = info.external_attr >> 16
-            if p.is_absolute() or ".." in p.parts or re.match(r"^[A-Za-z]:", name):
-                raise SspError(f"{archive}: member {name!r} escapes the archive folder")
-            if stat.S_ISLNK(mode):
-                raise SspError(f"{archive}: member {name!r} is a symbolic link")
-            total += info.file_size
-            if total > MAX_ARCHIVE_BYTES:
-                raise SspError(f"{archive}: uncompressed size exceeds {MAX_ARCHIVE_BYTES} bytes")
-            target = (dest / p).resolve()
-            if dest_resolved != target and dest_resolved not in target.parents:
-                raise SspError(f"{archive}: member {name!r} escapes the archive folder")
-            if info.is_dir():
-                target.mkdir(parents=True, exist_ok=True)
-                continue
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(target, "wb") as out:
-                shutil.copyfileobj(src, out)
-
-
 def _find_ssd(folder: Path) -> Path:
     default = folder / DEFAULT_SSD_NAME
     if default.is_file():
@@ -685,7 +651,7 @@ def resolve_input(path: str | Path, extract_dir: str | Path | None = None) -> tu
         else:
             dest = Path(extract_dir)
             dest.mkdir(parents=True, exist_ok=True)
-        _safe_extract(p, dest)
+        extract_archive(p, dest, "SSP")
         ssd = dest / DEFAULT_SSD_NAME
         if not ssd.is_file():
             raise SspError(f"{p}: archive has no {DEFAULT_SSD_NAME} at its root")
@@ -924,6 +890,9 @@ def _parse_enumerations(root: etree._Element) -> dict[str, dict[str, int]]:
             for e in root.iterfind("ssd:Enumerations/ssc:Enumeration", NS)}
 
 
+_SSC = "{%s}" % NS["ssc"]
+
+
 def _parse_connectors(el: etree._Element, path: Path, owner: str) -> tuple[Connector, ...]:
     out: list[Connector] = []
     seen: set[str] = set()
@@ -934,11 +903,10 @@ def _parse_connectors(el: etree._Element, path: Path, owner: str) -> tuple[Conne
             raise SspError(f"{where}: {owner}: duplicate ssd:Connector name {name!r}")
         seen.add(name)
         typ, unit, enum = None, None, None
-        for t in CONNECTOR_TYPES:
-            te = c.find(f"ssc:{t}", NS)
-            if te is not None:
-                typ, unit = t, te.get("unit")
-                enum = te.get("name") if t == "Enumeration" else None
+        for te in c:  # one pass over the children: the schema allows one type element
+            if isinstance(te.tag, str) and te.tag.startswith(_SSC) and te.tag[len(_SSC):] in CONNECTOR_TYPES:
+                typ, unit = te.tag[len(_SSC):], te.get("unit")
+                enum = te.get("name") if typ == "Enumeration" else None
         if typ == "Binary":
             raise SspError(f"{where}: {owner}: connector {name!r} of type Binary is not supported")
         out.append(Connector(name, c.get("kind"), typ, unit, where, enum))
@@ -1482,18 +1450,11 @@ def _flatten(hops: Sequence[_Hop], units: Mapping[str, Unit],
 
 
 # --------------------------------------------------------------------------- hierarchical names
-MAX_MODEL_DESCRIPTION_BYTES = 64 * 1024**2
-"""Largest ``modelDescription.xml`` read for the names of an FMU's variables (bytes)."""
-
-
 def _fmu_variable_names(path: Path) -> frozenset[str] | None:
     """The names of an FMU's variables from its ``modelDescription.xml``, or ``None`` if it cannot be read."""
     try:
-        with zipfile.ZipFile(path) as zf:
-            info = zf.getinfo("modelDescription.xml")
-            if info.file_size > MAX_MODEL_DESCRIPTION_BYTES:
-                return None
-            data = zf.read(info)
+        with open_archive(path, "FMU") as zf:
+            data = read_member(zf, "modelDescription.xml", path)
         refuse_doctype(data, str(path))
         root = etree.fromstring(data, secure_parser())
     except (OSError, KeyError, zipfile.BadZipFile, etree.XMLSyntaxError, SspError):

@@ -19,7 +19,7 @@ import pytest
 from fmu_driver import fresh_env
 
 from orchestration import campaign as cp
-from orchestration.run import partial_path
+from orchestration.output_files import table_partial
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = 3  # per variant: 6 runs
@@ -55,9 +55,9 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_others(ssp_arch
             "--no-progress", "--no-report")
     proc = _cli(*args, cwd=tmp_path, start_new_session=True)
     deadline = time.monotonic() + 600
-    while not partial_path(table).exists() and proc.poll() is None and time.monotonic() < deadline:
+    while not table_partial(table).exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)  # the first finished row is written
-    assert partial_path(table).exists(), proc.communicate()[1][-3000:]
+    assert table_partial(table).exists(), proc.communicate()[1][-3000:]
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err[-3000:]
@@ -65,7 +65,7 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_runs_only_the_others(ssp_arch
     assert m and m.group(3) == str(table), err[-3000:]
     kept, planned = int(m.group(1)), int(m.group(2))
     assert planned == 2 * RUNS and 1 <= kept < planned
-    assert not partial_path(table).exists()
+    assert not table_partial(table).exists()
     first = cp.read_table(table)
     assert len(first) == kept and _status(table) == f"interrupted: {kept} of {planned} runs"
     assert all(r["status"] == "ok" for r in first), [r["error"] for r in first]

@@ -332,7 +332,7 @@ BAD_INPUTS: dict[str, Case] = {
     "archive without SystemStructure.ssd": with_archive(
         {"other.ssd": ssd_text()}, r"pair\.ssp: archive has no SystemStructure\.ssd at its root"),
     "archive that is not a zip": ssd_case(
-        "x", r"pair\.ssp: not a readable SSP \(zip\) archive"),
+        "x", r"pair\.ssp is not an SSP \(not a zip archive"),
     # hostile XML
     "XML external entity in the SSD": ssd_case(
         xxe_ssd, r"pair\.ssd:2: a DOCTYPE declaration is not allowed"),
