@@ -115,6 +115,7 @@ import ctypes
 import dataclasses
 import functools
 import hashlib
+import itertools
 import json
 import logging
 import math
@@ -497,14 +498,20 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
     try:
         name = str(head.pop("name"))
         system = str(head.pop("system"))
-        runs = int(head.pop("runs"))
-        seed = int(head.pop("seed"))
+        runs = head.pop("runs")
+        seed = head.pop("seed")
     except KeyError as exc:
         raise CampaignError(f"{where}: [campaign] needs {exc.args[0]!r}") from None
-    if runs < 1:
-        raise CampaignError(f"{where}: runs must be >= 1")
+    if not _is_int(runs) or runs < 1:
+        raise CampaignError(f"{where}: runs = {runs!r}: expected a whole number of runs per variant, at least 1")
+    if not _is_int(seed) or seed < 0:
+        raise CampaignError(f"{where}: seed = {seed!r}: expected a non-negative integer")
     stop = head.pop("stop_time", None)
     step = head.pop("step_size", None)
+    if stop is not None:
+        stop = positive_seconds(stop, f"{where}: stop_time = {stop!r}")
+    if step is not None:
+        step = positive_seconds(step, f"{where}: step_size = {step!r}")
     algorithm = head.pop("algorithm", "gauss-seidel")
     timeout = head.pop("run_timeout", None)
     if timeout is not None:
@@ -545,9 +552,14 @@ def campaign_from_dict(data: Mapping[str, Any], base_dir: str | Path = ".",
                     timeout)
 
 
+def _is_int(value: Any) -> bool:
+    """A TOML integer (not a Boolean, a float or a string that looks like one)."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def positive_seconds(value: Any, what: str) -> float:
     """``value`` as a finite, positive number of seconds; else a CampaignError naming ``what``."""
-    if not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
         raise CampaignError(f"{what}: expected a positive number of seconds")
     return float(value)
 
@@ -598,10 +610,11 @@ def _start(v: Any) -> Value | None:
     return text
 
 
-def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
-    """Check ``campaign`` against its system and FMUs (no FMU code runs) and list its runs.
+def plan(campaign: Campaign, runs: int | None = None) -> Plan:
+    """Check ``campaign`` against its system and FMUs (no FMU code runs) and plan its runs.
 
-    Run ``i`` is sample ``i % runs`` of variant ``i // runs``.
+    Run ``i`` is sample ``i % runs`` of variant ``i // runs``; the :class:`Plan` makes each
+    run's specification when it is asked for.
 
     Raises
     ------
@@ -612,6 +625,8 @@ def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
         The system cannot be loaded.
     """
     n = campaign.runs if runs is None else int(runs)
+    if n < 1:
+        raise CampaignError(f"runs = {n}: a campaign needs at least one run per variant")
     structure = ssp.load(campaign.system)
     comps = {c.name: c for c in structure.components}
     variables = {c.name: _model_variables(c.path) for c in structure.components}
@@ -664,30 +679,68 @@ def plan(campaign: Campaign, runs: int | None = None) -> tuple[RunSpec, ...]:
         pv = comps[cname].parameters.get(local)
         return pv.value if pv is not None else _start(variables[cname][local])
 
+    start = float(structure.default_experiment.start_time)
+    if campaign.stop_time is not None and not campaign.stop_time > start:
+        raise CampaignError(f"stop_time = {campaign.stop_time:g} s is not after the start time {start:g} s of "
+                            f"{structure.ssd_path.name}")
     dispersed = {t for d in campaign.dispersions for t in d.targets}
-    specs = []
-    for iv, vt in enumerate(campaign.variants):
+    variants = []
+    for vt in campaign.variants:
         from_ssv = {k: v for k, v in ssv_values[vt.name].items()
                     if k not in dict(vt.parameters) and k not in dict(campaign.parameters)}
-        bound = from_ssv | dict(campaign.parameters) | dict(vt.parameters)
-        for k in range(n):
-            seed = run_seed(campaign.seed, k)
-            values = dict(bound)
-            for d in campaign.dispersions:
-                draw = d.draw(seed, k)
-                for t in d.targets:
-                    values[t] = d.apply(draw, nominal(t, bound))
-            limits = tuple(
-                (s.name, *(None if lim is None else float(nominal(lim, values)) if isinstance(lim, str)
-                           else float(lim) for lim in (s.low, s.high)))
-                for s in campaign.metrics.saturation
-            )
-            own = tuple((k2, v) for k2, v in values.items() if k2 not in from_ssv or k2 in dispersed)
-            rest = tuple((k2, v) for k2, v in values.items() if k2 in from_ssv and k2 not in dispersed)
-            specs.append(RunSpec(campaign.name, iv * n + k, vt.name, k, seed, campaign.system, own,
-                                 campaign.metrics, limits, campaign.stop_time, campaign.step_size,
-                                 campaign.algorithm, rest))
-    return tuple(specs)
+        variants.append((vt.name, from_ssv, from_ssv | dict(campaign.parameters) | dict(vt.parameters)))
+
+    def spec(run_id: int) -> RunSpec:
+        iv, k = divmod(run_id, n)
+        name, from_ssv, bound = variants[iv]
+        seed = run_seed(campaign.seed, k)
+        values = dict(bound)
+        for d in campaign.dispersions:
+            draw = d.draw(seed, k)
+            for t in d.targets:
+                values[t] = d.apply(draw, nominal(t, bound))
+        limits = tuple(
+            (s.name, *(None if lim is None else float(nominal(lim, values)) if isinstance(lim, str)
+                       else float(lim) for lim in (s.low, s.high)))
+            for s in campaign.metrics.saturation
+        )
+        own = tuple((k2, v) for k2, v in values.items() if k2 not in from_ssv or k2 in dispersed)
+        rest = tuple((k2, v) for k2, v in values.items() if k2 in from_ssv and k2 not in dispersed)
+        return RunSpec(campaign.name, run_id, name, k, seed, campaign.system, own, campaign.metrics, limits,
+                       campaign.stop_time, campaign.step_size, campaign.algorithm, rest)
+
+    return Plan(n * len(variants), spec)
+
+
+class Plan(Sequence[RunSpec]):
+    """The runs of a campaign, made as they are asked for: planning a billion runs costs nothing.
+
+    Run ``i`` is sample ``i % runs`` of variant ``i // runs``; indexing and iteration give
+    the same :class:`RunSpec` each time (every value is drawn from the run's own seed).
+    """
+
+    def __init__(self, count: int, make: Callable[[int], RunSpec]) -> None:
+        self._count, self._make = count, make
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __getitem__(self, index: Any) -> Any:
+        if isinstance(index, slice):
+            return [self._make(i) for i in range(*index.indices(self._count))]
+        i = index + self._count if index < 0 else index
+        if not 0 <= i < self._count:
+            raise IndexError(index)
+        return self._make(i)
+
+    def __iter__(self) -> Iterator[RunSpec]:
+        return (self._make(i) for i in range(self._count))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and len(other) == len(self) and all(
+            a == b for a, b in zip(self, other, strict=True))
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 # --------------------------------------------------------------------------- metrics
@@ -1597,10 +1650,12 @@ def run_campaign(
     table_path = Path(output) / f"{campaign.name}.parquet" if output is not None else None
     partial = table_partial(table_path) if table_path is not None else None
     rows: dict[int, dict[str, Any]] = _resumed_rows(planned, table_path) if resume and table_path else {}
-    specs = [s for s in planned if s.run_id not in rows]
+    kept = set(rows)
+    specs = (s for s in planned if s.run_id not in kept)  # made as they are submitted
+    missing = len(planned) - len(kept)
 
     def ordered() -> tuple[dict[str, Any], ...]:
-        return tuple(rows[s.run_id] for s in planned if s.run_id in rows)
+        return tuple(rows[i] for i in sorted(rows))  # run ids are the plan's order
 
     own_cluster = own_client = None
     scratch: str | None = None
@@ -1609,7 +1664,7 @@ def run_campaign(
     n_workers = 0
     with held() as signals:
         try:
-            if specs and client is None:
+            if missing and client is None:
                 if scheduler is not None:
                     client = own_client = Client(scheduler)
                 else:  # its workers' scratch folder is removed with it (Dask leaves its own behind)
@@ -1617,8 +1672,8 @@ def run_campaign(
                     own_cluster = local_cluster(workers, local_directory=scratch)
                     client = own_client = Client(own_cluster)
             n_workers = _worker_count(client) if client is not None else 0
-            if specs:
-                _gather(client, campaign, specs, rows, signals, progress,
+            if missing:
+                _gather(client, campaign, specs, missing, rows, signals, progress,
                         lambda row: _row_written(row, on_row, partial, ordered(), campaign))
         finally:
             if own_client is not None:
@@ -1643,9 +1698,13 @@ def run_campaign(
     return CampaignResult(campaign, done, table, report_path, wall, n_workers, len(planned), signals.received)
 
 
-def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dict[int, dict[str, Any]],
-            signals: Any, progress: bool | None, on_row: Callable[[dict[str, Any]], None]) -> None:
-    """Submit ``specs``, put each row in ``rows`` as it finishes; stop at a noted signal.
+def _gather(client: Any, campaign: Campaign, specs: Iterator[RunSpec], count: int,
+            rows: dict[int, dict[str, Any]], signals: Any, progress: bool | None,
+            on_row: Callable[[dict[str, Any]], None]) -> None:
+    """Submit the ``count`` runs of ``specs``, put each row in ``rows`` as it finishes; stop at a noted signal.
+
+    Runs are submitted as earlier ones finish, a few per worker at a time, so neither this
+    process nor the scheduler ever holds more than that many runs' specifications.
 
     The wait is a poll, not a blocking ``as_completed``, so a signal is acted on within a
     fraction of a second; the runs not yet finished are then cancelled.  A run still
@@ -1658,14 +1717,22 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
     from tqdm import tqdm
 
     t0 = _time.perf_counter()
-    futures = client.map(execute_run, specs, pure=False,
-                         key=[f"{campaign.name}-run-{s.run_id}-{os.getpid()}-{t0}" for s in specs])
-    by_key = {f.key: s for f, s in zip(futures, specs, strict=True)}
-    pending = set(futures)
-    bar = tqdm(total=len(specs), unit="run", desc=campaign.name, leave=True,
+    window = max(4 * _worker_count(client), 8)
+    by_key: dict[str, RunSpec] = {}
+    pending: set[Any] = set()
+
+    def submit() -> None:
+        for s in itertools.islice(specs, max(window - len(pending), 0)):
+            fut = client.submit(execute_run, s, pure=False,
+                                key=f"{campaign.name}-run-{s.run_id}-{os.getpid()}-{t0}")
+            by_key[fut.key] = s
+            pending.add(fut)
+
+    bar = tqdm(total=count, unit="run", desc=campaign.name, leave=True,
                disable=None if progress is None else not progress, file=sys.stderr)
     failed = 0
     started: dict[str, tuple[float, dict[str, Any]]] = {}
+    submit()
     try:
         while pending:
             if signals.received is not None:
@@ -1673,7 +1740,7 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
                 return
             for fut in _overdue(client, campaign.run_timeout, pending, started):
                 pending.discard(fut)
-                row = _timeout_row(by_key[fut.key], campaign.run_timeout, started[fut.key][1])
+                row = _timeout_row(by_key.pop(fut.key), campaign.run_timeout, started[fut.key][1])
                 rows[row["run_id"]] = row
                 failed += 1
                 bar.update(1)
@@ -1684,7 +1751,7 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
                 continue
             for fut in finished:
                 pending.discard(fut)
-                spec = by_key[fut.key]
+                spec = by_key.pop(fut.key)
                 try:
                     row = fut.result()
                 except Exception as exc:  # the task itself was lost (worker died)
@@ -1695,6 +1762,7 @@ def _gather(client: Any, campaign: Campaign, specs: Sequence[RunSpec], rows: dic
                 bar.update(1)
                 on_row(row)
                 fut.release()
+            submit()
     finally:
         bar.close()
 
@@ -1746,25 +1814,33 @@ def _row_written(row: dict[str, Any], on_row: Callable[[dict[str, Any]], None] |
         on_row(row)
 
 
-def _resumed_rows(planned: Sequence[RunSpec], table: Path) -> dict[int, dict[str, Any]]:
+def _resumed_rows(planned: Plan, table: Path) -> dict[int, dict[str, Any]]:
     """The rows of ``table`` (else of its ``.partial`` file) that ``planned`` runs would give again."""
     from .output_files import table_partial
 
     source = table if table.exists() else table_partial(table)
     if not source.exists():
         return {}
-    by_id = {s.run_id: s for s in planned}
     kept: dict[int, dict[str, Any]] = {}
     for r in read_table(source):
-        spec = by_id.get(r["run_id"])
+        run_id = int(r["run_id"])
+        spec = planned[run_id] if 0 <= run_id < len(planned) else None
         if spec is None or r.get("spec") != spec.to_json():
             raise CampaignError(f"{source}: run {r['run_id']} is not a run of this campaign as planned "
                                 "(another campaign file, run count or system): resume into another folder")
-        kept[r["run_id"]] = r
+        kept[run_id] = r
     return kept
 
 
 # --------------------------------------------------------------------------- command line
+def _run_count(text: str) -> int:
+    """``--runs``: a whole number, at least 1 (argparse turns the ValueError into a usage error)."""
+    n = int(text)
+    if n < 1:
+        raise ValueError(text)
+    return n
+
+
 def add_parser(sub: Any) -> None:
     """Add ``campaign run | replay | report`` to the ``microraptor`` command line."""
     c = sub.add_parser("campaign", help="Monte Carlo campaigns on Dask: run, replay one run, report")
@@ -1772,7 +1848,7 @@ def add_parser(sub: Any) -> None:
     r = csub.add_parser("run", help="run a campaign file (TOML)")
     r.add_argument("file", help="campaign file (TOML)")
     r.add_argument("--output-dir", help="folder of the table and report (default: <campaign name>/)")
-    r.add_argument("--runs", type=int, help="runs per variant (default: the file's)")
+    r.add_argument("--runs", type=_run_count, help="runs per variant, at least 1 (default: the file's)")
     r.add_argument("--stop-time", type=float, help="stop time of every run in s (default: the file's)")
     r.add_argument("--workers", type=int, help="local worker processes (default: the CPU count)")
     r.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:port)")

@@ -108,6 +108,7 @@ from .ssp import (
 
 log = logging.getLogger(__name__)
 
+FMI2_INTEGER_MIN, FMI2_INTEGER_MAX = -(2**31), 2**31 - 1
 FMI_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 FMI2_LAST_SUCCESSFUL_TIME = 2
 FMI2_TERMINATED = 3
@@ -248,27 +249,42 @@ def settable_before_init(v: VariableInfo) -> bool:
 
 
 def coerce(value: Any, typ: str, where: str) -> Any:
-    """Convert a parameter/start value to the FMI base type ``typ``; raise naming ``where``."""
+    """Convert a parameter/start value to the FMI base type ``typ``; raise naming ``where``.
+
+    A Real must be finite and an Integer must fit ``fmi2Integer``, a C ``int`` (FMI 2.0
+    section 2.1.2): a value beyond it would wrap silently in the FMU's call.
+    """
+    converted = _converted(value, typ)
+    if converted is None:
+        raise SspError(f"{where}: value {value!r} does not fit the variable's type {typ}")
+    if typ == "Real" and not math.isfinite(converted):
+        raise SspError(f"{where}: value {value!r} is not a finite Real")
+    if typ == "Integer" and not FMI2_INTEGER_MIN <= converted <= FMI2_INTEGER_MAX:
+        raise SspError(f"{where}: value {value!r} is outside the range of an FMI 2.0 Integer "
+                       f"({FMI2_INTEGER_MIN} .. {FMI2_INTEGER_MAX})")
+    return converted
+
+
+def _converted(value: Any, typ: str) -> Any:
+    """``value`` as the Python value of FMI type ``typ``, or None where it is not one."""
     try:
         if typ == "Real":
-            if isinstance(value, str):
-                raise ValueError
-            return float(value)
+            return None if isinstance(value, str) else float(value)
         if typ == "Integer":
             if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-                raise ValueError
+                return None
             return int(value)
         if typ == "Boolean":
             if isinstance(value, bool):
                 return value
             if isinstance(value, (int, float)) and value in (0, 1):
                 return bool(value)
-            raise ValueError
+            return None
         if typ == "String":
             return str(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         pass
-    raise SspError(f"{where}: value {value!r} does not fit the variable's type {typ}")
+    return None
 
 
 def inspect_fmu_archive(path: Path, where: str) -> None:

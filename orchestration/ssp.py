@@ -719,6 +719,10 @@ def _parse_parameter_set(root: etree._Element, path: Path) -> list[ParameterValu
         except ValueError:
             raise SspError(f"{_loc(path, typed)}: ssv:Parameter {name!r}: {raw!r} is not a valid {typ} "
                            "value") from None
+        if typ == "Real" and not math.isfinite(value):  # type: ignore[arg-type]
+            # xs:double admits INF and NaN, and 1e309 reads as INF: no parameter of a physical model means it
+            raise SspError(f"{_loc(path, typed)}: ssv:Parameter {name!r}: {raw!r} is not a finite Real "
+                           "(a value beyond +-1.8e308, INF or NaN)")
         out.append(ParameterValue(name, typ, value, typed.get("unit"), str(_loc(path, par))))
     return out
 

@@ -424,7 +424,7 @@ def test_a_source_folder_runs_with_a_replaced_plant(built_fmus: dict[str, Path],
 
 @pytest.mark.fmu
 @pytest.mark.parametrize(("start", "reason"), [  # the FMU's words may change; it names the variable and value
-    ("Plant.vx0=nan", r"Component 'Plant': .*; last FMU (message|error): \[(Error|Fatal)\] .*'vx0' = nan"),
+    # (a NaN never reaches an FMU: the master refuses it, tests/test_reliability_inputs.py)
     ("Scenario.scenario=7", r"Component 'Scenario': .*; last FMU (message|error): \[(Error|Fatal)\] "
                             r".*\bscenario'? = 7\b"),
     ("Plant.mass.m=-1", r"Component 'Plant': .*; last FMU (message|error): \[(Error|Fatal)\] .*'mass\.m' = "

@@ -103,12 +103,13 @@ def test_fault_stops_the_run_keeps_results_and_frees_every_instance(
     assert code == 1
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert re.search(pattern, err), err
-    assert f"kept in {out}" in err
-    # the results up to the last good step are on disk, complete and readable
+    # the results up to the last good step are on disk, complete and readable, and the line says so
     r = read_csv(out)
     if last_t is None:
         assert len(r) == 0  # failed before the first point: a header, no rows
+        assert f"{out} holds no rows" in err
     else:
+        assert f"results up to t = {r['time'][-1]:g} s kept in {out}" in err
         n = round(last_t / H) + 1
         assert len(r) == n
         np.testing.assert_allclose(r["time"], np.arange(n) * H, rtol=0, atol=TIME_EXACT)
