@@ -44,8 +44,11 @@ class FmuRunner:
         atexit.register(shutil.rmtree, self.dir, True)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.log: list[tuple[int, str]] = [] if log is None else log
+        self.names: set[str] = set()
+        """The instance names the FMU passed to the logger."""
 
         def logger(env, name, status, category, message):
+            self.names.add(name.decode("utf-8", "replace") if name else "")
             self.log.append((int(status), message.decode("utf-8", "replace") if message else ""))
 
         cb = fmi2CallbackFunctions()
@@ -178,6 +181,30 @@ def run_sequence(fmu: str | Path, inputs: list[dict[str, Any]], outputs: list[st
             runner.close()
     return {"outputs": np.array(rows, dtype=float) if rows else np.zeros((0, len(outputs))),
             "log": log, "error": error, "failed_at": failed_at}
+
+
+def instance_name_round_trip(fmu: str | Path, name: str) -> dict[str, Any]:
+    """Instantiate ``fmu`` as ``name``, step it, have it refuse an input (so it logs an error).
+
+    Returns ``{"error": None or what stopped it, "names": the instance names its messages carried,
+    "refused": whether the step with a NaN input was refused}``.
+    """
+    runner, error, refused = None, None, False
+    try:
+        runner = FmuRunner(Path(fmu), instance=name)
+        runner.step(0.01)
+        first_input = next(v.name for v in runner.md.modelVariables if v.causality == "input")
+        try:
+            runner.set({first_input: float("nan")})
+            runner.step(0.01)
+        except Exception:
+            refused = True
+    except Exception as exc:
+        error = f"{type(exc).__name__}: {exc}"
+    names = runner.names if runner is not None else set()
+    if runner is not None:
+        runner.close()
+    return {"error": error, "names": names, "refused": refused}
 
 
 def simulate_default(fmu: str | Path) -> dict[str, Any]:

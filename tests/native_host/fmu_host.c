@@ -59,7 +59,7 @@ typedef struct {
     char library[MAX_TOKEN];
     char guid[MAX_TOKEN];
     char resources[MAX_TOKEN];
-    char instance[256];
+    char instance[2048];  /* the rest of its line: any name a host may pass, spaces included */
     int logging;
     double step;
     long steps;
@@ -108,6 +108,15 @@ static int read_var(FILE *f, Var *v, int with_value, int with_name)
     return 1;
 }
 
+static int read_rest_of_line(FILE *f, char *out, size_t size)
+{
+    size_t n;
+    if (fgetc(f) != ' ' || !fgets(out, (int)size, f)) return 0;
+    n = strlen(out);
+    if (n && out[n - 1] == '\n') out[--n] = '\0';
+    return n > 0;
+}
+
 static int read_plan(const char *path, Plan *p)
 {
     char key[64];
@@ -121,7 +130,7 @@ static int read_plan(const char *path, Plan *p)
         if (!strcmp(key, "library")) ok = fscanf(f, "%4095s", p->library) == 1;
         else if (!strcmp(key, "guid")) ok = fscanf(f, "%4095s", p->guid) == 1;
         else if (!strcmp(key, "resources")) ok = fscanf(f, "%4095s", p->resources) == 1;
-        else if (!strcmp(key, "instance")) ok = fscanf(f, "%255s", p->instance) == 1;
+        else if (!strcmp(key, "instance")) ok = read_rest_of_line(f, p->instance, sizeof p->instance);
         else if (!strcmp(key, "logging")) ok = fscanf(f, "%d", &p->logging) == 1;
         else if (!strcmp(key, "step")) ok = fscanf(f, "%lf", &p->step) == 1;
         else if (!strcmp(key, "steps")) ok = fscanf(f, "%ld", &p->steps) == 1;

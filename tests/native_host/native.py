@@ -142,7 +142,7 @@ class HostRun:
 def run_native(host: Path, fmu: Path, workdir: Path, env: dict[str, str], steps: int, h: float,
                inputs: Sequence[str] = (), rows: np.ndarray | None = None,
                outputs: Sequence[str] | None = None, logging: bool = True,
-               timeout: float = 600.0) -> HostRun:
+               timeout: float = 600.0, instance: str = "native") -> HostRun:
     """Run ``fmu`` for ``steps`` steps of ``h`` in the native C host; outputs default to all outputs."""
     md = read_model_description(str(fmu))
     unzip = Path(workdir) / fmu.stem
@@ -155,13 +155,13 @@ def run_native(host: Path, fmu: Path, workdir: Path, env: dict[str, str], steps:
     by_name = {v.name: v for v in md.modelVariables}
     outs = list(outputs) if outputs is not None else [v.name for v in scalar_variables(md, "output")]
     lines = [f"library {lib}", f"guid {md.guid}", f"resources {(unzip / 'resources').as_uri()}",
-             "instance native", f"logging {int(logging)}", f"step {h!r}", f"steps {steps}"]
+             f"instance {instance}", f"logging {int(logging)}", f"step {h!r}", f"steps {steps}"]
     lines += [f"output {by_name[n].type[0]} {by_name[n].valueReference} {n}" for n in outs]
     lines += [f"input {by_name[n].type[0]} {by_name[n].valueReference}" for n in inputs]
     if rows is not None and len(inputs):
         lines += ["row " + " ".join(repr(float(x)) for x in r) for r in rows]
     plan = unzip / "plan.txt"
-    plan.write_text("\n".join(lines) + "\n")
+    plan.write_text("\n".join(lines) + "\n", encoding="utf-8")
     proc = subprocess.run([str(host), str(plan)], env=env, capture_output=True, text=True,
                           timeout=timeout, cwd=workdir)
     text = proc.stdout.strip().splitlines()
