@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from bounded import Bounds, GiB, MiB, cli, declare_size, files_under, one_error_line, python, rezip
+from fmu_driver import fresh_env
 
 from orchestration.results import read_csv
 from orchestration.ssp import quote_name
@@ -239,6 +240,26 @@ def test_our_fmus_accept_any_instance_name_in_the_native_host(built_fmus: dict[s
         run = run_native(host, built_fmus["Scenario"], tmp_path / f"w{k}", env, steps=5, h=0.01, instance=name)
         assert run.returncode == 0, (name[:40], run.log[-2000:])
         assert run.table.shape[0] == 6
+
+
+@pytest.mark.fmu
+def test_our_fmus_accept_any_instance_name_under_libcosim(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    # libcosim passes each SSD element's name as the instanceName
+    folder = tmp_path / "sys"
+    folder.mkdir()
+    (folder / "Scenario.fmu").write_bytes(built_fmus["Scenario"].read_bytes())
+    (folder / "SystemStructure.ssd").write_text(_ssd("".join(_component(n, "Scenario.fmu") for n in HOST_NAMES)),
+                                                encoding="utf-8")
+    out = tmp_path / "lc.npz"
+    proc = subprocess.run([sys.executable, "-m", "orchestration.libcosim_run", str(folder), "0.05", str(out),
+                           *(f"{n}.x_c" for n in HOST_NAMES)], cwd=tmp_path, env=fresh_env(),
+                          capture_output=True, text=True, timeout=RUN.seconds, preexec_fn=RUN.apply)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    series = np.load(out)
+    reference = series[f"{HOST_NAMES[0]}.x_c"]
+    assert len(reference) == 5
+    for n in HOST_NAMES:  # each instance ran, and ran the same scenario
+        np.testing.assert_array_equal(series[f"{n}.x_c"], reference)
 
 
 # --------------------------------------------------------------------------- 3. honest outputs
