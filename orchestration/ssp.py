@@ -894,7 +894,7 @@ def _parse_enumerations(root: etree._Element) -> dict[str, dict[str, int]]:
             for e in root.iterfind("ssd:Enumerations/ssc:Enumeration", NS)}
 
 
-_SSC = "{%s}" % NS["ssc"]
+_SSC = f"{{{NS['ssc']}}}"  # the SSC namespace as lxml writes it in a tag
 
 
 def _parse_connectors(el: etree._Element, path: Path, owner: str) -> tuple[Connector, ...]:

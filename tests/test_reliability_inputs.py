@@ -219,7 +219,7 @@ HOST_NAMES = ['quote"d', "100%s%n%%", "Flügel ünd Ölkännchen", "a b,c;d&e<f>
 
 @pytest.mark.fmu
 def test_our_fmus_accept_any_instance_name_under_fmpy(built_fmus: dict[str, Path]) -> None:
-    from fmu_driver import isolated, instance_name_round_trip
+    from fmu_driver import instance_name_round_trip, isolated
 
     for name in HOST_NAMES:
         result = isolated(instance_name_round_trip, built_fmus["Plant"], name)
