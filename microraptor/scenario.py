@@ -9,8 +9,10 @@ acceleration in m/s^2, time in s from the start of the run):
    ``x_c = 16 t - 450 (cos(t/30 - pi/2) - cos(-pi/2))``.  The climb stops with a
    velocity step at 40 s; the acceleration output is the derivative away from
    that instant (0 in z), so the step itself is left to the feedback.
-2. Example 2 (SCENARIOS.md reading): ``V_cx = min(5 + 0.2 t, 15)``,
-   ``V_cy = A sin(w t + phi) - A sin(phi)``, altitude held at 40 m, 40 s.
+2. Example 2 (the reading of docs/readings.md): ``V_cx = min(5 + 0.18 t, 15)``,
+   ``V_cy = A(t) sin(w t + phi)`` about zero, its lateral acceleration at its extremes
+   +2.9 m/s^2 at 16.03 s and -4.9 m/s^2 at 25.71 s (Table 4's times), its amplitude
+   growing from rest; altitude held at 40 m, 40 s.
 3. Hover hold at rest above the origin.
 
 The disturbance (Eq. 22, body FRD axes) is ``F_id = amp_i U_i sin(omega t)`` with
@@ -60,9 +62,10 @@ class Example2Data:
     V_x0: float
     a_x: float
     V_x_max: float
-    A: float
-    w: float
-    phi: float
+    t_1: float
+    t_2: float
+    A_1: float
+    A_2: float
     altitude: float
     duration: float
 
@@ -116,12 +119,14 @@ class ScenarioData:
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> ScenarioData:
         d = ScenarioData(**records_from_flat(_GROUPS, flat, "scenario"))
-        for key in ("example1.T_x", "example1.duration", "example2.w", "example2.duration",
+        for key in ("example1.T_x", "example1.duration", "example2.t_1", "example2.duration",
                     "hover.duration", "disturbance.hold"):
             if flat[key] <= 0.0:
                 raise ParameterError(f"scenario parameter '{key}' = {flat[key]} must be > 0")
         if d.example2.a_x <= 0.0 or d.example2.V_x_max < d.example2.V_x0:
             raise ParameterError("example2 needs a_x > 0 and V_x_max >= V_x0")
+        if d.example2.t_2 <= d.example2.t_1:
+            raise ParameterError("example2 needs t_2 > t_1 (the two extremes of the lateral acceleration)")
         if d.fan.t_on < d.fan.t_off:
             raise ParameterError("fan.t_on must not be before fan.t_off")
         return d
@@ -162,20 +167,54 @@ def example1(t: float, d: Example1Data) -> ReferenceSample:
     return ReferenceSample(t, (x, 0.0, z), (vx, 0.0, vz), (ax, 0.0, 0.0))
 
 
+def _lateral_terms(d: Example2Data) -> list[tuple[float, tuple[tuple[float, float, float], ...]]]:
+    """Example 2's ``V_cy`` as sums of sines ``a sin(f t + p)``, piece by piece: ``[(start, terms)]``.
+
+    ``V_cy = A(t) sin(w t + phi)``, ``w = pi / (t_2 - t_1)`` and ``phi`` such that ``V_cy``
+    crosses zero upwards at ``t_1``.  ``A(t)`` rises as a half cosine from 0 at t = 0 to
+    ``A_1`` at ``t_1``, then to ``A_2`` at ``t_2``, and stays there; its slope is zero at
+    ``t_1`` and ``t_2``, so the lateral acceleration ``A w cos(w t + phi)`` has its extremes
+    there: ``+A_1 w`` and ``-A_2 w``.  A half cosine ``c0 + c1 cos(W t + q)`` times the sine
+    is three sines (product to sum), so position and acceleration stay in closed form.
+    """
+    w = math.pi / (d.t_2 - d.t_1)
+    phi = -w * d.t_1
+    pieces = []
+    for start, end, a_from, a_to in ((0.0, d.t_1, 0.0, d.A_1), (d.t_1, d.t_2, d.A_1, d.A_2)):
+        big_w = math.pi / (end - start)
+        c0, c1, q = 0.5 * (a_from + a_to), -0.5 * (a_to - a_from), -big_w * start
+        pieces.append((start, ((c0, w, phi), (0.5 * c1, w + big_w, phi + q), (0.5 * c1, w - big_w, phi - q))))
+    pieces.append((d.t_2, ((d.A_2, w, phi),)))
+    return pieces
+
+
+def _sines(terms: tuple[tuple[float, float, float], ...], t0: float, t: float) -> tuple[float, float, float]:
+    """Integral from ``t0``, value and derivative at ``t`` of a sum of ``a sin(f t + p)``."""
+    y = v = acc = 0.0
+    for a, f, p in terms:
+        v += a * math.sin(f * t + p)
+        acc += a * f * math.cos(f * t + p)
+        y += a * math.sin(p) * (t - t0) if abs(f) < 1e-12 else -a / f * (math.cos(f * t + p) - math.cos(f * t0 + p))
+    return y, v, acc
+
+
 def example2(t: float, d: Example2Data) -> ReferenceSample:
-    """The lateral manoeuvre of SCENARIOS.md, from (0, 0, -altitude)."""
+    """The lateral manoeuvre (docs/readings.md, Example 2), from (0, 0, -altitude); see :func:`_lateral_terms`."""
     t_cap = (d.V_x_max - d.V_x0) / d.a_x
     if t <= t_cap:
         x, vx, ax = d.V_x0 * t + 0.5 * d.a_x * t * t, d.V_x0 + d.a_x * t, d.a_x
     else:
         x = d.V_x0 * t_cap + 0.5 * d.a_x * t_cap * t_cap + d.V_x_max * (t - t_cap)
         vx, ax = d.V_x_max, 0.0
-    ph = d.w * t + d.phi
-    sp = math.sin(d.phi)
-    y = -d.A / d.w * (math.cos(ph) - math.cos(d.phi)) - d.A * sp * t
-    vy = d.A * math.sin(ph) - d.A * sp
-    ay = d.A * d.w * math.cos(ph)
-    return ReferenceSample(t, (x, y, -d.altitude), (vx, vy, 0.0), (ax, ay, 0.0))
+    pieces = _lateral_terms(d)
+    y = 0.0
+    for k, (start, terms) in enumerate(pieces):
+        end = pieces[k + 1][0] if k + 1 < len(pieces) else math.inf
+        if t <= end:
+            dy, vy, ay = _sines(terms, start, t)
+            return ReferenceSample(t, (x, y + dy, -d.altitude), (vx, vy, 0.0), (ax, ay, 0.0))
+        y += _sines(terms, start, end)[0]
+    raise AssertionError("unreachable: the last piece has no end")
 
 
 def hover(t: float, d: HoverData) -> ReferenceSample:

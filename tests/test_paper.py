@@ -1,4 +1,4 @@
-"""The paper's examples end to end through the FMUs: what a faithful run must show (SCENARIOS.md).
+"""The paper's examples end to end through the FMUs: what a faithful run must show (docs/readings.md).
 
 One session fixture runs the README's main job (``python -m orchestration.paper``: all five SSP
 variants through the four FMUs) into a temporary folder; the tests read its Parquet results.
@@ -67,6 +67,50 @@ def test_tracking_with_and_without_disturbance(paper, base):
 def test_example2_tracking(paper, base):
     tr = tracking(paper[base])
     assert tr["rms"] < TRACK_RMS and tr["max"] < TRACK_MAX, tr
+
+
+ROW_BALANCE_TOL = 2.0  # N: how closely a Table 4 row must balance vertically (C1's tolerance)
+TABLE4_ALPHA_TOL, TABLE4_TF_TOL = 6.0, 5.0  # deg, N
+
+
+def balance_band(row: dict[str, float]) -> tuple[float, float]:
+    """Airspeeds (m/s) at which a Table 4 row balances its weight in level flight within ROW_BALANCE_TOL.
+
+    The row's thrusts and deflections through Eq. 14, its alpha, beta, mu through the aero model
+    and the wind-to-flight-path rotation of Eq. 2: the vertical force of thrust, aero and weight.
+    """
+    from microraptor.aero import FullEnvelopeAero
+    from microraptor.frames import L_ka, L_kb, matvec
+    from microraptor.params import default_params
+    from microraptor.propulsion import effector_wrench
+
+    vp = default_params()
+    aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
+    a, b, mu = (row[k] * DEG for k in ("alpha", "beta", "mu"))
+    Tx, Ty, Tz, *_ = effector_wrench(row["T_L"], row["T_R"], row["T_F"], row["delta_L"] * DEG,
+                                     row["delta_R"] * DEG, row["delta_F"] * DEG, vp.geometry)
+    thrust_down = matvec(L_kb(a, b, mu), (Tx, Ty, Tz))[2]
+    inside = []
+    for V in np.arange(0.0, 30.0, 0.01):
+        drag, side, lift = aero.forces(V, a, b)
+        down = thrust_down + matvec(L_ka(mu), (-drag, side, -lift))[2] + vp.mass.m * vp.environment.g
+        if abs(down) <= ROW_BALANCE_TOL:
+            inside.append(V)
+    assert inside, row
+    return min(inside), max(inside)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_example2_flies_where_table4_balances(paper):
+    """Table 4 at 16.03 s and 25.71 s: alpha and the fan thrust as the paper's, at an airspeed where its rows
+    balance vertically (the rows pin the airspeed: the fan and nozzles carry most of the weight)."""
+    res = paper["example2"]
+    for t, row in paper_rows("table4").items():
+        low, high = balance_band(row)
+        assert low <= at(res, "Plant.V", t) <= high, (t, at(res, "Plant.V", t), low, high)
+        assert abs(at(res, "Plant.alpha", t) / DEG - row["alpha"]) <= TABLE4_ALPHA_TOL, t
+        assert abs(at(res, "Plant.T_F", t) - row["T_F"]) <= TABLE4_TF_TOL, t
 
 
 @pytest.mark.slow

@@ -85,18 +85,25 @@ def test_example1_position_is_continuous_at_end_of_climb():
 def test_example2_reading():
     sc = Scenario(EXAMPLE_2)
     d = DATA.example2
+    w = math.pi / (d.t_2 - d.t_1)
     r0 = sc.reference(0.0)
     assert r0.vel == pytest.approx((5.0, 0.0, 0.0)) and r0.pos == pytest.approx((0.0, 0.0, -40.0))
-    # the lateral-acceleration extremes fall at the Table 4 times (+A w, then -A w)
-    for t, sign in ((16.03, 1.0), (25.71, -1.0)):
-        ay = sc.reference(t).acc[1]
-        assert ay == pytest.approx(sign * d.A * d.w, rel=1e-4)
+    assert r0.acc[1] == pytest.approx(0.0, abs=1e-12)  # starts from rest sideways
+    # the lateral-acceleration extremes fall at the Table 4 times (+A_1 w, then -A_2 w), where
+    # the lateral velocity crosses zero
+    for t, ay_peak in ((d.t_1, d.A_1 * w), (d.t_2, -d.A_2 * w)):
+        r = sc.reference(t)
+        assert r.acc[1] == pytest.approx(ay_peak, rel=1e-9) and r.vel[1] == pytest.approx(0.0, abs=1e-9)
         jerk = (sc.reference(t + FD_STEP).acc[1] - sc.reference(t - FD_STEP).acc[1]) / (2 * FD_STEP)
-        assert abs(jerk) < 0.01 * d.A * d.w * d.w
+        assert abs(jerk) < 1e-3 * abs(ay_peak) * w
+    # about zero: no drift sideways over the manoeuvre
+    vy = [sc.reference(t).vel[1] for t in np.linspace(0.0, d.duration, 4001)]
+    assert abs(np.mean(vy)) < 0.05 * max(np.abs(vy))
+    _check_derivatives(sc, [1.0, 8.0, d.t_1, 20.0, d.t_2, 33.0])
     for t in np.linspace(0, d.duration, 41):
         r = sc.reference(t)
         assert r.pos[2] == -d.altitude and r.vel[2] == 0.0
-        assert r.vel[0] == pytest.approx(min(5.0 + 0.2 * t, d.V_x_max))
+        assert r.vel[0] == pytest.approx(min(d.V_x0 + d.a_x * t, d.V_x_max))
     cap = Scenario(EXAMPLE_2, data=DATA.replace({"example2.V_x_max": 8.0}))
     _check_derivatives(cap, [5.0, 20.0, 30.0])
     assert cap.reference(30.0).vel[0] == 8.0
