@@ -39,7 +39,7 @@ class AeroModel(Protocol):
 
 
 class FullEnvelopeAero:
-    """The closed-form model of VEHICLE.md (the default)."""
+    """The closed-form model of docs/readings.md (the default)."""
 
     def __init__(self, aero: Aero, geometry: Geometry, env: Environment) -> None:
         self.a, self.g, self.rho = aero, geometry, env.rho

@@ -8,7 +8,7 @@ controller, allocator, plant, with the FMUs' timing conventions:
 * every unit evaluates on its inputs at t and publishes its outputs at t + h
   (no direct feedthrough), so the controller's inner loops use the allocator's
   ``alpha_c, beta_c, mu_c`` of the previous step (the one-step delay that breaks
-  the controller/allocator double meeting of DESIGN.md);
+  the controller/allocator double meeting of docs/readings.md);
 * initialisation as the master does it: scenario and plant publish their t0
   outputs from parameters; the controller and the allocator each evaluate once
   on the inputs propagated in initialisation mode (the allocator sees the

@@ -14,14 +14,14 @@ loop                             law                          default gain (1/s)
 ===============================  ===========================  ===================  ==========
 
 The gains (``data/controller.toml``) keep a factor 3.3-4 between successive loops
-(VEHICLE.md asks for 3-5): the singular-perturbation (time-scale separation)
+(docs/readings.md, section 4: 3-5): the singular-perturbation (time-scale separation)
 argument of the paper, under which each inner loop looks instantaneous to the
 loop around it.  The bandwidth of a loop is its gain (rad/s at the -3 dB point of
 ``K / (s + K)``): 0.2, 0.8, 3 and 10 rad/s, all well below the 100 Hz control
 rate (the zero-order hold adds about dt/2 = 5 ms of delay, 5 % of the fastest
 time constant).
 
-Robust reading at low speed (VEHICLE.md):
+Robust reading at low speed (docs/readings.md):
 
 * Loop 2 works on the NED acceleration ``a_des = a_ff + L_gk K_vel L_kg (v_c - v)``
   with ``K_vel = diag(K_V, K_chi, K_gamma)`` in the flight-path frame (the

@@ -1,7 +1,7 @@
 """Thrust-vector effector model (paper Eq. 14 and Eq. 15).
 
 One pure function used by the plant and by the allocator alike.  Geometry
-(VEHICLE.md): engines at (-d_xt, -/+d_yt, 0), lift fan at (+d_xf, 0, 0), body
+(docs/readings.md): engines at (-d_xt, -/+d_yt, 0), lift fan at (+d_xf, 0, 0), body
 FRD.  Engine thrust acts along (cos delta, 0, sin delta) (delta < 0 swings the
 nozzle down, i.e. thrust up); fan thrust along (0, sin delta_F, -cos delta_F).
 Every moment term is r x F with those positions.  The paper's Eq. 14 pitch

@@ -1,8 +1,8 @@
 """The one table of every FMU's public signals (name, type, unit, frame, meaning).
 
 FMU variables, SSD connectors and result columns are all generated from these
-tables, so a name or a unit is written once.  Names are the public interface
-of DESIGN.md: do not rename them.  Units are SI (angles in rad).
+tables, so a name or a unit is written once.  Names are the FMUs' public interface
+(docs/readings.md, section 8): do not rename them.  Units are SI (angles in rad).
 """
 
 from __future__ import annotations

@@ -61,7 +61,7 @@ Call order of :class:`FixedStepAlgorithm`
       the stop time).
     Observers record after each base step.
 
-The controller/allocator double meeting (DESIGN.md)
+The controller/allocator double meeting (docs/readings.md)
 ---------------------------------------------------
 The controller and the allocator exchange signals both ways in one step (stage
 1 feeds the inner loops, which feed stage 2).  This master does not iterate:

@@ -5,7 +5,7 @@
 disturbance, and Example 2) through our master, each in a process of its own
 (the FMUs are Python code: one interpreter per co-simulation), writes one
 Parquet file per run, then the paper's figures (PNG), Tables 2-4 beside the
-paper's values, the cross-checks of SCENARIOS.md and a Markdown report under
+paper's values, the cross-checks of docs/readings.md and a Markdown report under
 ``results/``.
 
 The analysis (this process) uses the pure core for physics (Eq. 14 thrust
@@ -188,7 +188,7 @@ def force_balance(res: np.ndarray, t: float) -> dict[str, tuple[float, float, fl
 
 
 def vertical_balance(res: np.ndarray, t: float) -> dict[str, float]:
-    """SCENARIOS.md C1: upward thrust of T_L, T_R, T_F and aerodynamic lift (N) at time t, NED."""
+    """docs/readings.md C1: upward thrust of T_L, T_R, T_F and aerodynamic lift (N) at time t, NED."""
     f = force_balance(res, t)
     return {"thrust_up": -f["thrust"][2], "aero_up": -f["aero"][2], "weight": f["weight"][2],
             "inertia_up": -f["inertia"][2]}
@@ -507,7 +507,7 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
 
 
 MIRROR_PAIRS = ((117.0, 260.2), (153.0, 224.0))
-"""SCENARIOS.md C9: table times of the same reference speed (s)."""
+"""docs/readings.md C9: table times of the same reference speed (s)."""
 
 
 def paper_rows(table: str) -> dict[float, dict[str, float]]:
@@ -583,7 +583,7 @@ disturbance draws where drag alone decelerates and both engines came to rest, an
 Example 2, which needs every bit of deceleration, tracks with less margin.
 
 Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
-or sampling time; the vehicle data here are the derived and estimated set of VEHICLE.md, and the
+or sampling time; the vehicle data here are the derived and estimated set of docs/readings.md, and the
 Example 2 path is a reading of the paper's words. The disturbance is random (seeded here), so the
 disturbed runs differ from the paper's in their details by construction."""
 

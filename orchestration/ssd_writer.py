@@ -1,6 +1,6 @@
 """Write SSD and SSV files inside the subset that libcosim reads, and nested systems beyond it.
 
-The subset (DESIGN.md, "SSP contract"): a flat system; the literal prefixes
+The subset: a flat system; the literal prefixes
 ``ssd:``, ``ssc:``, ``ssv:`` and ``osp:``; a type on every connector; an
 ``osp:FixedStepAlgorithm`` annotation in ``ssd:DefaultExperiment``; at most
 one parameter binding per component (libcosim applies only the first), with
@@ -283,7 +283,7 @@ def closed_loop_connections(components: Sequence[ComponentSpec]) -> tuple[Connec
 
 def closed_loop_ssd(name: str, sources: Mapping[str, str], *, parameter_sets: Mapping[str, str] | None = None,
                     stop_time: float = 280.0, step_size: float = 0.01) -> SystemSpec:
-    """The closed loop of DESIGN.md as a :class:`SystemSpec` (libcosim subset).
+    """The closed loop (docs/readings.md, section 8) as a :class:`SystemSpec` (libcosim subset).
 
     Parameters
     ----------

@@ -3,7 +3,7 @@
 ``python -m orchestration.variants`` rewrites the sources in ``ssp/``:
 
 * ``ssp/<variant>/SystemStructure.ssd``: the four-unit closed loop (scenario,
-  controller, allocator, plant) of DESIGN.md, its FMUs and SSV files named as
+  controller, allocator, plant; docs/readings.md, section 8), its FMUs and SSV files named as
   ``resources/...`` (the layout of an ``.ssp`` archive);
 * ``ssp/*.ssv``: the parameter sets (scenario choice and disturbance, initial
   state of the plant, the allocator's weight strategy).
@@ -40,7 +40,7 @@ PARAMETER_SETS: dict[str, dict[str, float | int | bool]] = {
                                                      "seed": DISTURBANCE_SEED, "fan_schedule": True},
     "scenario_example2.ssv": {"scenario": 2, "disturbance_on": False, "seed": DISTURBANCE_SEED,
                               "fan_schedule": False},
-    # Start on the reference, trimmed (SCENARIOS.md): Example 1 at (1, 0, -2) m/s from the origin,
+    # Start on the reference, trimmed (docs/readings.md): Example 1 at (1, 0, -2) m/s from the origin,
     # Example 2 at 5 m/s north, 40 m up.
     "plant_example1.ssv": {"vx0": 1.0, "vy0": 0.0, "vz0": -2.0, "x0": 0.0, "y0": 0.0, "z0": 0.0,
                            "trim_fan_on": True},

@@ -13,7 +13,7 @@ from microraptor.allocation.config import TASKS, default_config
 from microraptor.errors import ParameterError
 
 EQ9 = [[1.0, 5.0, 2.5], [0.2, 1.0, 0.5], [0.4, 2.0, 1.0]]
-A_PAPER = (62.50, 0.1250, 2.50e-5)  # Eq. 10-11 (VEHICLE.md)
+A_PAPER = (62.50, 0.1250, 2.50e-5)  # Eq. 10-11 (docs/readings.md)
 W_PAPER = (20.83, 0.04167, 8.33e-6)  # Eq. 13 with equal subordinate priorities
 REL_PRINTED = 5e-4  # the paper's numbers carry 4 significant digits
 CONSISTENT = 1e-12
@@ -44,14 +44,14 @@ def test_eq13_weights_of_strategy1() -> None:
 def test_strategy2_weight_ratios() -> None:
     t = CFG.strategy("strategy2").task("cruise")
     w = ahp.hierarchy_weights(t.group, [t.S1, t.S2, t.S3], CFG.stage1.correction)
-    assert w[3] / w[6] == pytest.approx(100.0, rel=1e-9)  # w_alpha2 / w_Tx (VEHICLE.md)
+    assert w[3] / w[6] == pytest.approx(100.0, rel=1e-9)  # w_alpha2 / w_Tx (docs/readings.md)
     assert w[8] / w[6] == pytest.approx(2.0, rel=1e-9)  # w_Tz = 2 w_Tx
 
 
 def test_stage2_weight_ratio() -> None:
     t = CFG.strategy("strategy1").task("cruise")
     w = ahp.hierarchy_weights(t.stage2_group, [t.thrusts, t.deflections], CFG.stage2.correction)
-    assert w[:3] / w[3] == pytest.approx([1e-2, 1e-2, 1.5e-2], rel=1e-9)  # VEHICLE.md
+    assert w[:3] / w[3] == pytest.approx([1e-2, 1e-2, 1.5e-2], rel=1e-9)  # docs/readings.md
 
 
 def test_inconsistent_matrix_has_positive_cr() -> None:

@@ -30,7 +30,7 @@ from microraptor.plant import rigid_body_derivative
 
 TAU_REL_TOL = 0.10        # issue 3: measured time constant within 10 % of 1/K
 INVERSION_TOL = 1e-10     # Eq. 4 inverted then applied: rad/s^2
-SEPARATION = (3.0, 5.0)   # VEHICLE.md: factor 3-5 between successive loops
+SEPARATION = (3.0, 5.0)   # docs/readings.md: factor 3-5 between successive loops
 ONE_OVER_E = math.exp(-1.0)
 RATE_STEP = 0.05          # rad/s, small: the linearised loop
 
@@ -69,7 +69,7 @@ def test_default_gains_respect_loop_separation():
         for a in range(3):
             ratio = tc[outer][a] / tc[inner][a]
             assert SEPARATION[0] <= ratio <= SEPARATION[1], (inner, outer, ratio)
-    # the bands of VEHICLE.md (1/s)
+    # the bands of docs/readings.md (1/s)
     bands = {"rate": (8, 10), "attitude": (2.5, 3), "velocity": (0.6, 1.0), "position": (0.15, 0.25)}
     for loop, (lo, hi) in bands.items():
         for tau in tc[loop]:

@@ -31,7 +31,7 @@ from orchestration.variants import VARIANTS
 DEG = math.pi / 180
 TRACK_RMS, TRACK_MAX = 1.0, 3.0  # m
 DISTURBED_FACTOR = 3.0  # disturbed error within 3x the undisturbed one
-C1_TOL = 2.0  # N: vertical thrust against m g at 193.3 s (SCENARIOS.md C1)
+C1_TOL = 2.0  # N: vertical thrust against m g at 193.3 s (docs/readings.md C1)
 C1_ACCOUNTED_TOL = 0.3  # N: thrust + lift - m g against m a_up (the disturbance is off in these runs)
 RATE_TOL = 1e-9
 

@@ -93,7 +93,7 @@ def test_torque_free_spin_conserves_momentum_and_energy(backend):
 
 
 def test_hover_table_state_balances_weight_and_pitch():
-    # Strategy-1 table row at t = 193.3 s (paper Table 2), SCENARIOS.md C1/C2.
+    # Strategy-1 table row at t = 193.3 s (paper Table 2), docs/readings.md C1/C2.
     Tx, Ty, Tz, l_T, m_T, n_T = effector_wrench(12.31, 12.22, 24.39, -81.75 * DEG, -89.31 * DEG,
                                                 0.28 * DEG, VP.geometry)
     assert -Tz == pytest.approx(MG, abs=1.5)
@@ -103,7 +103,7 @@ def test_hover_table_state_balances_weight_and_pitch():
 
 
 def test_level_cruise_lift_and_drag():
-    # SCENARIOS.md C4/C5: 26.9 m/s, alpha about 0: lift about m g, drag 10.5-12.5 N.
+    # docs/readings.md C4/C5: 26.9 m/s, alpha about 0: lift about m g, drag 10.5-12.5 N.
     tr = trim((26.9, 0.0, 0.0), fan_on=False)
     out = dict(zip(OUTPUT_NAMES, __import__("microraptor.plant", fromlist=["outputs"]).outputs(
         tr.state.x, tr.state.a), strict=False))

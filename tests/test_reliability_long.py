@@ -59,7 +59,7 @@ def test_identical_inputs_and_seed_give_identical_results_across_processes(
         tmp_path: Path, built_fmus: dict[str, Path]) -> None:
     """The full closed loop, Example 1 with the seeded Eq. 22 disturbance, in processes with other hash seeds.
 
-    The plant starts on the reference (V0 = (1, 0, -2) m/s, SCENARIOS.md); the envelope is on.
+    The plant starts on the reference (V0 = (1, 0, -2) m/s, docs/readings.md); the envelope is on.
     """
     closed_loop(tmp_path, built_fmus, stop=2.0)
     common = ["loop.ssd", "--start", "Scenario.disturbance_on=true", "--start", "Plant.vx0=1", "--start",

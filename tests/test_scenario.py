@@ -19,11 +19,11 @@ from microraptor.scenario import (
 )
 from microraptor.signals import SCENARIO_OUTPUTS
 
-TABLE_TIMES = (117.0, 153.0, 193.3, 224.0, 260.2)   # SCENARIOS.md, Tables 2-3
+TABLE_TIMES = (117.0, 153.0, 193.3, 224.0, 260.2)   # docs/readings.md, Tables 2-3
 DERIV_TOL = 1e-6        # issue 3: velocity is the derivative of position to 1e-6
 FD_STEP = 1e-4          # s, central differences (truncation ~1e-9 here)
 EXACT = 1e-9            # closed forms against the paper's equations
-SPEC_FACT_TOL = 5e-3    # m/s: SCENARIOS.md quotes 1 and 31 m/s at rounded times
+SPEC_FACT_TOL = 5e-3    # m/s: docs/readings.md quotes 1 and 31 m/s at rounded times
 
 DATA = default_scenario_data()
 

@@ -1,4 +1,4 @@
-"""Stage 1 (Eq. 7 s.t. Eq. 2): the paper's steady optima (SCENARIOS.md C7) and the force balance."""
+"""Stage 1 (Eq. 7 s.t. Eq. 2): the paper's steady optima (docs/readings.md C7) and the force balance."""
 
 from __future__ import annotations
 

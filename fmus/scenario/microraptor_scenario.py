@@ -2,7 +2,7 @@
 
 ``scenario`` chooses the path: 1 = Example 1 (Eq. 21: sinusoidal V_cx between 1
 and 31 m/s, climb at 2 m/s for 40 s then altitude hold, 280 s), 2 = Example 2
-(lateral manoeuvre in transition flight at 40 m, the reading of SCENARIOS.md),
+(lateral manoeuvre in transition flight at 40 m, the reading of docs/readings.md),
 3 = hover hold.  Outputs: reference position, velocity and acceleration (NED,
 the acceleration is the feed-forward), ``fan_on`` and the disturbance forces
 (body axes).  ``disturbance_on`` adds Eq. 22, ``F_id = amp_i U_i sin(0.2 pi t)``

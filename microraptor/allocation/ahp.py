@@ -6,7 +6,7 @@ normalised geometric means of the rows (Eq. 10, 12); the group priorities carry
 the unit correction factors of Eq. 11; the weights are group priority times
 subordinate priority (Eq. 13).
 
-Self-correction (VEHICLE.md): when a variable leaves its range, its judgements
+Self-correction (docs/readings.md): when a variable leaves its range, its judgements
 within its group and its group's judgements are multiplied by ``factor`` (at most
 ``cap`` times the nominal), the matrices are rebuilt consistent from the
 priority vector (Eq. 8), and the correction relaxes back with time constant

@@ -1,7 +1,7 @@
 """The two-stage progressive optimal control allocator (paper Sections 4-5), one call per cycle.
 
 A control cycle is split in two halves because the controller's inner loops sit
-between them (DESIGN.md, signal flow):
+between them (docs/readings.md, section 8):
 
 1. :meth:`TwoStageAllocator.stage1` takes the translational demand
    (Vdot_des, chidot_des, gammadot_des), the measured state, the fan enable and

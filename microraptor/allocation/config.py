@@ -39,7 +39,7 @@ class VariableRange:
 
 @dataclass(frozen=True)
 class TaskMatrices:
-    """Judgement matrices of one flight task (inverted AHP scale, see VEHICLE.md)."""
+    """Judgement matrices of one flight task (inverted AHP scale, see docs/readings.md)."""
 
     group: Matrix
     S1: Matrix

@@ -20,8 +20,8 @@ class TranslationalDemand:
     flight-path frame.  Optionally the same demand as NED acceleration
     ``a_ned`` (m/s^2, gravity excluded) with the frame ``(gamma_k, chi_k)``
     (rad) the controller builds its attitude command on: then Eq. 2's left-hand
-    side is ``L_kg(gamma_k, chi_k) a_ned``, exact at every speed (VEHICLE.md's
-    robust reading), and stage 1 works in that frame.
+    side is ``L_kg(gamma_k, chi_k) a_ned``, exact at every speed (the robust reading
+    of docs/readings.md, section 4), and stage 1 works in that frame.
     """
 
     Vdot_des: float

@@ -62,7 +62,7 @@ def thrust_box(vp: VehicleParams, fan_active: bool) -> tuple[tuple[float, float,
     # nozzle range inside (-180, 180) deg: cos is smallest at the end farther from 0
     cos_min = min(math.cos(e.delta_min), math.cos(e.delta_max))
     tx = (2 * e.T_max * min(cos_min, 0.0), 2 * e.T_max)
-    # Ty stays free with the fan on: its range is the self-correction's (Section 4.2, VEHICLE.md)
+    # Ty stays free with the fan on: its range is the self-correction's (Section 4.2, docs/readings.md)
     ty = math.inf if fan_active else 0.0
     tz_lo = -2 * e.T_max * max(-math.sin(e.delta_min), 0.0) - (f.T_max if fan_active else 0.0)
     tz_hi = 2 * e.T_max * max(math.sin(e.delta_max), 0.0)
