@@ -241,6 +241,9 @@ def _pair(results: dict[str, np.ndarray], base: str) -> tuple[np.ndarray | None,
     return results.get(base), results.get(f"{base}_disturbed")
 
 
+FIG8_MIN_Y_SPAN = 40.0  # m: the least lateral extent Fig. 8 shows
+
+
 def figures(results: dict[str, np.ndarray], out: Path) -> list[Path]:
     """The paper's figures (one PNG each) from whatever runs are present."""
     plt = _plt()
@@ -270,6 +273,10 @@ def figures(results: dict[str, np.ndarray], out: Path) -> list[Path]:
         ax.set_xlabel("x north (m)")
         ax.set_ylabel("y east (m)")
         ax.set_zlabel("altitude -z (m)")
+        lo, hi = ax.get_ylim()  # a drift of centimetres autoscaled to the full height reads as a swerve
+        if hi - lo < FIG8_MIN_Y_SPAN:
+            mid = 0.5 * (lo + hi)
+            ax.set_ylim(mid - 0.5 * FIG8_MIN_Y_SPAN, mid + 0.5 * FIG8_MIN_Y_SPAN)
         ax.set_title("Fig. 8: flight path, Example 1")
         ax.legend()
         save(fig, "fig08_flight_path.png")
@@ -344,56 +351,54 @@ def figures(results: dict[str, np.ndarray], out: Path) -> list[Path]:
     for tag, res, times in (("example1", s1, TABLE_TIMES_1), ("example1_strategy2", s2, TABLE_TIMES_1),
                             ("example2", results.get("example2"), TABLE_TIMES_2)):
         if res is not None:
-            save(attitude_figure(plt, res, times, tag), f"fig{13 if 'example1' in tag else 15}_attitude_{tag}.png")
+            number = 13 if "example1" in tag else 15
+            save(attitude_figure(plt, res, times, tag, number), f"fig{number}_attitude_{tag}.png")
     # Fig. 14: Example 2 histories
     e2 = results.get("example2")
     if e2 is not None:
-        fig, axs = plt.subplots(3, 2, figsize=(12, 10))
+        fig, axs = plt.subplots(3, 2, figsize=(14, 10))
         t = e2["time"]
         axs[0][0].plot(e2["Scenario.y_c"], e2["Scenario.x_c"], "k--", label="reference")
         axs[0][0].plot(e2["Plant.y"], e2["Plant.x"], label="flight")
         axs[0][0].set_xlabel("y east (m)")
         axs[0][0].set_ylabel("x north (m)")
         axs[0][0].set_title("(a) path, top view")
-        axs[0][0].legend()
         for a_ in "xyz":
             axs[0][1].plot(t, e2[f"Plant.v{a_}"], label=f"v{a_}")
             axs[0][1].plot(t, e2[f"Scenario.v{a_}_c"], "k--", lw=0.8)
         axs[0][1].set_ylabel("velocity (m/s, NED)")
         axs[0][1].set_title("(b, c) velocities (dashed: reference)")
-        axs[0][1].legend()
         for n in ("phi", "theta", "psi", "chi"):
             axs[1][0].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
         axs[1][0].set_ylabel("angle (deg)")
         axs[1][0].set_title("(d) attitude and course")
-        axs[1][0].legend()
         for n in ("alpha", "beta", "mu"):
             axs[1][1].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
         axs[1][1].set_ylabel("angle (deg)")
         axs[1][1].set_title("wind angles")
-        axs[1][1].legend()
         for n in ("T_L", "T_R", "T_F"):
             axs[2][0].plot(t, e2[f"Plant.{n}"], label=n)
         axs[2][0].set_ylabel("thrust (N)")
         axs[2][0].set_title("(e) thrusts")
-        axs[2][0].legend()
         for n in ("delta_L", "delta_R", "delta_F"):
             axs[2][1].plot(t, np.asarray(e2[f"Plant.{n}"]) * DEG, label=n)
         axs[2][1].set_ylabel("deflection (deg)")
         axs[2][1].set_title("(f) nozzles and vane")
-        axs[2][1].legend()
         for row in axs[1:]:
             for a in row:
                 a.set_xlabel("time (s)")
                 a.grid(True, alpha=0.3)
         axs[0][1].set_xlabel("time (s)")
+        for row in axs:  # legends beside their panels: inside they cover the curves
+            for a in row:
+                a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
         fig.suptitle("Fig. 14: Example 2, lateral manoeuvre in transition flight")
         save(fig, "fig14_example2.png")
     return paths
 
 
-def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str) -> Any:
-    """Side and top views of the body x axis and the three thrust vectors at the given times."""
+def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str, number: int) -> Any:
+    """Fig. ``number``: side and top views of the body x axis and the three thrust vectors at the given times."""
     from microraptor import frames
 
     fig, axs = plt.subplots(2, len(times), figsize=(3.0 * len(times), 6.0))
@@ -415,12 +420,15 @@ def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str) -> 
         for row, (i, j, xl, yl) in enumerate(views):
             a = axs[row][k]
             sgn_j = -1.0 if j == 2 else 1.0
-            a.plot([tail[i], nose[i]], [sgn_j * tail[j], sgn_j * nose[j]], "k-", lw=4)
-            a.plot([-wing[i], wing[i]], [-sgn_j * wing[j], sgn_j * wing[j]], "k-", lw=1.5)
-            for (p, f), col in zip(jets, ("tab:blue", "tab:orange", "tab:green"), strict=True):
+            # the body drawn light and under the arrows: in a side view the engines' jets lie along it
+            a.plot([tail[i], nose[i]], [sgn_j * tail[j], sgn_j * nose[j]], "-", color="0.6", lw=4, zorder=1)
+            a.plot([-wing[i], wing[i]], [-sgn_j * wing[j], sgn_j * wing[j]], "-", color="0.6", lw=1.5, zorder=1)
+            # T_L drawn wide under T_R: in a side view the two engines' jets lie on one line
+            for (p, f), col, width, z in zip(jets, ("tab:blue", "tab:orange", "tab:green"), (0.03, 0.012, 0.012),
+                                             (3, 4, 4), strict=True):
                 s = 0.02  # m per N
-                a.arrow(p[i], sgn_j * p[j], s * f[i], sgn_j * s * f[j], color=col, width=0.01,
-                        length_includes_head=True)
+                a.arrow(p[i], sgn_j * p[j], s * f[i], sgn_j * s * f[j], color=col, width=width,
+                        length_includes_head=True, zorder=z)
             a.set_xlim(-1, 1)
             a.set_ylim(-1, 1)
             a.set_aspect("equal")
@@ -428,7 +436,8 @@ def attitude_figure(plt: Any, res: np.ndarray, times: list[float], tag: str) -> 
             a.set_ylabel(yl, fontsize=8)
             a.tick_params(labelsize=7)
         axs[0][k].set_title(f"t = {t:g} s\nV = {g['V']:.1f} m/s, alpha = {g['alpha'] * DEG:.1f} deg", fontsize=8)
-    fig.suptitle(f"Attitude and thrust vectors (blue T_L, orange T_R, green T_F; 0.02 m/N), {tag}", fontsize=10)
+    fig.suptitle(f"Fig. {number}: attitude and thrust vectors at the table times, {tag} (blue T_L, orange T_R, "
+                 "green T_F; 0.02 m/N)", fontsize=10)
     return fig
 
 
@@ -455,10 +464,53 @@ def compare_table(res: np.ndarray, key: str) -> tuple[str, list[dict[str, Any]]]
     return _md_table(header, rows), recs
 
 
+VANE_STOP_MARGIN = 0.1 / DEG  # rad: the vane is "on its stop" within 0.1 deg of it
+
+
+def allocation_health(res: np.ndarray) -> dict[str, float]:
+    """Shares of the run's cycles (%): the vane on its stop, stage 2 missing its demand, a solver
+    that failed (a stage that fell back to its last feasible command), and stage 1 asking for more
+    side force than the vane makes at the fan's measured thrust."""
+    n = max(len(res), 1)
+    vane = np.abs(np.asarray(res["Plant.delta_F"])) >= _limits().vane - VANE_STOP_MARGIN
+
+    def share(mask: Any) -> float:
+        return 100.0 * float(np.count_nonzero(mask)) / n
+
+    names = res.dtype.names or ()
+    unmet = (~np.asarray(res["Allocator.stage2_success"], bool) if "Allocator.stage2_success" in names
+             else np.zeros(n, bool))
+    failed = np.zeros(n, bool)
+    for col in ("Allocator.stage1_fallback", "Allocator.stage2_fallback"):
+        if col in names:
+            failed |= np.asarray(res[col], bool)
+    reach = np.abs(np.asarray(res["Plant.T_F"])) * math.sin(_limits().vane)
+    beyond = (np.abs(np.asarray(res["Allocator.Ty_c"])) > reach + 1e-6 if "Allocator.Ty_c" in names
+              else np.zeros(n, bool))
+    return {"vane_on_stop": share(vane), "stage2_unmet": share(unmet), "solver_failed": share(failed),
+            "beyond_vane": share(beyond)}
+
+
+def table_fit(res: np.ndarray, key: str) -> dict[str, float]:
+    """Sum over the table's rows of |simulated - paper| for each quantity (deg or N)."""
+    cols = PAPER[key]["columns"]
+    out = dict.fromkeys(cols, 0.0)
+    for prow in PAPER[key]["rows"]:
+        sim = table_rows(res, [prow[0]], cols)[0]
+        for c, s_, p_ in zip(cols, sim, prow[1:], strict=True):
+            out[c] += abs(s_ - p_)
+    return out
+
+
 def analyse(results: dict[str, np.ndarray]) -> dict[str, Any]:
     """Every figure of merit of the report (also used by the tests)."""
     a: dict[str, Any] = {"tracking": {k: tracking(r) for k, r in results.items()},
-                         "limits": {k: limit_violations(r) for k, r in results.items()}}
+                         "limits": {k: limit_violations(r) for k, r in results.items()},
+                         "health": {k: allocation_health(r) for k, r in results.items()}}
+    for key, base in (("table2", "example1_strategy1"), ("table3", "example1_strategy2"), ("table4", "example2")):
+        for k in (base, f"{base}_disturbed"):
+            if k in results:
+                a.setdefault("fit", {})[(key, k)] = table_fit(results[k], key)
     for k in ("example1_strategy1", "example1_strategy2"):
         if k in results and results[k]["time"][-1] >= 193.3:  # a diverged run may have stopped before
             a[f"C1_{k}"] = vertical_balance(results[k], 193.3)
@@ -467,29 +519,34 @@ def analyse(results: dict[str, np.ndarray]) -> dict[str, Any]:
 
 def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]], figs: list[Path],
            out: Path) -> Path:
+    """``out/report.md`` from every run whose results are in ``out``: each section from its runs."""
     a = analyse(results)
     lines = ["# Microraptor: the paper's simulation examples, reproduced through the FMU co-simulation", "",
              "Each run: the four FMUs (scenario, NDI controller, two-stage allocator, plant) of "
              "`build/ssp/<variant>.ssp`, our fixed-step Gauss-Seidel master at 100 Hz. Angles in deg, "
-             "forces in N, positions in m.", "", "## Runs and tracking", ""]
+             "forces in N, positions in m. Every number below is computed from the runs' result files.",
+             "", "## Runs and tracking", ""]
     rows = []
     for v in VARIANTS:
         if v.name not in results:
             continue
-        tr = a["tracking"][v.name]
+        tr, h = a["tracking"][v.name], a["health"][v.name]
         s = summaries.get(v.name, {})
         status = "completed" if not s or s.get("ok") else f"stopped: {s.get('error')}"
         rows.append([v.name, v.title, tr["rms"], tr["max"], tr["t_max"],
                      "none" if not a["limits"][v.name] else "; ".join(a["limits"][v.name]),
+                     f"{h['vane_on_stop']:.1f}", f"{h['stage2_unmet']:.1f}", f"{h['solver_failed']:.1f}",
                      f"{s.get('wall', float('nan')):.1f} s" if s else "-", status])
     lines += [_md_table(["variant", "what", "position error RMS (m)", "max (m)", "at t (s)",
-                         "effector limit violations", "wall time", "run"], rows), ""]
-    for key, var, title in (("table2", "example1_strategy1", "Table 2: strategy 1"),
-                            ("table3", "example1_strategy2", "Table 3: strategy 2"),
-                            ("table4", "example2", "Table 4: Example 2")):
-        if var in results:
-            md, _ = compare_table(results[var], key)
-            lines += [f"## {title} (simulated / paper / difference)", "", md, ""]
+                         "effector limit violations", "vane on its stop (%)", "stage 2 unmet (%)",
+                         "solver failed (%)", "wall time", "run"], rows), ""]
+    for key, base, title in (("table2", "example1_strategy1", "Table 2: strategy 1"),
+                             ("table3", "example1_strategy2", "Table 3: strategy 2")):
+        lines += _example1_table_section(results, a, key, base, title)
+    if "example2" in results:
+        md, _ = compare_table(results["example2"], "table4")
+        lines += ["## Table 4: Example 2 (simulated / paper / difference)", "", md, "",
+                  *table4_differences(results["example2"]), ""]
     for k in ("example1_strategy1", "example1_strategy2"):
         c1 = a.get(f"C1_{k}")
         if c1:
@@ -500,10 +557,133 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
             lines += [f"C9 ({k}): {mirror_text(results[k], table)}", ""]
     lines += ["## Figures", ""]
     lines += [f"![{p.stem}]({p.name})" for p in figs]
-    lines += ["", "## What matches the paper and what does not", "", COMPARISON_TEXT]
+    lines += ["", "## What matches the paper and what does not", "", *conclusions(results, a)]
     p = out / "report.md"
     p.write_text("\n".join(lines) + "\n")
     return p
+
+
+def _example1_table_section(results: dict[str, np.ndarray], a: dict[str, Any], key: str, base: str,
+                            title: str) -> list[str]:
+    """Table 2 or 3: the undisturbed and the disturbed run beside the paper, and which fits better."""
+    runs = [(k, lab) for k, lab in ((base, "undisturbed"), (f"{base}_disturbed", "disturbed")) if k in results]
+    if not runs:
+        return []
+    cols = PAPER[key]["columns"]
+    header = ["t (s)"] + [f"{c} {' / '.join(lab for _, lab in runs)} / paper" for c in cols]
+    body = []
+    for prow in PAPER[key]["rows"]:
+        sims = [table_rows(results[k], [prow[0]], cols)[0] for k, _ in runs]
+        body.append([f"{prow[0]:g}"] + [" / ".join([*(f"{sim[j]:.2f}" for sim in sims), f"{prow[1 + j]:g}"])
+                                         for j in range(len(cols))])
+    out = [f"## {title} (simulated {' / '.join(lab for _, lab in runs)} / paper)", "", _md_table(header, body), ""]
+    fits = {lab: a["fit"][(key, k)] for k, lab in runs}
+    out.append("Sum over the rows of |simulated - paper|: " + "; ".join(
+        f"{lab}: " + ", ".join(f"{c} {v:.2f}" for c, v in fit.items()) for lab, fit in fits.items()) + ".")
+    if len(runs) == 2:
+        better = [c for c in cols if fits["disturbed"][c] < fits["undisturbed"][c]]
+        out.append(f"The disturbed run is the closer in {len(better)} of {len(cols)} quantities"
+                   + (f" ({', '.join(better)})" if better else "") + ".")
+        out.append(pair_difference_test(results[base], results[f"{base}_disturbed"], key))
+    return [*out, ""]
+
+
+def pair_difference_test(clean: np.ndarray, disturbed: np.ndarray, key: str) -> str:
+    """C9's test between the two runs: whose mirror-pair differences of T_L + T_R are the paper's."""
+    rows = paper_rows(key)
+    parts, closer = [], 0
+    def engines(res: np.ndarray, t: float) -> float:
+        return at(res, "Plant.T_L", t) + at(res, "Plant.T_R", t)
+
+    for t1, t2 in MIRROR_PAIRS:
+        paper = (rows[t2]["T_L"] + rows[t2]["T_R"]) - (rows[t1]["T_L"] + rows[t1]["T_R"])
+        u, d = engines(clean, t2) - engines(clean, t1), engines(disturbed, t2) - engines(disturbed, t1)
+        closer += abs(d - paper) < abs(u - paper)
+        parts.append(f"{t2:g} s less {t1:g} s: undisturbed {u:+.2f} N, disturbed {d:+.2f} N, paper {paper:+.2f} N")
+    verdict = {0: "the undisturbed run's pairs are the closer at both", 1: "each run is the closer at one pair",
+               2: "the disturbed run's pairs are the closer at both"}[closer]
+    return f"C9 pair difference of T_L + T_R ({'; '.join(parts)}): {verdict}."
+
+
+def table4_differences(res: np.ndarray) -> list[str]:
+    """Each Table 4 difference, said with the numbers that explain it."""
+    from microraptor.params import default_params
+
+    geo = default_params().geometry
+    out = []
+    for t, row in paper_rows("table4").items():
+        sim = dict(zip(PAPER["table4"]["columns"], table_rows(res, [t], PAPER["table4"]["columns"])[0],
+                       strict=True))
+
+        def yaw(r: dict[str, float]) -> tuple[float, float]:
+            """The vane's yawing moment and the engines' (N m), Eq. 14's n_T split in two."""
+            vane = r["T_F"] * math.sin(r["delta_F"] / DEG) * geo.d_xf
+            engines = (r["T_L"] * math.cos(r["delta_L"] / DEG) - r["T_R"] * math.cos(r["delta_R"] / DEG)) * geo.d_yt
+            return vane, engines
+
+        (v_sim, e_sim), (v_pap, e_pap) = yaw(sim), yaw(row)
+        out.append(
+            f"At {t:g} s (airspeed {at(res, 'Plant.V', t):.1f} m/s, the path's lateral acceleration "
+            f"{at(res, 'Scenario.ay_c', t):+.1f} m/s^2): alpha {sim['alpha']:.1f} against {row['alpha']:g} deg, T_F "
+            f"{sim['T_F']:.1f} against {row['T_F']:g} N. The lateral force: bank mu {sim['mu']:+.1f} (paper "
+            f"{row['mu']:+g}) and sideslip beta {sim['beta']:+.1f} (paper {row['beta']:+g}) deg, with the vane at "
+            f"{sim['delta_F']:+.1f} deg (paper {row['delta_F']:+.2f}). The vane's yawing moment, "
+            f"{v_sim:+.2f} N m (paper {v_pap:+.2f}), is held by the engines' {e_sim:+.2f} N m (paper {e_pap:+.2f}): "
+            f"hence T_L / T_R {sim['T_L']:.1f} / {sim['T_R']:.1f} N (paper {row['T_L']:g} / {row['T_R']:g}) and "
+            f"the nozzles {sim['delta_L']:.1f} / {sim['delta_R']:.1f} deg (paper {row['delta_L']:g} / "
+            f"{row['delta_R']:g})"
+            + ("; the paper's row makes its side force with sideslip and needs almost no vane."
+               if abs(row["beta"]) > abs(sim["beta"]) and abs(row["delta_F"]) < 1.0 else "."))
+    return out
+
+
+def conclusions(results: dict[str, np.ndarray], a: dict[str, Any]) -> list[str]:
+    """The report's closing findings, each sentence from the runs' numbers."""
+    out = []
+    tr = a["tracking"]
+    if tr:
+        worst = max(tr, key=lambda k: tr[k]["max"])
+        out.append(f"- Tracking: position error RMS {min(v['rms'] for v in tr.values()):.2f}-"
+                   f"{max(v['rms'] for v in tr.values()):.2f} m over the {len(tr)} runs, the largest error "
+                   f"{tr[worst]['max']:.2f} m ({worst} at {tr[worst]['t_max']:.1f} s).")
+    for base in ("example1_strategy1", "example1_strategy2"):
+        d = f"{base}_disturbed"
+        if base in tr and d in tr:
+            out.append(f"- {base}: the Eq. 22 disturbance takes the error from {tr[base]['rms']:.2f} to "
+                       f"{tr[d]['rms']:.2f} m RMS ({tr[d]['rms'] / tr[base]['rms']:.1f}x) and from "
+                       f"{tr[base]['max']:.2f} to {tr[d]['max']:.2f} m at most.")
+    for k in ("example1_strategy1", "example1_strategy2"):
+        c1 = a.get(f"C1_{k}")
+        if c1:
+            out.append(f"- C1 ({k}, 193.3 s): the thrust holds {c1['thrust_up']:.1f} N of the {c1['weight']:.2f} N "
+                       f"weight (paper 48.8 N), lift {c1['aero_up']:.1f} N.")
+    if "example1_strategy2" in results:
+        s2 = results["example1_strategy2"]
+        lim = _limits()
+        share = 100.0 * max(at(s2, "Plant.T_L", 193.3), at(s2, "Plant.T_R", 193.3)) / lim.T_max
+        out.append(f"- Strategy 2 hovers at alpha {at(s2, 'Plant.alpha', 193.3) * DEG:.1f} deg (paper 84.15) with "
+                   f"an engine at {share:.0f} % of {lim.T_max:g} N (paper 95-96 %) and the fan at "
+                   f"{at(s2, 'Plant.T_F', 193.3):.2f} N (paper 1.73 N).")
+    for (key, run), fit in a.get("fit", {}).items():
+        if key == "table4":
+            continue
+        forces = sorted((c for c in fit if c.startswith("T_")), key=lambda c: -fit[c])
+        angles = sorted((c for c in fit if not c.startswith("T_")), key=lambda c: -fit[c])
+        out.append(f"- {key} against {run}: summed over the rows, the forces differ by "
+                   + ", ".join(f"{c} {fit[c]:.1f}" for c in forces) + " N and the angles by "
+                   + ", ".join(f"{c} {fit[c]:.1f}" for c in angles) + " deg.")
+    for k, h in a["health"].items():
+        if h["vane_on_stop"] > 2.0 or h["stage2_unmet"] > 2.0:
+            out.append(f"- {k}: the vane sits on its stop {h['vane_on_stop']:.1f} % of the run and stage 2 misses "
+                       f"its demand in {h['stage2_unmet']:.1f} % of the cycles; in {h['beyond_vane']:.1f} % of the "
+                       "cycles stage 1 asked for more side force than the vane makes at the fan's thrust "
+                       "(|Ty_c| > T_F sin 12 deg).")
+    out += ["", "Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates "
+            "or sampling time; the vehicle data here are the derived and estimated set of docs/readings.md, and "
+            "Example 2's path is a reading of the paper's words and Table 4 (docs/readings.md, section 6). The "
+            "disturbance is random (seeded here), so the disturbed runs differ from the paper's in their details "
+            "by construction."]
+    return out
 
 
 MIRROR_PAIRS = ((117.0, 260.2), (153.0, 224.0))
@@ -545,47 +725,20 @@ def mirror_text(res: np.ndarray, table: str) -> str:
     return "; ".join(parts) + "."
 
 
-COMPARISON_TEXT = """\
-What matches. Every run tracks its path within 1 m RMS and 3 m maximum, and the Eq. 22
-disturbance (seed 2024) leaves both strategies within 3x of their undisturbed error (the run
-table above). The balances: at 193.3 s both strategies hold the weight with the thrust system
-(C1: about 48.9-49.0 N up against the paper's 48.8 N, the rest aerodynamic lift), strategy 1 with
-the nozzles turned down near -88 deg and the fan carrying half the weight (C2), strategy 2 standing
-at alpha near 84 deg with the engines at 93-99 % of 25.5 N (C3). The trends of Tables 2 and 3: the
-strategy-1 hover row agrees within about 0.1 N and 1 deg in alpha, the strategy-2 rows at 153 and
-193.3 s within about 1 deg in alpha; the strategy-2 hover holds its lateral position with the
-vane's side force and balances the vane's yawing moment with differential thrust, as the
-paper's row does (vane -3.9 deg, 0.3 N between the engines), ours with the vane at its stop and
-1.6 N between the engines (there stage 2 misses stage 1's side force, 1.24 N asked against the
-0.41 N the vane reaches at the fan thrust the pitch balance allows, from 177 to 232 s); cruise
-rows (117 and 260.2 s) fly on both engines with alpha near 0; the fan is off in strategy 2 from
-60 to 130 s. Every effector stays inside its position and rate limits in every run.
-
-What does not. The split between left and right engine and the vane angle differ most: the
-allocation is nearly indifferent to them in this model. The nozzles at cruise sit a few degrees
-up instead of slightly down, to balance the idling fan's pitching moment at the nose. The
-symmetry C9 holds for alpha (within the paper's own differences) but not for the thrust: on the
-Eq. 21 path the vehicle decelerates at 0.34 m/s^2 at 117 s and accelerates at 0.34 m/s^2 at
-260.2 s, so the cruise thrust differs by m a = 3.4 N (1.75 N an engine) where the paper's table
-shows 0.7 N, and at 153 s (-0.46 m/s^2) and 224 s (+0.46 m/s^2) the nozzles differ by 11 deg
-where the paper shows 6.5 deg. The C9 lines above show it: the thrust difference is the path's
-m a, and what is left agrees within the paper's pair differences; the paper's own cruise pair
-(nozzles within 3 deg of 0, so T_L + T_R is the forward thrust) differs by 1.4-1.5 N, less than
-half the 3.4 N its path's acceleration takes at m = 5 kg (Table 1). Table 4 differs most: the
-Example 2 path is a reading of the paper's words (amplitude 9 m/s, inside the reading's 8-12 m/s,
-chosen so that A w matches Table 4's +3 m/s^2); the paper's vehicle flies it with 21-25 deg of
-sideslip, ours with bank, and with a larger amplitude (10 m/s and up) the path asks for more
-deceleration along the track (2.45 m/s^2 at 15 s) than drag and tilted thrust give this model at
-14-19 m/s. The airframe has no fin: with the fan idle or off the engines' differential thrust is
-its only yawing moment, so the allocation keeps a small reserve of forward thrust
-(stage1.yaw_reserve_beta); without it, disturbed strategy 2 lost yaw control under some
-disturbance draws where drag alone decelerates and both engines came to rest, and with it
-Example 2, which needs every bit of deceleration, tracks with less margin.
-
-Why. The paper gives no aerodynamic data, inertia, geometry beyond Table 1, gains, actuator rates
-or sampling time; the vehicle data here are the derived and estimated set of docs/readings.md, and the
-Example 2 path is a reading of the paper's words. The disturbance is random (seeded here), so the
-disturbed runs differ from the paper's in their details by construction."""
+def _kept_summaries(out: Path, new: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The run summaries on record in ``out/runs.json`` with ``new`` over them (written back)."""
+    path = out / "runs.json"
+    try:
+        kept = json.loads(path.read_text()) if path.exists() else {}
+    except (OSError, ValueError):
+        kept = {}
+    kept.update(new)
+    if new:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".partial")
+        tmp.write_text(json.dumps(kept, indent=1))
+        tmp.replace(path)
+    return kept
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -621,9 +774,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"paper: interrupted: {kept} of {len(chosen)} co-simulations finished, results in {a.out}; "
                   "--resume runs the others", file=sys.stderr)
             return 128 + interrupted
-    results = load_results(a.out, chosen)
+    on_record = _kept_summaries(a.out, summaries)
+    results = load_results(a.out, list(VARIANTS))  # every run on record: --variants re-runs only its own
     figs = figures(results, a.out)
-    rep = report(results, summaries, figs, a.out)
+    rep = report(results, on_record, figs, a.out)
     an = analyse(results)
     print(f"results in {a.out}: {len(results)} runs (Parquet), {len(figs)} figures, report {rep}")
     for k, tr in an["tracking"].items():

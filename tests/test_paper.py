@@ -7,6 +7,7 @@ variants through the four FMUs) into a temporary folder; the tests read its Parq
 from __future__ import annotations
 
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -36,7 +37,8 @@ C1_ACCOUNTED_TOL = 0.3  # N: thrust + lift - m g against m a_up (the disturbance
 RATE_TOL = 1e-9
 
 @pytest.fixture(scope="session")
-def paper(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, np.ndarray]:
+def paper_out(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The README's main job, once: its output folder."""
     ssp = next(iter(ssp_archives.values())).parent
     out = tmp_path_factory.mktemp("results")
     proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--ssp-dir", str(ssp), "--out", str(out)],
@@ -48,7 +50,47 @@ def paper(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactor
     assert all("diverged" in ln for ln in failures), failures
     for name in ("report.md", "fig08_flight_path.png", "fig12_engine_states_strategy2.png", "fig14_example2.png"):
         assert (out / name).exists(), name
-    return load_results(out, list(VARIANTS))
+    return out
+
+
+@pytest.fixture(scope="session")
+def paper(paper_out: Path) -> dict[str, np.ndarray]:
+    return load_results(paper_out, list(VARIANTS))
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_the_report_says_what_the_runs_say(paper_out: Path, paper) -> None:
+    """Every number of the run table and of the tracking finding is the runs' own."""
+    text = (paper_out / "report.md").read_text()
+    a = analyse(paper)
+    for name, h in a["health"].items():
+        row = next(line for line in text.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert [float(c) for c in cells[6:9]] == pytest.approx(
+            [h["vane_on_stop"], h["stage2_unmet"], h["solver_failed"]], abs=0.051), (name, cells)
+    rms = [tr["rms"] for tr in a["tracking"].values()]
+    assert f"position error RMS {min(rms):.2f}-{max(rms):.2f} m over the {len(rms)} runs" in text
+    for table in ("Table 2", "Table 3"):  # both runs beside the paper, and which fits better
+        assert f"## {table}: strategy" in text and "(simulated undisturbed / disturbed / paper)" in text
+    assert text.count("C9 pair difference of T_L + T_R") == 2
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_remaking_one_variant_keeps_the_others_in_the_report(paper_out: Path, tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    shutil.copytree(paper_out, out)
+    before = (out / "report.md").read_text()
+    proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--out", str(out), "--skip-run",
+                           "--variants", "example2"], capture_output=True, text=True, env=fresh_env(), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    after = (out / "report.md").read_text()
+    for section in ("## Table 2", "## Table 3", "## Table 4", "C1 (example1_strategy1"):
+        assert section in after, section
+    for v in VARIANTS:
+        assert f"| {v.name} |" in after, v.name
+    assert after == before  # the same results give the same report
 
 
 @pytest.mark.slow
