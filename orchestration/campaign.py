@@ -583,6 +583,9 @@ def run_seed(master_seed: int, sample: int) -> int:
 def _model_variables(path: Path) -> dict[str, Any]:
     from fmpy import read_model_description
 
+    from .master import inspect_fmu_archive
+
+    inspect_fmu_archive(path, "campaign")  # bounded and secure before fmpy reads it
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain exceptions
