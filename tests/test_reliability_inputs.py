@@ -190,12 +190,17 @@ NAMES = ['say "hi"', "a,b", "100%s%n", "x;y", "R&D", "a<b", "Flügel", "x/../../
 """Element names SSP allows (any string): each reaches an FMU, a folder name and a result column safely."""
 
 
-def test_any_element_name_runs_and_names_its_columns(built_fmus: dict[str, Path], tmp_path: Path) -> None:
-    folder = tmp_path / "sys"
+def _scenarios_named(folder: Path, fmu: Path, names: list[str]) -> Path:
+    """An SSD folder with one Scenario FMU element of each of ``names``."""
     folder.mkdir()
-    (folder / "Scenario.fmu").write_bytes(built_fmus["Scenario"].read_bytes())
-    (folder / "SystemStructure.ssd").write_text(_ssd("".join(_component(n, "Scenario.fmu") for n in NAMES)),
+    (folder / "Scenario.fmu").write_bytes(fmu.read_bytes())
+    (folder / "SystemStructure.ssd").write_text(_ssd("".join(_component(n, "Scenario.fmu") for n in names)),
                                                 encoding="utf-8")
+    return folder
+
+
+def test_any_element_name_runs_and_names_its_columns(built_fmus: dict[str, Path], tmp_path: Path) -> None:
+    folder = _scenarios_named(tmp_path / "sys", built_fmus["Scenario"], NAMES)
     work = tmp_path / "work"
     work.mkdir()
     proc = cli(["run", str(folder), "--step-size", "0.01", "--output-file", "r.csv", "--no-progress", "--quiet"],
@@ -245,11 +250,7 @@ def test_our_fmus_accept_any_instance_name_in_the_native_host(built_fmus: dict[s
 @pytest.mark.fmu
 def test_our_fmus_accept_any_instance_name_under_libcosim(built_fmus: dict[str, Path], tmp_path: Path) -> None:
     # libcosim passes each SSD element's name as the instanceName
-    folder = tmp_path / "sys"
-    folder.mkdir()
-    (folder / "Scenario.fmu").write_bytes(built_fmus["Scenario"].read_bytes())
-    (folder / "SystemStructure.ssd").write_text(_ssd("".join(_component(n, "Scenario.fmu") for n in HOST_NAMES)),
-                                                encoding="utf-8")
+    folder = _scenarios_named(tmp_path / "sys", built_fmus["Scenario"], HOST_NAMES)
     out = tmp_path / "lc.npz"
     proc = subprocess.run([sys.executable, "-m", "orchestration.libcosim_run", str(folder), "0.05", str(out),
                            *(f"{n}.x_c" for n in HOST_NAMES)], cwd=tmp_path, env=fresh_env(),
