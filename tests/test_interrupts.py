@@ -1,7 +1,7 @@
 """SIGINT and SIGTERM during ``microraptor run``: the run stops at the next communication point.
 
 Every FMU is terminated and freed, the rows recorded so far are in the output file (CSV or
-Parquet, renamed from ``<output>.partial``), one line says when, and the exit status is the
+Parquet, renamed from the run's own ``<output>.<unique>.partial``), one line says when, and the exit status is the
 shell's for the signal (130, 143).
 """
 
@@ -55,7 +55,7 @@ def test_a_signal_stops_the_run_and_keeps_what_it_recorded(ssp_archives: dict[st
     assert m, text[-3000:]
     assert m.group(3) == str(out) and stopped < 60  # the next communication point, then the FMUs' teardown
     result = read_csv(out) if suffix == "csv" else read_parquet(out)
-    assert not out.with_name(out.name + ".partial").exists()
+    assert not list(out.parent.glob(f"{out.name}*.partial"))  # the run's partial file became the output
     t = np.asarray(result["time"])
     assert len(t) > 1 and t[0] == 0.0 and t[-1] == pytest.approx(float(m.group(1))) == pytest.approx(float(m.group(2)))
     assert np.all(np.diff(t) > 0) and np.all(np.isfinite(np.asarray(result["Plant.x"])))
