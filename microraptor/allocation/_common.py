@@ -1,4 +1,4 @@
-"""Helpers shared by the two stages: back-end cache and finite checks."""
+"""Helpers shared by the two stages: back-end cache, finite checks, tolerances and the acceptance test."""
 
 from __future__ import annotations
 
@@ -9,8 +9,12 @@ from typing import Any
 import numpy as np
 
 from ..codegen import bind
-from .backends import NLPBackend, NLPDefinition, make_backend
+from .backends import NLPBackend, NLPDefinition, NLPSolution, make_backend, primal_violation
 from .config import AllocationConfig
+
+FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
+EXACT_TOL = 1e-7  # N, N m: largest miss of an exact answer (stage 1's Eq. 2, stage 2's wrench)
+STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 
 _CACHE: dict[tuple[Any, ...], NLPBackend] = {}
 
@@ -56,3 +60,17 @@ def all_finite(values: Iterable[float]) -> bool:
 def finite_array(a: np.ndarray) -> bool:
     """All entries finite (a sum is finite exactly when every term is, barring overflow)."""
     return math.isfinite(float(np.sum(a)))
+
+
+def acceptable(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray, allow_stall: bool = True
+               ) -> bool:
+    """A usable answer: converged, or (``allow_stall``) stalled at a point feasible to FEAS_TOL.
+
+    Both stages solve elastic problems, so every stall point satisfies the bounds and the
+    constraints with their slacks; the status is reported as is.
+    """
+    if not finite_array(sol.x):
+        return False
+    if sol.success:
+        return True
+    return allow_stall and sol.status in STALL_STATUSES and primal_violation(nlp, sol, lbx, ubx) <= FEAS_TOL

@@ -24,9 +24,9 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from . import ahp
-from ._common import BufferedFunction, backend_for, finite_array
+from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
 from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp
-from .backends import NLPBackend, NLPSolution, primal_violation
+from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
 
@@ -256,19 +256,14 @@ class Stage1Allocator:
         return (float(r[0]), float(r[1]), float(r[2]))
 
     def _acceptable(self, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray, allow_stall: bool = True) -> bool:
-        """Converged, or (``allow_stall``) stalled at a point feasible to FEAS_TOL.
+        """:func:`acceptable` for this stage's NLP.
 
         Every point of the elastic problem is feasible, so a warm-started solve that
         stalls at its own start would be "acceptable" forever and freeze the command
         (seen under a Jacobi schedule at 32 m/s): the warm solve must converge, and
         only the cold retry may end in a stall.
         """
-        if not finite_array(sol.x):
-            return False
-        if sol.success:
-            return True
-        return (allow_stall and sol.status in STALL_STATUSES
-                and primal_violation(self._nlp, sol, lbx, ubx) <= FEAS_TOL)
+        return acceptable(self._nlp, sol, lbx, ubx, allow_stall)
 
     def steady_optimum(self, demand: TranslationalDemand, state: FlightState,
                        memberships: Sequence[float] | np.ndarray | None = None, fan_active: bool = True
@@ -347,11 +342,6 @@ class Stage1Allocator:
                            fan_active, resid if math.isfinite(resid) else INF, info)
         self.previous = out
         return out
-
-
-FEAS_TOL = 1e-8  # N, rad: constraint violation of an accepted stalled solve
-EXACT_TOL = 1e-7  # N: Eq. 2 miss of an exact answer
-STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 
 
 def prev_T(prev: Stage1Result | None) -> tuple[float, float, float]:

@@ -30,19 +30,16 @@ from ..params import VehicleParams, default_params
 from ..plant import AeroFactory, default_aero
 from ..propulsion import effector_wrench
 from . import ahp
-from ._common import backend_for, finite_array
+from ._common import EXACT_TOL, acceptable, backend_for
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
-from .backends import NLPBackend, NLPSolution, primal_violation
+from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Strategy, default_config
 from .limits import Window, effector_windows, moment_range, surface_handoff
 from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench
 
 INF = math.inf
 SAT_TOL = 1e-9
-FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
 SLACK_TOL = 1e-9  # N, N m: total elastic slack of an exact stage-2 answer
-EXACT_TOL = 1e-7  # N, N m: largest miss of the achieved wrench in a successful cycle
-STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
 _ON_IDX = (0, 1, 2, 3, 4, 5)  # effector index of each fan-on decision variable
 _OFF_IDX = (0, 1, 3, 4)
 
@@ -280,16 +277,8 @@ class Stage2Allocator:
 
 
 def _acceptable(solver: NLPBackend, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> bool:
-    """Converged, or stalled (no further descent) at a point feasible to FEAS_TOL: a usable command.
-
-    The elastic problem keeps every stall point meaningful: it satisfies the
-    effector windows and the constraints with their slacks; the status is reported as is.
-    """
-    if not finite_array(sol.x):
-        return False
-    if sol.success:
-        return True
-    return sol.status in STALL_STATUSES and primal_violation(solver.definition, sol, lbx, ubx) <= FEAS_TOL
+    """:func:`acceptable` for the problem ``solver`` solves (a stall is a usable command here)."""
+    return acceptable(solver.definition, sol, lbx, ubx)
 
 
 def _saturated(x: float, w: Window) -> bool:
