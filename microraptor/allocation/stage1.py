@@ -119,25 +119,25 @@ class Stage1Allocator:
         self._lam_x: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._gk_prev: float | None = None
-        self._last_demand: tuple[TranslationalDemand, FlightState, tuple[float, ...]] | None = None
         self.sc.reset()
 
     def weights(self, memberships: Sequence[float] | np.ndarray) -> np.ndarray:
         """Current Eq. 7 weights (9) from the scheduled and self-corrected judgement matrices."""
         return self._schedule.weights(memberships, self.sc)
 
-    def _demand_p(self, demand: TranslationalDemand, state: FlightState) -> tuple[float, ...]:
-        """``(V, gamma_k, chi_k, a_k[3])`` of Eq. 2, kept for the last (demand, state) objects."""
-        last = self._last_demand
-        if last is not None and last[0] is demand and last[1] is state:
-            return last[2]
-        gk, ck = demand.frame(state.gamma, state.chi)
-        dp = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
-        self._last_demand = (demand, state, dp)
-        return dp
+    @staticmethod
+    def eq2_parameters(demand: TranslationalDemand, state: FlightState) -> tuple[float, ...]:
+        """``(V, gamma_k, chi_k, a_k[3])``: what Eq. 2 takes of the cycle's demand and state.
 
-    def memberships(self, demand: TranslationalDemand, state: FlightState) -> np.ndarray:
-        a_lat = self._demand_p(demand, state)[4]
+        :meth:`solve` makes it once a cycle and hands it to every step that needs it; the
+        other methods make it from ``(demand, state)`` when they are not given it.
+        """
+        gk, ck = demand.frame(state.gamma, state.chi)
+        return (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
+
+    def memberships(self, demand: TranslationalDemand, state: FlightState,
+                    demand_p: tuple[float, ...] | None = None) -> np.ndarray:
+        a_lat = (demand_p or self.eq2_parameters(demand, state))[4]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
     def _coupling(self) -> list[float]:
@@ -211,7 +211,8 @@ class Stage1Allocator:
                   angles0: tuple[float, float, float], fan_active: bool = True,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None, *,
-                  bounds: tuple[np.ndarray, np.ndarray] | None = None) -> NLPSolution:
+                  bounds: tuple[np.ndarray, np.ndarray] | None = None,
+                  demand_p: tuple[float, ...] | None = None) -> NLPSolution:
         """One solve of Eq. 7 s.t. elastic Eq. 2 with explicit weights and alpha_0, beta_0, mu_0.
 
         No state change.  With ``dt`` (s) the wind angles stay within their rate window
@@ -219,9 +220,10 @@ class Stage1Allocator:
         a change, the window bounds it.  ``x0`` may hold the six allocation variables
         only; the slacks then start at the Eq. 2 residual there (a feasible start).
         ``bounds``: these box bounds, when the caller already has them (:meth:`_bounds`
-        of the same ``fan_active``, frame, ``angles0`` and ``dt``).
+        of the same ``fan_active``, frame, ``angles0`` and ``dt``); ``demand_p``: the
+        cycle's :meth:`eq2_parameters`, likewise.
         """
-        demand_p = self._demand_p(demand, state)
+        demand_p = demand_p or self.eq2_parameters(demand, state)
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
@@ -242,16 +244,17 @@ class Stage1Allocator:
             lam_x0 = None
         return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
 
-    def eq2_miss(self, demand: TranslationalDemand, state: FlightState,
-                 x: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
+    def eq2_miss(self, demand: TranslationalDemand, state: FlightState, x: Sequence[float] | np.ndarray,
+                 demand_p: tuple[float, ...] | None = None) -> tuple[float, float, float]:
         """Eq. 2 residual (N, flight-path frame) of ``x = (alpha, beta, mu, Tx, Ty, Tz)``: the missed force.
 
         Parameters
         ----------
         demand, state : the cycle's demand and measured flight state.
         x : wind angles (rad) and body-axis thrust (N, FRD); further entries are ignored.
+        demand_p : the cycle's :meth:`eq2_parameters`, if the caller has them.
         """
-        demand_p = self._demand_p(demand, state)
+        demand_p = demand_p or self.eq2_parameters(demand, state)
         r = self._eq2(np.asarray(x[:6], dtype=float), demand_p)
         return (float(r[0]), float(r[1]), float(r[2]))
 
@@ -295,25 +298,26 @@ class Stage1Allocator:
         ``residual`` is the Eq. 2 miss (N) of the command in every case.  With
         ``stage1.yaw_reserve_beta`` > 0, Tx stays at or above :meth:`yaw_reserve`.
         """
-        mem = self.memberships(demand, state)
+        dp = self.eq2_parameters(demand, state)  # once a cycle, handed to every step below
+        mem = self.memberships(demand, state, dp)
         w = self.weights(mem)
         prev = self.previous
         angles0 = (prev.alpha_c, prev.beta_c, prev.mu_c) if prev else (state.alpha, state.beta, state.mu)
-        gk = self._demand_p(demand, state)[1]
+        gk = dp[1]
         if self.config.stage1.pitch_referenced > 0.5 and self._gk_prev is not None and prev:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
         window = self._bounds(fan_active, gk, (angles0, dt), state.V)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
-                             bounds=window)
+                             bounds=window, demand_p=dp)
         ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
             # The elastic problem is feasible inside the window whatever the demand, so a failed
             # warm-started solve is retried cold from the previous command (no multipliers).
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
             sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt,
-                                 bounds=window if (a, b, m) == angles0 else None)
+                                 bounds=window if (a, b, m) == angles0 else None, demand_p=dp)
             ok = self._acceptable(sol, *window)
         if ok:
             x = sol.x[:6].copy()
@@ -332,7 +336,7 @@ class Stage1Allocator:
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
-        resid = max(abs(v) for v in self.eq2_miss(demand, state, x))  # Eq. 2 miss (N)
+        resid = max(abs(v) for v in self.eq2_miss(demand, state, x, dp))  # Eq. 2 miss (N)
         # success: a converged answer that meets Eq. 2 exactly (zero slack); an elastic answer that
         # misses an unattainable demand is a usable command (no fallback) but not a success
         exact = ok and bool(sol.success) and resid <= EXACT_TOL
