@@ -10,10 +10,11 @@ as rho V S b^2 / 4 so there is no 1/V).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 from .ops import MATH
-from .params import Aero, Environment, Geometry
+from .params import Aero, Environment, Geometry, VehicleParams
 
 
 class AeroModel(Protocol):
@@ -79,6 +80,15 @@ class FullEnvelopeAero:
     def surface_moments(self, V: Any, delta_a: Any, delta_e: Any, ops: Any = MATH) -> tuple[Any, Any, Any]:
         kl, km, kn = self.surface_gains(V)
         return kl * delta_a, km * delta_e, kn * delta_a
+
+
+AeroFactory = Callable[[VehicleParams], AeroModel]
+"""What the plant and the allocation build their aerodynamic model with (swappable)."""
+
+
+def default_aero(vp: VehicleParams) -> AeroModel:
+    """The closed-form full-envelope model of the vehicle data."""
+    return FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
 
 
 def mix_surfaces(delta_a: Any, delta_e: Any) -> tuple[Any, Any, Any, Any]:

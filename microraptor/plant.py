@@ -31,7 +31,7 @@ from typing import Any
 
 from . import codegen as _codegen
 from . import frames
-from .aero import AeroModel, FullEnvelopeAero, mix_surfaces, unmix_surfaces
+from .aero import AeroFactory, AeroModel, default_aero, mix_surfaces, unmix_surfaces
 from .errors import InputError, ParameterError
 from .ops import MATH, casadi_ops
 from .params import VehicleParams, default_params
@@ -47,13 +47,6 @@ OUTPUT_NAMES = ("x", "y", "z", "vx", "vy", "vz", "V", "gamma", "chi", "alpha", "
                 "delta_F", "delta_a", "delta_e")
 
 NX, NA, NU, ND = len(STATE_NAMES), len(ACT_NAMES), len(CMD_NAMES), len(DIST_NAMES)
-
-AeroFactory = Callable[[VehicleParams], AeroModel]
-
-
-def default_aero(vp: VehicleParams) -> AeroModel:
-    return FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
-
 
 def _rate_lag(x: Any, target: Any, k_lag: Any, max_step: Any, ops: Any) -> Any:
     """One exact first-order-lag step (gain ``k_lag`` = 1 - exp(-h/tau)) with a rate clamp."""

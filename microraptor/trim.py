@@ -24,10 +24,11 @@ from typing import Any
 import numpy as np
 
 from . import frames
+from .aero import default_aero
 from .errors import MicroraptorError
 from .ops import MATH, casadi_ops
 from .params import VehicleParams, default_params
-from .plant import NA, PlantState, body_wrench, default_aero
+from .plant import NA, PlantState, body_wrench
 from .sqpmethod import sqpmethod_options
 
 # Penalties on the trim freedom (strategy-1 spirit: small attitude first):

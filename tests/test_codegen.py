@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from microraptor.aero import default_aero
 from microraptor.allocation import (
     EffectorState,
     FlightState,
@@ -29,7 +30,6 @@ from microraptor.allocation.backends.casadi_codegen import CasadiCodegenBackend,
 from microraptor.allocation.backends.casadi_sqp import CasadiSQPBackend, solver_options
 from microraptor.allocation.config import default_config
 from microraptor.errors import ParameterError
-from microraptor.plant import default_aero
 
 CFG = default_config()
 

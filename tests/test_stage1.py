@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from microraptor import frames
+from microraptor.aero import default_aero
 from microraptor.allocation import FlightState, Stage1Allocator, TranslationalDemand
 from microraptor.allocation.config import AllocationConfig, default_config
 from microraptor.allocation.records import Stage1Result
 from microraptor.params import default_params
-from microraptor.plant import body_wrench, default_aero, rigid_body_derivative
+from microraptor.plant import body_wrench, rigid_body_derivative
 
 TABLE_TIMES = (117.0, 153.0, 193.3, 224.0, 260.2)
 C7_STRATEGY1_DEG = (0.16, 15.2, 0.46, 14.8, 0.13)

@@ -14,8 +14,9 @@ from functools import lru_cache
 from typing import Any
 
 from .. import frames
+from ..aero import AeroFactory
 from ..ops import casadi_ops
-from ..plant import AeroFactory, symbolic_params
+from ..plant import symbolic_params
 from ..propulsion import effector_wrench, effector_wrench_fan_off
 from .backends import NLPDefinition
 

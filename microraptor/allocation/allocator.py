@@ -17,9 +17,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from ..aero import AeroFactory, default_aero
 from ..errors import InputError
 from ..params import VehicleParams, default_params
-from ..plant import AeroFactory, default_aero
 from .config import AllocationConfig, default_config
 from .limits import FanSwitch
 from .records import (

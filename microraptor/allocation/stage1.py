@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import frames
+from ..aero import AeroFactory, default_aero
 from ..ops import MATH
 from ..params import VehicleParams, default_params
-from ..plant import AeroFactory, default_aero
 from . import ahp
 from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
 from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..aero import AeroFactory, default_aero
 from ..ops import MATH
 from ..params import VehicleParams, default_params
-from ..plant import AeroFactory, default_aero
 from ..propulsion import effector_wrench
 from . import ahp
 from ._common import EXACT_TOL, acceptable, backend_for

@@ -157,7 +157,7 @@ class _Loaded:
 
 def compile_all(out: Path, options: Mapping[str, Any] | None = None) -> list[Path]:
     """Compile the allocation stages' solvers (default aero model and options) into ``out``."""
-    from ...plant import default_aero
+    from ...aero import default_aero
     from .._problems import stage1_nlp, stage2_nlp_fan_off, stage2_nlp_fan_on
     from ..config import default_config
     from .casadi_sqp import solver_options
