@@ -7,7 +7,7 @@
 Each path runs ``--repeat`` times, interleaved (this machine's timings vary by tens of
 per cent from run to run); prints the best and the median wall time, real-time factors
 and ratios against the baseline, for the whole command and for the tool's own clock.
-Needs ``python -m fmus.build`` first.
+Needs ``microraptor build`` first.
 
     python benchmarks/bench_closed_loop.py [--stop-time 280] [--variant example1_strategy1] [--repeat 3]
 """
@@ -57,7 +57,7 @@ def main() -> int:
     a = ap.parse_args()
     ssp = ROOT / "build" / "ssp"
     if not (ssp / f"{a.variant}.ssp").exists():
-        print("bench: build first (python -m fmus.build)", file=sys.stderr)
+        print("bench: build first (microraptor build)", file=sys.stderr)
         return 2
     names = ("in-process reference loop (baseline)", "four FMUs, our master (Gauss-Seidel)",
              "four FMUs, our master, streamed CSV", "four FMUs, libcosim")

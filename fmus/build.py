@@ -2,9 +2,10 @@
 
 Usage::
 
-    python -m fmus.build [--out build/fmus] [--ssp-out build/ssp] [NAME ...]
+    python -m fmus.build [--out build/fmus] [NAME ...]
 
-Without names it also packs the SSP variants of ``ssp/`` into ``build/ssp/``.
+It builds FMUs and nothing else: ``microraptor build`` (:mod:`orchestration.build`)
+builds them and then packs the SSP archives.
 
 Each FMU bundles its own copy of the pure core (``microraptor``), of the FMI
 glue (``microraptor_fmi``) and of pythonfmu, stamped with one build id (a hash
@@ -280,27 +281,12 @@ def _built(path: Path, bid: str, quiet: bool) -> Path:
     return path
 
 
-def pack_ssp(fmu_dir: Path, out: Path | None = None, quiet: bool = False) -> list[Path]:
-    """Pack the SSP variants of ``ssp/`` with the FMUs of ``fmu_dir`` into ``build/ssp/``."""
-    from orchestration.variants import pack
-
-    out = Path(out or ROOT / "build" / "ssp")
-    archives = pack(fmu_dir, out)
-    if not quiet:
-        for a in archives:
-            print(f"packed {a.relative_to(ROOT) if a.is_relative_to(ROOT) else a}")
-    return archives
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__.split("\n\n")[0])
-    ap.add_argument("names", nargs="*", help="FMUs to build (default: all, then the SSP archives)")
+    ap.add_argument("names", nargs="*", help="FMUs to build (default: all)")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "fmus", help="output folder of the FMUs")
-    ap.add_argument("--ssp-out", type=Path, default=ROOT / "build" / "ssp", help="output folder of the archives")
     a = ap.parse_args(argv)
     build_all(a.out, a.names)
-    if not a.names:
-        pack_ssp(a.out, a.ssp_out)
     return 0
 
 

@@ -34,8 +34,8 @@ from .variants import ROOT, SSP
 
 PROG = "microraptor"
 BUILD_FMUS = ROOT / "build" / "fmus"
-"""Where ``python -m fmus.build`` puts the FMUs that a source SSD folder of ``ssp/`` runs."""
-BUILD_COMMAND = "python -m fmus.build"
+"""Where ``microraptor build`` puts the FMUs that a source SSD folder of ``ssp/`` runs."""
+BUILD_COMMAND = "microraptor build"
 LENIENT_BY_DEFAULT = True  # SSP 1.0 section 5.2.3: a value matching no variable is not applied
 """Whether a parameter value that matches no variable is ignored (with a warning) unless ``--strict-parameters``."""
 
@@ -168,9 +168,12 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("path")
     i.add_argument("--component", metavar="NAME", help="this component only")
 
+    from .build import add_arguments as add_build_arguments
     from .campaign import add_parser as add_campaign_parser
 
     add_campaign_parser(sub)
+    b = sub.add_parser("build", help="build every FMU of this checkout, then pack the SSP archives")
+    add_build_arguments(b)
     return p
 
 
@@ -421,6 +424,13 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return campaign_main(args)
 
 
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .build import build
+
+    build(args.fmu_out, args.ssp_out)
+    return 0
+
+
 def _set_archive_limits(args: argparse.Namespace) -> None:
     """The ``--max-*`` options, as the environment that this process and those it starts read."""
     from .input_files import LIMIT_VARIABLES, archive_limits
@@ -437,7 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.ERROR,
                         format=f"{PROG}: %(levelname)s: %(message)s")
-    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "campaign": _cmd_campaign}
+    commands = {"run": _cmd_run, "validate": _cmd_validate, "info": _cmd_info, "campaign": _cmd_campaign,
+                "build": _cmd_build}
     try:
         _set_archive_limits(args)
         return commands[args.command](args)

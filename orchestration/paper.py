@@ -67,7 +67,7 @@ def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers:
     out_dir.mkdir(parents=True, exist_ok=True)
     missing = [v.name for v in variants if not (ssp_dir / f"{v.name}.ssp").exists()]
     if missing:
-        raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(missing)}.ssp: run python -m fmus.build first")
+        raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(missing)}.ssp: run microraptor build first")
     from tqdm import tqdm
 
     from .interrupts import held

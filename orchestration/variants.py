@@ -6,11 +6,14 @@
   controller, allocator, plant; docs/readings.md, section 8), its FMUs and SSV files named as
   ``resources/...`` (the layout of an ``.ssp`` archive);
 * ``ssp/*.ssv``: the parameter sets (scenario choice and disturbance, initial
-  state of the plant, the allocator's weight strategy).
+  state of the plant) and the allocator's two weight strategies, each setting
+  every allocation parameter of the Allocator FMU to one strategy of
+  ``microraptor/data/allocation.toml`` (the tests check the committed files).
 
-The build (``python -m fmus.build``) packs each variant with the FMUs and its
-SSV files into ``build/ssp/<variant>.ssp`` and an unpacked copy next to it.
-The SSDs stay in the libcosim subset (one SSV binding per component).
+The build (``microraptor build``: :mod:`orchestration.build`) packs each variant
+with the FMUs and its SSV files into ``build/ssp/<variant>.ssp`` and an
+unpacked copy next to it.  The SSDs stay in the libcosim subset (one SSV binding
+per component).
 """
 
 from __future__ import annotations
@@ -96,9 +99,27 @@ def variant(name: str) -> Variant:
     raise KeyError(f"unknown variant '{name}'; known: {', '.join(v.name for v in VARIANTS)}")
 
 
+ALLOCATOR_STRATEGIES = {"strategy1": "allocator_strategy1.ssv", "strategy2": "allocator_strategy2.ssv"}
+"""The allocator's weight strategies and their SSV files."""
+
+
+def allocator_strategy_values(strategy: str) -> dict[str, float]:
+    """Every allocation parameter of the Allocator FMU (flat names) at one strategy's values."""
+    # the core is imported here only: a process that hosts the FMUs must not have it loaded
+    from microraptor.allocation.config import default_config, flat_table
+
+    return {p.name: float(p.value) for p in flat_table(default_config(), strategy)}
+
+
+def write_allocator_strategies(ssp_dir: Path = SSP) -> list[Path]:
+    """The SSV file of each of :data:`ALLOCATOR_STRATEGIES` under ``ssp_dir``."""
+    return [write_ssv(f"Allocator {name}", allocator_strategy_values(name), ssp_dir / fname)
+            for name, fname in ALLOCATOR_STRATEGIES.items()]
+
+
 def write_sources(ssp_dir: Path = SSP) -> list[Path]:
-    """Write every variant's SSD and every SSV of :data:`PARAMETER_SETS` under ``ssp_dir``."""
-    written = []
+    """Write every variant's SSD, every SSV of :data:`PARAMETER_SETS` and the allocator strategies."""
+    written = write_allocator_strategies(ssp_dir)
     for fname, values in PARAMETER_SETS.items():
         written.append(write_ssv(fname[:-4], values, ssp_dir / fname, PARAMETER_UNITS))
     for v in VARIANTS:

@@ -3,5 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-.venv/bin/python -m fmus.build
+.venv/bin/python -m orchestration.build
 .venv/bin/python -m orchestration.paper "$@"

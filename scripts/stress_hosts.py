@@ -3,7 +3,7 @@
     python scripts/stress_hosts.py                       # 200 processes, the hosts in turn, with load
     python scripts/stress_hosts.py --processes 20 --hosts fmpy,master --load test
 
-Each process loads FMUs of ``build/fmus`` (``python -m fmus.build`` first) under one host:
+Each process loads FMUs of ``build/fmus`` (``microraptor build`` first) under one host:
 
 - ``fmpy``: ``fmpy.simulate_fmu`` on the four FMUs in turn, in one process;
 - ``master``: ``microraptor run`` on a short Example 1, and every other time a run whose
@@ -121,7 +121,7 @@ def have(module: str, path: str = "") -> bool:
 
 def load_commands(work: Path) -> dict[str, list[str]]:
     return {
-        "build": [sys.executable, "-m", "fmus.build", "--out", str(work / "load_fmus"),
+        "build": [sys.executable, "-m", "orchestration.build", "--fmu-out", str(work / "load_fmus"),
                   "--ssp-out", str(work / "load_ssp")],
         "campaign": [sys.executable, "-m", "orchestration.cli", "campaign", "run",
                      str(ROOT / "campaigns" / "example1_seeds.toml"), "--runs", "2", "--workers", "1",
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="folder for the work (default: a temporary one, removed if all is well)")
     a = ap.parse_args(argv)
     if not all((FMUS / f"{n}.fmu").is_file() for n in ORDER) or not ARCHIVE.is_file():
-        print("stress: build the FMUs first: python -m fmus.build", file=sys.stderr)
+        print("stress: build the FMUs first: microraptor build", file=sys.stderr)
         return 2
     work = Path(a.keep or tempfile.mkdtemp(prefix="stress_hosts_"))
     (work / "tmp").mkdir(parents=True, exist_ok=True)

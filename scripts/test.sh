@@ -3,7 +3,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-.venv/bin/python -m fmus.build
+.venv/bin/python -m orchestration.build
 set +e
 .venv/bin/python -m pytest "$@"
 rc=$?

@@ -40,7 +40,7 @@ def built_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def ssp_archives(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The SSP variants packed once with this session's FMUs; variant -> ``.ssp`` (unpacked copies beside)."""
-    from fmus.build import pack_ssp
+    from orchestration.variants import pack
 
     out = tmp_path_factory.mktemp("ssp")
-    return {p.stem: p for p in pack_ssp(next(iter(built_fmus.values())).parent, out, quiet=True)}
+    return {p.stem: p for p in pack(next(iter(built_fmus.values())).parent, out)}

@@ -90,20 +90,19 @@ def test_in_process_wrapper_matches_core():
 
 
 def test_strategy_ssv_files_are_current(tmp_path):
-    from strategy_ssv import ROOT, STRATEGIES, write_all
+    from orchestration.variants import ALLOCATOR_STRATEGIES, SSP, write_allocator_strategies
 
-    for p in write_all(tmp_path):
-        assert p.read_bytes() == (ROOT / "ssp" / p.name).read_bytes(), f"regenerate ssp/{p.name}"
-    assert set(STRATEGIES) == {"strategy1", "strategy2"}
+    for p in write_allocator_strategies(tmp_path):
+        assert p.read_bytes() == (SSP / p.name).read_bytes(), f"regenerate ssp/{p.name}"
+    assert set(ALLOCATOR_STRATEGIES) == {"strategy1", "strategy2"}
 
 
 def test_strategy2_ssv_reaches_the_core():
     Allocator = wrapper_class("Allocator")
-    from strategy_ssv import ROOT, STRATEGIES
-
     from orchestration.ssp import load_ssv
+    from orchestration.variants import ALLOCATOR_STRATEGIES, SSP
 
-    values = {pv.name: pv.value for pv in load_ssv(ROOT / "ssp" / STRATEGIES["strategy2"])}
+    values = {pv.name: pv.value for pv in load_ssv(SSP / ALLOCATOR_STRATEGIES["strategy2"])}
     a, b = SlaveRunner(Allocator), SlaveRunner(Allocator, start=values)
     for r in (a, b):
         for k in range(30):

@@ -364,7 +364,7 @@ def test_a_source_folder_of_ssp_resolves_to_the_build_or_says_to_build(
         line = one_error_line(*run([cmd, str(ROOT / "ssp" / "example2")], capsys)[::2])
         assert re.search(r"SystemStructure\.ssd:\d+: Component 'Scenario': source 'resources/Scenario\.fmu' is "
                          r"made by the build, and .*Scenario\.fmu does not exist: build the FMUs first "
-                         r"\(python -m fmus\.build\)", line), line
+                         r"\(microraptor build\)", line), line
     # info still works without the build: the SSV bindings come from ssp/
     code, text, err = run(["info", str(ROOT / "ssp" / "example2"), "--component", "Plant"], capsys)
     assert code == 0, err
