@@ -129,7 +129,7 @@ def compile_libraries(bid: str, out: Path) -> Path | None:
     with tempfile.TemporaryDirectory(prefix="mr_core_") as tmp:
         _stage_packages(bid, Path(tmp))
         env = _staged_env(Path(tmp))
-        proc = subprocess.run([sys.executable, "-m", "microraptor.codegen", "--out", str(out)],
+        proc = subprocess.run([sys.executable, "-m", "microraptor.compile_all", "--out", str(out)],
                               cwd=tmp, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         print(f"build: warning: compiled libraries not bundled (they are compiled or interpreted at run "

@@ -15,7 +15,7 @@ Each library is named by a content hash (of its C source, or of this package's s
 and data and the CasADi version), so a library never serves other code than its own.
 ``MICRORAPTOR_CODEGEN`` (``auto``, ``always``, ``never``) sets the default for the plant.
 
-``python -m microraptor.codegen --out DIR`` compiles the default libraries into DIR.
+``python -m microraptor.compile_all --out DIR`` compiles the default libraries into DIR.
 """
 
 from __future__ import annotations
@@ -231,31 +231,3 @@ def compiled_or_none(mode: str, what: str, make: Callable[[], Any]) -> Any:
             raise
         _log.warning("%s: compiled code unavailable, interpreting instead: %s", what, exc)
         return None
-
-
-def compile_defaults(out: Path) -> list[Path]:
-    """Compile the default libraries (plant step at the default substeps, allocation solvers) into ``out``."""
-    from .allocation.backends.casadi_codegen import compile_all
-    from .plant import plant_step_library
-
-    return [plant_step_library(5, compile_into=out), *compile_all(out)]
-
-
-def main(argv: list[str] | None = None) -> int:
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="python -m microraptor.codegen",
-                                 description="Compile the plant step and allocation solvers (generated C).")
-    ap.add_argument("--out", type=Path, default=cache_dir(), help="target directory (default: the user cache)")
-    args = ap.parse_args(argv)
-    try:
-        for p in compile_defaults(args.out):
-            print(p)
-    except CodegenUnavailable as exc:
-        print(f"error: {exc}")
-        return 1
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

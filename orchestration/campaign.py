@@ -140,6 +140,7 @@ import numpy as np
 from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
+from .campaign_table import read_table, write_table
 from .master import SCHEDULES, FmuSlave
 
 try:
@@ -147,7 +148,6 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-TABLE_VERSION = "1"
 DISTRIBUTIONS = ("uniform", "normal", "integers", "choice", "sweep")
 MODES = ("absolute", "relative", "offset")
 SIDES = ("both", "low", "high")
@@ -1346,50 +1346,6 @@ def failed_row(spec: RunSpec, error: BaseException | str) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- the results table
-def write_table(rows: Sequence[Mapping[str, Any]], path: str | Path,
-                campaign: Campaign | None = None, status: str = "complete") -> Path:
-    """Write the rows (one per run) as one Parquet table; campaign identity in the schema metadata.
-
-    ``status`` (``microraptor.campaign_status``) says whether every planned run is in it.
-    The file is written under a temporary name and moved into place: never half-written.
-    """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols: dict[str, list[Any]] = {}
-    for r in rows:
-        for k in r:
-            cols.setdefault(k, [])
-    for r in rows:
-        for k, lst in cols.items():
-            lst.append(r.get(k))
-    arrays = {}
-    for k, vals in cols.items():
-        try:
-            arrays[k] = pa.array(vals)
-        except (pa.ArrowInvalid, pa.ArrowTypeError):
-            arrays[k] = pa.array([None if v is None else str(v) for v in vals])
-    table = pa.table(arrays)
-    meta = {"microraptor.campaign_table": TABLE_VERSION, "microraptor.campaign_status": status}
-    if campaign is not None:
-        meta["microraptor.campaign"] = json.dumps(dataclasses.asdict(campaign), sort_keys=True)
-    table = table.replace_schema_metadata(meta)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    pq.write_table(table, str(tmp))
-    os.replace(tmp, p)
-    return p
-
-
-def read_table(path: str | Path) -> list[dict[str, Any]]:
-    """Read a results table back as rows (dicts), in run-id order."""
-    import pyarrow.parquet as pq
-
-    rows = pq.read_table(str(path)).to_pylist()
-    return sorted(rows, key=lambda r: r["run_id"])
-
-
 def _row_of(row_or_table: Mapping[str, Any] | str | Path, run_id: int | None) -> Mapping[str, Any]:
     if isinstance(row_or_table, str | Path):
         rows = [r for r in read_table(row_or_table) if r["run_id"] == run_id]

@@ -1,4 +1,5 @@
-"""The layers point one way: the core imports no wrapper, host or master; the FMUs import no master.
+"""The layers point one way: the core imports no wrapper, host or master; the FMUs import no master;
+no module imports itself round a circle.
 
 Read from the source (every ``import`` statement, those inside functions included), and, for
 what the source cannot show (``importlib``, subprocesses), the FMU build is run in a process
@@ -15,6 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("microraptor", "fmus", "orchestration")
 
 
 def _imports(package: str) -> dict[str, set[str]]:
@@ -30,6 +32,71 @@ def _imports(package: str) -> dict[str, set[str]]:
                 names.add(node.module.split(".")[0])
         out[str(path.relative_to(ROOT))] = names
     return out
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Module -> the project modules it imports (a name imported from a package counts as its
+    submodule when it is one, else as the package)."""
+    files = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            files[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    graph: dict[str, set[str]] = {}
+    for module, path in files.items():
+        here = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
+        deps: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                deps.update(a.name for a in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                base = here[:len(here) - node.level + 1] if node.level else []
+                target = ".".join([*base, *([node.module] if node.module else [])])
+                subs = {f"{target}.{a.name}" for a in node.names} & files.keys()
+                deps.update(subs)
+                if len(subs) < len(node.names):
+                    deps.add(target)
+        graph[module] = {d for d in deps if d in files and d != module}
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles() -> None:
+    graph = _module_graph()
+    assert len(graph) > 50 and "orchestration.campaign" in graph["orchestration.cli"]  # the graph is read
+    assert _circles(graph) == []
+    assert _circles({"a": {"b"}, "b": {"a"}, "c": set()}) == [["a", "b"]]  # and a circle would be found
 
 
 @pytest.mark.parametrize(("package", "forbidden"), [

@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_name, load
-from . import NLPDefinition, NLPSolution, bind_buffer
+from .nlp import NLPDefinition, NLPSolution, bind_buffer
 
-__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "compile_all", "generate_source", "library_for"]
+__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "generate_source", "library_for"]
 
 # sqpmethod's defaults for the options its exit test reads
 _SQP_DEFAULTS = {"max_iter": 50, "tol_pr": 1e-6, "tol_du": 1e-6}
@@ -153,15 +153,3 @@ class _Loaded:
         self.function = f
         self.lock = threading.Lock()
         self.inputs, self.outputs, self.buffer, self.trigger = bind_buffer(f, nlp)
-
-
-def compile_all(out: Path, options: Mapping[str, Any] | None = None) -> list[Path]:
-    """Compile the allocation stages' solvers (default aero model and options) into ``out``."""
-    from ...aero import default_aero
-    from .._problems import stage1_nlp, stage2_nlp_fan_off, stage2_nlp_fan_on
-    from ..config import default_config
-    from .casadi_sqp import solver_options
-
-    opts = solver_options(default_config().casadi_options if options is None else options)
-    return [library_for(nlp, opts, compile_into=out)[1]
-            for nlp in (stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off())]

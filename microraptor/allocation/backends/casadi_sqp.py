@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ...sqpmethod import sqpmethod_options
-from . import NLPDefinition, NLPSolution, bind_buffer
+from .nlp import NLPDefinition, NLPSolution, bind_buffer
 
 # options of this project's, not CasADi's
 PROJECT_OPTIONS = ("codegen",)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from . import NLPDefinition, NLPSolution
+from .nlp import NLPDefinition, NLPSolution
 
 
 def _scaled_excess(a: np.ndarray, b: np.ndarray) -> float:
