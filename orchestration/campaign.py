@@ -141,7 +141,7 @@ from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
 from .campaign_table import read_table, write_table
-from .master import SCHEDULES, FmuSlave
+from .slave import SCHEDULES, FmuSlave
 
 try:
     import tomllib
@@ -583,7 +583,7 @@ def run_seed(master_seed: int, sample: int) -> int:
 def _model_variables(path: Path) -> dict[str, Any]:
     from fmpy import read_model_description
 
-    from .master import inspect_fmu_archive
+    from .slave import inspect_fmu_archive
 
     inspect_fmu_archive(path, "campaign")  # bounded and secure before fmpy reads it
     try:
@@ -1022,7 +1022,7 @@ class _LibraryWatch:
 
 
 class _WatchedSlave(FmuSlave):
-    """An :class:`~orchestration.master.FmuSlave` whose loading calls the run's :class:`_LibraryWatch` sees."""
+    """An :class:`~orchestration.slave.FmuSlave` whose loading calls the run's :class:`_LibraryWatch` sees."""
 
     def __init__(self, name: str, path: str, watch: _LibraryWatch) -> None:
         super().__init__(name, path)

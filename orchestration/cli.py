@@ -29,7 +29,8 @@ from pathlib import Path
 from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
-from .master import SCHEDULES, VariableInfo, check_against_fmus, read_variables
+from .checks import check_against_fmus
+from .slave import SCHEDULES, VariableInfo, read_variables
 from .variants import ROOT, SSP
 
 PROG = "microraptor"
@@ -254,7 +255,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
-    from .master import ignored, unbound_elements
+    from .checks import ignored, unbound_elements
 
     structure = _load(args.path, check_sources=not args.no_fmus)
     structure, _ = _replaced(structure, args.replace)

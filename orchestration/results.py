@@ -22,7 +22,7 @@ from orchestration.errors import OrchestrationError, OutputError
 from .ssp import NS_PER_S
 
 if TYPE_CHECKING:
-    from .master import EarlyEnd
+    from .slave import EarlyEnd
 
 _DTYPE = {"Real": np.float64, "Integer": np.int32, "Boolean": np.bool_, "String": object}
 FORMATS = ("csv", "parquet")

@@ -12,10 +12,11 @@ import numpy as np
 
 from orchestration.errors import OrchestrationError, OutputError, SimulationError, SspError
 
+from .builder import apply_start_values, build_execution
 from .interrupts import Interrupted, held
-from .master import EarlyEnd, apply_start_values, build_execution
 from .output_files import check_output, claim_partial, commit, discard
 from .results import ProgressObserver, RunSummary, TimeSeriesObserver, output_format, write_parquet
+from .slave import EarlyEnd
 from .ssp import NS_PER_S, ParameterValue, SystemStructure, did_you_mean, seconds_to_ns
 
 

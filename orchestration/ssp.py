@@ -31,7 +31,7 @@ Parameter bindings follow the standard (SSP 1.0 section 5.2.3, ``ParameterBindin
   system wins over the bindings of the systems and components inside it;
 - names that match no variable are ignored as the standard says (listed in
   :attr:`SystemStructure.unbound`, or found against the FMUs by
-  :func:`orchestration.master.check_against_fmus`); the command line warns of
+  :func:`orchestration.checks.check_against_fmus`); the command line warns of
   them with the closest names (``--strict-parameters``: an error).
 
 Connections may carry ``ssc:LinearTransformation`` (``target = factor * source
@@ -397,7 +397,7 @@ class SystemStructure:
         """Return a copy whose component ``element`` runs the FMU ``path`` (its connectors and bindings kept).
 
         Nothing is checked against the new FMU here (see
-        :func:`orchestration.master.check_against_fmus`); ``path`` must exist.
+        :func:`orchestration.checks.check_against_fmus`); ``path`` must exist.
         """
         p = Path(path)
         if element not in {c.name for c in self.components}:

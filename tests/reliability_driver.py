@@ -207,7 +207,7 @@ def long_run(root: str, ssd: str, stop_time: float, step_size: float, sample_eve
 
     sys.path.insert(0, root)
     from orchestration import ssp
-    from orchestration.master import apply_start_values, build_execution
+    from orchestration.builder import apply_start_values, build_execution
     from orchestration.results import TimeSeriesObserver
 
     structure = ssp.load(ssd)

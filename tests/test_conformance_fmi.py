@@ -18,9 +18,9 @@ from cfmu import STRICT_CONNECTORS, STRICT_MODES, STRICT_TOLERANCE, build_strict
 from orchestration import ssd_writer as w
 from orchestration import ssp
 from orchestration.cli import main
-from orchestration.master import EarlyEnd
 from orchestration.results import read_csv, read_parquet
 from orchestration.run import RunFailed, simulate
+from orchestration.slave import EarlyEnd
 
 H = 0.1
 STOP = 1.0
@@ -164,7 +164,7 @@ def test_warning_is_logged_and_the_run_goes_on(tmp_path: Path, strict: dict[str,
     time, and the run goes on to its stop time.
     """
     ssd = write_system(tmp_path, strict["variable"], names=("S", "B"))
-    with caplog.at_level(logging.WARNING, logger="orchestration.master"):
+    with caplog.at_level(logging.WARNING, logger="orchestration.slave"):
         run = simulate(ssp.load(ssd), start_values=starts(S__mode=STRICT_MODES["warning"], S__at=AT),
                        progress=False)
     assert run.ended_early is None and run.summary.ok

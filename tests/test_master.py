@@ -8,9 +8,11 @@ from typing import Any
 
 import pytest
 
+from orchestration.algorithm import FixedStepAlgorithm
 from orchestration.errors import SimulationError, SspError
-from orchestration.master import EarlyEnd, EndRequested, Execution, FixedStepAlgorithm, VariableInfo
+from orchestration.execution import Execution
 from orchestration.results import TimeSeriesObserver
+from orchestration.slave import EarlyEnd, EndRequested, VariableInfo
 
 NS = 1_000_000_000
 

@@ -132,7 +132,7 @@ def test_fault_stops_the_run_keeps_results_and_frees_every_instance(
 
 def _abandoned_folder_goes_at_exit(name: str) -> None:
     """The abandoned instance's extraction folder is kept while its library is loaded, removed at exit."""
-    from orchestration import master
+    from orchestration import slave as master  # the slave adapter keeps the abandoned instances
 
     mine = [d for d in master._ABANDONED_DIRS if Path(d).name.startswith(f"fmu_{name}_")]
     assert mine and all(Path(d).is_dir() for d in mine), master._ABANDONED_DIRS
