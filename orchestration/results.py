@@ -119,26 +119,31 @@ class TimeSeriesObserver:
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
             self._csv = open(self.csv_path, "w", encoding="utf-8")
-            self._write(csv_header(["time", *self.columns]), None)
+            self._write(csv_header(["time", *self.columns]))
+            self._flush()
             self._last_flush = _time.monotonic()
 
-    def _write(self, text: str | None, t: float | None) -> None:
-        """Write ``text`` (None: flush only); what is on disk is known after each flush.
-
-        A failed write leaves the file cut at the last row known to be whole, and stops the run.
-        """
+    def _write(self, text: str) -> None:
+        """Write ``text`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
         try:
-            if text is not None:
-                self._csv.write(text)
-            if text is None or t is None:
-                self._csv.flush()
-                self._kept_bytes = self._csv.tell()
-                self.kept_until = self._pending_until
+            self._csv.write(text)
         except OSError as exc:
-            self.write_error = exc
-            self._abandon_csv()
-            raise OutputError(f"cannot write the results to {self.csv_path}: "
-                                     f"{exc.strerror or exc}") from None
+            self._failed(exc)
+
+    def _flush(self) -> None:
+        """Put what was written on disk; from then on it is what the file is known to hold."""
+        try:
+            self._csv.flush()
+            self._kept_bytes = self._csv.tell()
+        except OSError as exc:
+            self._failed(exc)
+        self.kept_until = self._pending_until
+
+    def _failed(self, exc: OSError) -> None:
+        """A write failed: the file is cut at the last row known to be whole, and the run stops."""
+        self.write_error = exc
+        self._abandon_csv()
+        raise OutputError(f"cannot write the results to {self.csv_path}: {exc.strerror or exc}") from None
 
     def _abandon_csv(self) -> None:
         """Close the CSV file after a failed write, cut at the last row known to be whole."""
@@ -169,20 +174,20 @@ class TimeSeriesObserver:
                 text = list(map(str, row))
                 for k in self._literal_cols:
                     text[k] = _csv_literal(row[k])
-                self._write(f"{t},{','.join(text)}\n", t)
+                self._write(f"{t},{','.join(text)}\n")
             else:
-                self._write(f"{t},{','.join(map(str, row))}\n", t)
+                self._write(f"{t},{','.join(map(str, row))}\n")
             self._pending_until = t
             now = _time.monotonic()
             if now - self._last_flush > self.flush_seconds:
-                self._write(None, None)
+                self._flush()
                 self._last_flush = now
 
     def finish(self, execution: Any, error: BaseException | None) -> None:
         self.error = error
         if self._csv is not None:
             try:
-                self._write(None, None)
+                self._flush()
             except OutputError:
                 return  # write_error says why; the run's end reports it
             csv, self._csv = self._csv, None
