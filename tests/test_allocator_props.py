@@ -39,7 +39,6 @@ MIN_CONVERGED = 0.99  # share of attainable cold-start demands met exactly
 BOUND_TOL = 1e-9  # relative slack on the limits (round-off of the clamps)
 RESID_TOL = 1e-6  # N: Eq. 2 residual of a converged stage-1 solve
 SETTINGS = dict(deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-FAN_FLOOR = Stage2Allocator().config.stage2.fan_floor  # N: the least fan thrust of the fan-on model
 
 unit = st.floats(0.0, 1.0)
 POSITION = ((E.T_min, E.T_max), (E.T_min, E.T_max), (0.0, F.T_max), (E.delta_min, E.delta_max),
@@ -56,7 +55,7 @@ def previous_commands(draw: st.DrawFn) -> EffectorState:
 def _attainable_case(prev: EffectorState, target: list[float], fan_active: bool, V: float, dt: float
                      ) -> tuple[tuple[float, float, float], MomentDemand]:
     """The wrench of effector commands drawn inside this period's Eq. 19 windows (attainable)."""
-    wins = effector_windows(VP, prev.as_tuple(), dt, fan_active, FAN_FLOOR)
+    wins = effector_windows(VP, prev.as_tuple(), dt, fan_active)
     u = [w.lo + f * (w.hi - w.lo) for w, f in zip(wins, target, strict=True)]
     Tx, Ty, Tz, l_T, m_T, n_T = effector_wrench(*u[:6], VP.geometry)
     k_l, k_m, k_n = AERO.surface_gains(V)
@@ -72,7 +71,7 @@ def _check_limits(cmd: EffectorState, prev: EffectorState, dt: float, fan_active
         if math.isfinite(RATE[i]):
             assert abs(c[i] - p[i]) <= RATE[i] * dt * (1.0 + BOUND_TOL) + 1e-15, f"rate of command {i}"
     if fan_active:
-        assert c[2] >= max(F.T_idle, FAN_FLOOR) - BOUND_TOL
+        assert c[2] >= F.T_idle - BOUND_TOL
     else:
         assert c[2] == 0.0
 

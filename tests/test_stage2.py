@@ -129,37 +129,12 @@ def test_non_finite_inputs_never_give_nan() -> None:
     assert all(math.isfinite(v) for v in r.commands.as_tuple() + r.achieved.as_tuple())
 
 
-def test_fan_switch_follows_what_the_allocation_asks_of_the_fan() -> None:
-    """Off once the fan is commanded to its floor, on again once the engines alone miss the demand."""
-    fs = FanSwitch(floor=0.4)
-    # (enabled, measured, last command, last demand met) -> model on?
-    seq = [(True, 24.0, None, True, True),     # first cycle: the measured thrust decides
-           (True, 24.0, 12.0, True, True),     # wanted: stays on
-           (True, 0.5, 0.4, True, False),      # at its floor: not wanted, off (fan at zero)
-           (True, 0.0, 0.0, True, False),      # the engines meet the demand: stays off
-           (True, 0.0, 0.0, False, True),      # they missed it: the allocation needs the fan, on
-           (True, 3.0, 2.5, False, True),      # on and above its floor: stays on
-           (False, 3.0, 2.5, True, False),     # disabled: off whatever is asked
-           (True, 0.0, 0.0, True, False)]      # enabled again, nothing missed: stays off
-    for enabled, measured, commanded, met, want in seq:
-        assert fs.update(enabled, measured, commanded, met) is want, (enabled, measured, commanded, met)
-    assert FanSwitch(floor=0.4).update(True, 0.1) is False  # starting below the floor: off
-
-
-def test_the_fan_restarts_from_zero_thrust_when_the_allocation_needs_it() -> None:
-    """A hover demand on a vehicle whose fan sits at zero: the first cycle misses it on the engines
-    alone (Eq. 15 cannot balance the pitching moment), the next runs the fan."""
-    from microraptor.allocation.allocator import TwoStageAllocator
-    from microraptor.allocation.records import FlightState, TranslationalDemand
-
-    alloc = TwoStageAllocator(strategy="strategy1")
-    state = FlightState(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    at_zero = EffectorState(10.0, 10.0, 0.0, -1.5, -1.5, 0.0, 0.0, 0.0)
-    fan_runs = []
-    for _ in range(5):
-        r = alloc.step(TranslationalDemand(0.0, 0.0, 0.0), MomentDemand(0.0, 0.0, 0.0), state, True, at_zero, 0.01)
-        fan_runs.append(r.stage2.commands.T_F > alloc.config.stage2.fan_floor)
-    assert not fan_runs[0] and all(fan_runs[1:]), fan_runs
+def test_fan_switch_hysteresis() -> None:
+    fs = FanSwitch(on=0.4, off=0.2)
+    seq = [(True, 0.0, False), (True, 0.3, False), (True, 0.45, True), (True, 0.3, True), (True, 0.1, False),
+           (True, 0.3, False), (True, 0.5, True), (False, 0.5, False)]
+    for enabled, T_F, want in seq:
+        assert fs.update(enabled, T_F) is want
 
 
 def test_nozzle_pairing_fades_with_thrust() -> None:

@@ -72,17 +72,15 @@ class TwoStageAllocator:
                                   self.alpha_balance, self.aero_factory)
         self.s2 = Stage2Allocator(self.params, self.config, self.strategy, self.backend, self.aero_factory)
         c = self.config.stage2
-        self.fan = FanSwitch(c.fan_floor)
+        self.fan = FanSwitch(c.fan_on_threshold, c.fan_off_threshold)
         self._pending: tuple[Stage1Result, FlightState, EffectorState, float] | None = None
-        self._last: Stage2Result | None = None
 
     def reset(self) -> None:
         """Forget every previous command, warm start and self-correction."""
         self.s1.reset()
         self.s2.reset()
-        self.fan = FanSwitch(self.config.stage2.fan_floor)
+        self.fan.active = False
         self._pending = None
-        self._last = None
 
     def solver_summary(self) -> str:
         """One line naming each stage's solver and, for compiled ones, the library file."""
@@ -102,12 +100,9 @@ class TwoStageAllocator:
 
     def stage1(self, demand: TranslationalDemand, state: FlightState, fan_enable: bool,
                measured: EffectorState, dt: float) -> Stage1Result:
-        """First half of a cycle: the fan-model switch (:class:`FanSwitch`) and the stage-1 solve."""
+        """First half of a cycle: the fan-model switch (hysteresis) and the stage-1 solve."""
         _check_dt(dt)
-        last = self._last
-        active = self.fan.update(bool(fan_enable), measured.T_F,
-                                 None if last is None else last.commands.T_F,
-                                 True if last is None else last.info.success)
+        active = self.fan.update(bool(fan_enable), measured.T_F)
         r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt)
         self._pending = (r1, state, measured, dt)
         return r1
@@ -118,9 +113,8 @@ class TwoStageAllocator:
             raise InputError("TwoStageAllocator.stage2 called before stage1 in this cycle")
         r1, state, measured, dt = self._pending
         self._pending = None
-        self._last = self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
-                                   r1.memberships)
-        return self._last
+        return self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
+                             r1.memberships)
 
     def step(self, demand: TranslationalDemand, moments: MomentDemand, state: FlightState,
              fan_enable: bool, measured: EffectorState, dt: float) -> AllocationResult:

@@ -121,7 +121,8 @@ class Stage2Config:
     correction: tuple[float, float]
     w_slack: float
     moment_priority: float
-    fan_floor: float
+    fan_on_threshold: float
+    fan_off_threshold: float
     gain_eps: float
     rescue_backend: str
     ranges: tuple[VariableRange, ...]
@@ -229,7 +230,8 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
             correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
             w_slack=float(s2["w_slack"]),
             moment_priority=float(s2["moment_priority"]),
-            fan_floor=float(s2["fan_floor"]),
+            fan_on_threshold=float(s2["fan_on_threshold"]),
+            fan_off_threshold=float(s2["fan_off_threshold"]),
             gain_eps=float(s2["gain_eps"]),
             rescue_backend=str(s2.get("rescue_backend", "")),
             ranges=_ranges(s2["ranges"]),
@@ -275,8 +277,8 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("stage1.coupling_angles: need two angles in (0, 90] deg")
     if stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
-    if not (math.isfinite(stage2.fan_floor) and stage2.fan_floor > 0.0):
-        raise ParameterError("stage2: need fan_floor > 0")
+    if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
+        raise ParameterError("stage2: need 0 <= fan_off_threshold <= fan_on_threshold")
     if not (cfg.self_correction.factor >= 1.0 and cfg.self_correction.cap >= 1.0
             and cfg.self_correction.tau > 0.0):
         raise ParameterError("self_correction: need factor >= 1, cap >= 1, tau > 0")
@@ -376,8 +378,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     out += [FlatParam("stage2.w_slack", c2.w_slack, "1", "exact-penalty weight of the elastic slacks"),
             FlatParam("stage2.moment_priority", c2.moment_priority, "1",
                       "price of a moment slack (per N m) over a force slack (per N)"),
-            FlatParam("stage2.fan_floor", c2.fan_floor, "N",
-                      "least fan thrust of the fan-on model; a fan commanded to it is switched off"),
+            FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
+            FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
             FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)"),
             FlatParam("stage2.nozzle_pairing", c2.nozzle_pairing, "1",
                       "weight of (delta_L - delta_R)^2 over the nozzle weights (0: Eq. 18 alone)"),
@@ -444,7 +446,8 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
                     get("stage2.correction.deflections", s2.correction[1])),
         w_slack=get("stage2.w_slack", s2.w_slack),
         moment_priority=get("stage2.moment_priority", s2.moment_priority),
-        fan_floor=get("stage2.fan_floor", s2.fan_floor),
+        fan_on_threshold=get("stage2.fan_on_threshold", s2.fan_on_threshold),
+        fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
         gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,
         ranges=ranges("stage2", s2.ranges),
         nozzle_pairing=get("stage2.nozzle_pairing", s2.nozzle_pairing),

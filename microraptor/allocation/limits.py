@@ -43,20 +43,19 @@ def rate_window(prev: float, lo: float, hi: float, rate: float, dt: float) -> Wi
     return Window(a, b)
 
 
-def effector_windows(vp: VehicleParams, prev: tuple[float, ...], dt: float, fan_active: bool,
-                     fan_floor: float = 0.0) -> tuple[Window, ...]:
+def effector_windows(vp: VehicleParams, prev: tuple[float, ...], dt: float, fan_active: bool
+                     ) -> tuple[Window, ...]:
     """Position-and-rate windows of the eight commands (order of ``EFFECTOR_NAMES``).
 
     Thrusts have no rate limit (the actuator lag is not a limit); with the fan
-    inactive its thrust window is {0} and its vane is driven toward 0; active, its
-    thrust stays at ``fan_floor`` (N) or above (:class:`FanSwitch`).  The
+    inactive its thrust window is {0} and its vane is driven toward 0.  The
     aileron and elevator channels each get half the surface rate, so every mix
     of the two keeps each of the four surfaces inside its own rate limit.
     """
     e, f, s = vp.engines, vp.fan, vp.surfaces
     inf = math.inf
     if fan_active:
-        wF = rate_window(prev[2], max(f.T_idle, fan_floor), f.T_max, inf, dt)
+        wF = rate_window(prev[2], f.T_idle, f.T_max, inf, dt)
         wdF = rate_window(prev[5], -f.vane_max, f.vane_max, f.vane_rate, dt)
     else:
         wF = Window(0.0, 0.0)
@@ -102,33 +101,24 @@ def surface_handoff(l_res: float, m_res: float, k_l: float, k_m: float, w_a: Win
 
 @dataclass
 class FanSwitch:
-    """The choice between the Eq. 14 (fan on) and Eq. 15 (fan off) models, made by the allocation.
+    """Hysteretic choice between the Eq. 14 (fan on) and Eq. 15 (fan off) models.
 
-    While the fan model is on, stage 2 keeps the fan at ``floor`` (N) or above; a fan
-    commanded to its floor is not wanted, and the model goes off (Eq. 15, fan at zero:
-    the paper's cruise rows).  It comes back on when the fan is enabled and stage 2,
-    on the engines alone, missed its demand in the last cycle: the allocation needs
-    the fan.  Disabled, the model is off.  At the first cycle the measured thrust
-    decides (above ``floor``: on).
+    Active once the fan is enabled and its measured thrust reaches ``on`` (N);
+    inactive as soon as it is disabled or its thrust drops below ``off`` (N).
     """
 
-    floor: float
+    on: float
+    off: float
     active: bool = False
-    started: bool = False
 
-    def update(self, enabled: bool, T_F_measured: float, T_F_commanded: float | None = None,
-               demand_met: bool = True) -> bool:
-        """The model for this cycle, from the last cycle's fan command and whether stage 2 met its demand."""
+    def update(self, enabled: bool, T_F_measured: float) -> bool:
+        T = T_F_measured if math.isfinite(T_F_measured) else 0.0
         if not enabled:
             self.active = False
-        elif not self.started or T_F_commanded is None:
-            T = T_F_measured if math.isfinite(T_F_measured) else 0.0
-            self.active = T > self.floor
         elif self.active:
-            self.active = T_F_commanded > self.floor * (1.0 + 1e-6)
+            self.active = T >= self.off
         else:
-            self.active = not demand_met
-        self.started = True
+            self.active = T >= self.on
         return self.active
 
 

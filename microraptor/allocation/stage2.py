@@ -122,7 +122,7 @@ class Stage2Allocator:
         vp, cfg = self.params, self.config.stage2
         prev = self.previous or measured or EffectorState()
         prev_t = prev.as_tuple()
-        wins = effector_windows(vp, prev_t, dt, fan_active, cfg.fan_floor)
+        wins = effector_windows(vp, prev_t, dt, fan_active)
         Vs = V if math.isfinite(V) else 0.0
         k_l, k_m, k_n = self._aero.surface_gains(Vs)
         l_c, m_c, n_c = (v if math.isfinite(v) else 0.0 for v in (moments.l_c, moments.m_c, moments.n_c))
