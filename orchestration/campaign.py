@@ -1538,7 +1538,7 @@ def run_campaign(
                     client = own_client = Client(own_cluster)
             n_workers = _worker_count(client) if client is not None else 0
             if missing:
-                _gather(client, campaign, specs, missing, rows, signals, progress,
+                _gather(client, campaign, specs, missing, n_workers, rows, signals, progress,
                         lambda row: _row_written(row, on_row, partial, ordered(), campaign))
         finally:
             if own_client is not None:
@@ -1563,12 +1563,12 @@ def run_campaign(
     return CampaignResult(campaign, done, table, report_path, wall, n_workers, len(planned), signals.received)
 
 
-def _gather(client: Any, campaign: Campaign, specs: Iterator[RunSpec], count: int,
+def _gather(client: Any, campaign: Campaign, specs: Iterator[RunSpec], count: int, n_workers: int,
             rows: dict[int, dict[str, Any]], signals: Any, progress: bool | None,
             on_row: Callable[[dict[str, Any]], None]) -> None:
     """Submit the ``count`` runs of ``specs``, put each row in ``rows`` as it finishes; stop at a noted signal.
 
-    Runs are submitted as earlier ones finish, a few per worker at a time, so neither this
+    Runs are submitted as earlier ones finish, a few per worker (of ``n_workers``) at a time, so neither this
     process nor the scheduler ever holds more than that many runs' specifications.
 
     The wait is a poll, not a blocking ``as_completed``, so a signal is acted on within a
@@ -1582,7 +1582,7 @@ def _gather(client: Any, campaign: Campaign, specs: Iterator[RunSpec], count: in
     from tqdm import tqdm
 
     t0 = _time.perf_counter()
-    window = max(4 * _worker_count(client), 8)
+    window = max(4 * n_workers, 8)
     by_key: dict[str, RunSpec] = {}
     pending: set[Any] = set()
 

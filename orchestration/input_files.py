@@ -159,21 +159,23 @@ def open_archive(path: str | Path, what: str = "archive") -> Iterator[zipfile.Zi
         yield zf
 
 
-def _copy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, archive: Path, budget: int) -> int:
-    """Stream one member to ``target``; stop at its declared size or the archive's budget."""
+def _copy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, target: Path, archive: Path) -> None:
+    """Stream one member to ``target`` with a running count that stops at its declared size.
+
+    The declared sizes were checked against the archive's limit (:func:`check_members`), so
+    a member held to its own declared size keeps the whole archive within the limit too.
+    """
     written = 0
-    allowed = min(info.file_size, budget)
     try:
         with zf.open(info) as src, open(target, "xb") as out:
             while chunk := src.read(_CHUNK):
                 written += len(chunk)
-                if written > allowed:
+                if written > info.file_size:
                     raise SspError(f"{archive}: member {info.filename!r} unpacks to more than the "
                                    f"{info.file_size} bytes its header declares")
                 out.write(chunk)
     except (zipfile.BadZipFile, EOFError, zlib.error) as exc:
         raise SspError(f"{archive}: member {info.filename!r} is corrupt: {exc}") from None
-    return written
 
 
 def read_member(zf: zipfile.ZipFile, name: str, archive: Path, limit: int = MAX_DOCUMENT_BYTES) -> bytes:
@@ -201,7 +203,6 @@ def extract_archive(path: str | Path, dest: str | Path, what: str = "archive") -
     root.mkdir(parents=True, exist_ok=True)
     resolved = root.resolve()
     with open_archive(archive, what) as zf:
-        budget = archive_limits().total_bytes
         for info in zf.infolist():
             target = (resolved / _member_path(archive, info.filename)).resolve()
             if target != resolved and resolved not in target.parents:
@@ -211,7 +212,7 @@ def extract_archive(path: str | Path, dest: str | Path, what: str = "archive") -
                 continue
             target.parent.mkdir(parents=True, exist_ok=True)
             try:
-                budget -= _copy(zf, info, target, archive, budget)
+                _copy(zf, info, target, archive)
             except OSError as exc:
                 raise SspError(f"{archive}: cannot unpack {info.filename!r} into {root}: "
                                f"{exc.strerror or exc}") from None

@@ -472,7 +472,8 @@ def allocation_health(res: np.ndarray) -> dict[str, float]:
     that failed (a stage that fell back to its last feasible command), and stage 1 asking for more
     side force than the vane makes at the fan's measured thrust."""
     n = max(len(res), 1)
-    vane = np.abs(np.asarray(res["Plant.delta_F"])) >= _limits().vane - VANE_STOP_MARGIN
+    lim = _limits()
+    vane = np.abs(np.asarray(res["Plant.delta_F"])) >= lim.vane - VANE_STOP_MARGIN
 
     def share(mask: Any) -> float:
         return 100.0 * float(np.count_nonzero(mask)) / n
@@ -484,7 +485,7 @@ def allocation_health(res: np.ndarray) -> dict[str, float]:
     for col in ("Allocator.stage1_fallback", "Allocator.stage2_fallback"):
         if col in names:
             failed |= np.asarray(res[col], bool)
-    reach = np.abs(np.asarray(res["Plant.T_F"])) * math.sin(_limits().vane)
+    reach = np.abs(np.asarray(res["Plant.T_F"])) * math.sin(lim.vane)
     beyond = (np.abs(np.asarray(res["Allocator.Ty_c"])) > reach + 1e-6 if "Allocator.Ty_c" in names
               else np.zeros(n, bool))
     return {"vane_on_stop": share(vane), "stage2_unmet": share(unmet), "solver_failed": share(failed),
