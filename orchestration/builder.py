@@ -110,10 +110,10 @@ def build_execution(
 def apply_start_values(ex: Execution, values: Iterable[ParameterValue]) -> None:
     """Set ``Element.name`` start values (command line) on a built execution."""
     names = {s.name: None for s in ex.slaves}
-    from .ssp import _split_hierarchical
+    from .ssp.names import split_hierarchical
 
     for pv in values:
-        target = _split_hierarchical(pv.name, names)
+        target = split_hierarchical(pv.name, names)
         if target is None:
             hint = did_you_mean(pv.name.split(".", 1)[0], names)
             raise SspError(f"{pv.origin}: {pv.name!r} names no component (use Element.variable){hint}")

@@ -20,6 +20,7 @@ from cfmu import CONNECTORS, build_filter_fmu, have_gcc
 
 from orchestration import campaign as cp
 from orchestration import ssd_writer as w
+from orchestration.campaign import worker as cw
 from orchestration.cli import main
 from orchestration.run import simulate
 from orchestration.ssp import ParameterValue, load
@@ -242,9 +243,9 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
     assert res.rows[0]["peak_y"] == pytest.approx(1.0 - math.exp(-STOP / 0.5), rel=ROUNDOFF)  # tau = 0.5
     client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
     # the killed worker could not remove its FMU folder; the next worker to start removes it
-    client.run(cp._cache_dir)
-    mine = [p for p in Path(tempfile.gettempdir()).glob(f"{cp._CACHE_PREFIX}*") if cp._owner_pid(p) is not None]
-    stale = [p for p in mine if cp._process_gone(cp._owner_pid(p))]
+    client.run(cw._cache_dir)
+    mine = [p for p in Path(tempfile.gettempdir()).glob(f"{cw._CACHE_PREFIX}*") if cw._owner_pid(p) is not None]
+    stale = [p for p in mine if cw._process_gone(cw._owner_pid(p))]
     assert mine and not stale, stale  # the live workers' folders, none of the killed one
 
 
@@ -252,14 +253,14 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
 def test_stale_worker_folders_are_swept_live_ones_kept(tmp_path: Path) -> None:
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True)
-    host = cp._host_tag()
-    gone = tmp_path / f"{cp._CACHE_PREFIX}{host}_{int(dead.stdout)}_abc"
-    live = tmp_path / f"{cp._CACHE_PREFIX}{cp._cache_tag()}def"
-    elsewhere = tmp_path / f"{cp._CACHE_PREFIX}{'0' * 8 if host != '0' * 8 else '1' * 8}_{int(dead.stdout)}_ghi"
-    other = tmp_path / f"{cp._CACHE_PREFIX}notapid"
+    host = cw._host_tag()
+    gone = tmp_path / f"{cw._CACHE_PREFIX}{host}_{int(dead.stdout)}_abc"
+    live = tmp_path / f"{cw._CACHE_PREFIX}{cw._cache_tag()}def"
+    elsewhere = tmp_path / f"{cw._CACHE_PREFIX}{'0' * 8 if host != '0' * 8 else '1' * 8}_{int(dead.stdout)}_ghi"
+    other = tmp_path / f"{cw._CACHE_PREFIX}notapid"
     for d in (gone, live, elsewhere, other):
         (d / "binaries").mkdir(parents=True)
-    assert cp._sweep_stale_cache_dirs(str(tmp_path)) == [str(gone)]
+    assert cw._sweep_stale_cache_dirs(str(tmp_path)) == [str(gone)]
     assert not gone.exists() and live.is_dir() and elsewhere.is_dir() and other.is_dir()
 
 

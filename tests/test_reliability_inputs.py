@@ -359,10 +359,11 @@ def test_a_campaign_of_a_billion_runs_is_planned_without_materialising_them(tmp_
                                                                              ssp_archives: dict[str, Path]) -> None:
     system = ssp_archives["example1_strategy1"].with_suffix("")
     code = f"""
+import dataclasses
 import tracemalloc
 from orchestration import campaign as cp
 camp = cp.load_campaign({str(ROOT / 'campaigns' / 'example1_seeds.toml')!r})
-camp = cp.dataclasses.replace(camp, runs=10**9, system={str(system)!r})
+camp = dataclasses.replace(camp, runs=10**9, system={str(system)!r})
 tracemalloc.start()
 planned = cp.plan(camp)
 last = planned[-1]

@@ -553,7 +553,8 @@ def test_an_enumeration_mapping_on_a_connection_maps_the_items_values(folder: Pa
     text = text.replace("<ssd:Connections></ssd:Connections>", "")
     assert ssp.load(write(folder, text, "nested.ssd")).connections == ()  # loads; Sub.u_in feeds nothing
     # the connection itself, as the loader reads it (no component of these FMUs has an Enumeration input)
-    from orchestration.ssp import _parse_enumerations, _parse_hops, _parse_system, _Reader
+    from orchestration.ssp.connections import _parse_hops
+    from orchestration.ssp.elements import _parse_enumerations, _parse_system, _Reader
 
     root = ssp.parse_xml(folder / "nested.ssd", "ssd")
     top = _parse_system(root.find("ssd:System", ssp.NS), (), _Reader(folder / "nested.ssd", None, folder, (), False))

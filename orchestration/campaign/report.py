@@ -231,7 +231,7 @@ def _plots(name: str, rows: Sequence[Mapping[str, Any]], out: Path) -> list[str]
 
 def write_report(table: str | Path, output_dir: str | Path | None = None, *, plots: bool = True) -> Path:
     """Write the report (Markdown and PNG plots) of a results table; return the Markdown file."""
-    from .campaign_table import read_table
+    from .table import read_table
 
     t = Path(table)
     out = Path(output_dir) if output_dir is not None else t.parent
