@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import MISSING, dataclass, fields, replace
 from functools import lru_cache
 from importlib import resources
 from typing import Any
@@ -207,53 +207,137 @@ def _strategy(name: str, doc: Mapping[str, Any]) -> Strategy:
     return Strategy(name, tuple(tasks))
 
 
+# --------------------------------------------------------------------------- tunables
+@dataclass(frozen=True)
+class Tunable:
+    """One tunable value: its flat name (FMU parameter, SSV), the field that holds it, how the TOML writes it.
+
+    The flat name, the TOML reading and the flat editing of every tunable follow from this one
+    entry; a field that is a tuple has one entry an element (``index``), in the TOML one list.
+    """
+
+    flat: str
+    record: str  # "stage1", "stage2", "self_correction" or "expert"
+    field: str
+    index: int | None  # the element of a tuple field, or None
+    unit: str  # SI unit of the flat value
+    description: str
+    toml: str = ""  # its key in the record's TOML table when not the field's name
+    scale: float = 1.0  # TOML value -> SI (deg -> rad)
+    switch: bool = False  # 1.0 or 0.0: a TOML boolean; a flat value above 0.5 is on
+
+
+def _t(flat: str, field: str, index: int | None, unit: str, description: str, **kw: Any) -> Tunable:
+    return Tunable(flat, flat.split(".", 1)[0], field, index, unit, description, **kw)
+
+
+_DEG_KW = {"scale": _DEG}
+TUNABLES: tuple[Tunable, ...] = (
+    _t("stage1.pitch_limit", "pitch_limit", None, "rad",
+       "largest commanded pitch attitude |gamma_k + alpha_c| of stage 1", toml="pitch_limit_deg", **_DEG_KW),
+    *(_t(f"stage1.rate.{n}", "angle_rate", i, "rad/s", f"largest rate of the commanded {n}_c of stage 1",
+         toml="angle_rate_deg_s", **_DEG_KW) for i, n in enumerate(("alpha", "beta", "mu"))),
+    _t("stage1.pitch_referenced", "pitch_referenced", None, "1",
+       "1: stage 1's change term and alpha rate window refer to the pitch attitude", switch=True),
+    *(_t(f"stage1.coupling.{n}", "coupling_angles", i, "rad",
+         f"usable {n} angle of the stage-1 thrust coupling (pi/2: no bound)", toml="coupling_angles_deg", **_DEG_KW)
+      for i, n in enumerate(("nozzle", "vane"))),
+    _t("stage1.w_slack", "w_slack", None, "1", "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"),
+    _t("stage1.yaw_reserve_beta", "yaw_reserve_beta", None, "rad",
+       "sideslip the engines' forward-thrust reserve holds in yaw (0: no reserve)", toml="yaw_reserve_beta_deg",
+       **_DEG_KW),
+    _t("stage1.yaw_balance", "yaw_balance", None, "1",
+       "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx", switch=True),
+    *(_t(f"stage1.correction.S{i + 1}", "correction", i, "1", f"Eq. 11 correction factor of group S{i + 1}")
+      for i in range(3)),
+    *(_t(f"stage2.correction.{g}", "correction", i, "1", f"stage-2 correction factor of group {i + 1}")
+      for i, g in enumerate(("thrusts", "deflections"))),
+    _t("self_correction.factor", "factor", None, "1", "judgement step when out of range"),
+    _t("self_correction.cap", "cap", None, "1", "largest correction against the nominal"),
+    _t("self_correction.tau", "tau", None, "s", "relaxation time constant"),
+    *(_t(f"expert.{key}.{end}", key, i, unit, f"expert-system ramp {key}, {word}", toml=toml or key,
+         scale=scale)
+      for key, unit, toml, scale in (("V_hover", "m/s", "", 1.0), ("V_cruise", "m/s", "", 1.0),
+                                     ("gamma_climb", "rad", "gamma_climb_deg", _DEG), ("a_lateral", "m/s2", "", 1.0))
+      for i, (end, word) in enumerate((("lo", "start"), ("hi", "end")))),
+    _t("stage2.w_slack", "w_slack", None, "1", "exact-penalty weight of the elastic slacks"),
+    _t("stage2.moment_priority", "moment_priority", None, "1",
+       "price of a moment slack (per N m) over a force slack (per N)"),
+    _t("stage2.fan_on_threshold", "fan_on_threshold", None, "N", "fan model on above this thrust"),
+    _t("stage2.fan_off_threshold", "fan_off_threshold", None, "N", "fan model off below this"),
+    _t("stage2.gain_eps", "gain_eps", None, "N.m", "Eq. 20 regularisation near V = 0 (per rad)"),
+    _t("stage2.nozzle_pairing", "nozzle_pairing", None, "1",
+       "weight of (delta_L - delta_R)^2 over the nozzle weights (0: Eq. 18 alone)"),
+    _t("stage2.nozzle_pairing_thrust", "nozzle_pairing_thrust", None, "N",
+       "mean engine thrust at which the pairing weight has halved"),
+)
+"""Every tunable value but the judgement matrices and the self-correction ranges, which the data names."""
+
+_RECORDS: dict[str, type] = {"stage1": Stage1Config, "stage2": Stage2Config,
+                             "self_correction": SelfCorrection, "expert": ExpertRules}
+
+
+def _fields_of(record: str) -> dict[str, list[Tunable]]:
+    """The tunables of ``record``, by field, in table order."""
+    out: dict[str, list[Tunable]] = {}
+    for tn in TUNABLES:
+        if tn.record == record:
+            out.setdefault(tn.field, []).append(tn)
+    return out
+
+
+def _read_tunables(doc: Mapping[str, Any], record: str) -> dict[str, Any]:
+    """The tunable fields of ``record`` from its TOML table; a key left out takes the field's default."""
+    defaults = {f.name: f.default for f in fields(_RECORDS[record])}
+    out: dict[str, Any] = {}
+    for name, group in _fields_of(record).items():
+        first = group[0]
+        key = first.toml or name
+        if key not in doc[record]:
+            if defaults[name] is MISSING:
+                raise KeyError(f"{record}.{key}")
+            out[name] = defaults[name]
+            continue
+        raw = doc[record][key]
+        if first.index is not None and not (isinstance(raw, list) and len(raw) == len(group)):
+            raise ParameterError(f"allocation data: {record}.{key} needs a list of {len(group)} values")
+        values = [raw] if first.index is None else raw
+        try:
+            si = [(1.0 if bool(v) else 0.0) if tn.switch else float(v) * tn.scale
+                  for tn, v in zip(group, values, strict=True)]
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"allocation data: {record}.{key}: {raw!r} is not a number") from exc
+        out[name] = si[0] if first.index is None else tuple(si)
+    return out
+
+
 def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
     """Build the records from a parsed TOML document (raises :class:`ParameterError`)."""
     try:
-        s1, s2, sc, ex = doc["stage1"], doc["stage2"], doc["self_correction"], doc["expert"]
+        s1, s2 = doc["stage1"], doc["stage2"]
         stage1 = Stage1Config(
-            correction=tuple(float(v) for v in s1["correction"]),  # type: ignore[arg-type]
             alpha_balance=str(s1["alpha_balance"]),
             alpha_bounds=_pair(s1["alpha_bounds_deg"], _DEG),
             beta_bounds=_pair(s1["beta_bounds_deg"], _DEG),
             mu_bounds=_pair(s1["mu_bounds_deg"], _DEG),
             ranges=_ranges(s1["ranges"]),
-            pitch_limit=float(s1["pitch_limit_deg"]) * _DEG,
-            angle_rate=tuple(float(v) * _DEG for v in s1["angle_rate_deg_s"]),  # type: ignore[arg-type]
-            pitch_referenced=1.0 if bool(s1["pitch_referenced"]) else 0.0,
-            coupling_angles=tuple(float(v) * _DEG for v in s1.get("coupling_angles_deg", [90.0, 90.0])),  # type: ignore[arg-type]
-            w_slack=float(s1["w_slack"]),
-            yaw_balance=1.0 if bool(s1.get("yaw_balance", False)) else 0.0,
-            yaw_reserve_beta=float(s1.get("yaw_reserve_beta_deg", 0.0)) * _DEG,
+            **_read_tunables(doc, "stage1"),
         )
-        stage2 = Stage2Config(
-            correction=tuple(float(v) for v in s2["correction"]),  # type: ignore[arg-type]
-            w_slack=float(s2["w_slack"]),
-            moment_priority=float(s2["moment_priority"]),
-            fan_on_threshold=float(s2["fan_on_threshold"]),
-            fan_off_threshold=float(s2["fan_off_threshold"]),
-            gain_eps=float(s2["gain_eps"]),
-            rescue_backend=str(s2.get("rescue_backend", "")),
-            ranges=_ranges(s2["ranges"]),
-            nozzle_pairing=float(s2.get("nozzle_pairing", 0.0)),
-            nozzle_pairing_thrust=float(s2.get("nozzle_pairing_thrust", 8.0)),
-        )
+        stage2 = Stage2Config(rescue_backend=str(s2.get("rescue_backend", "")), ranges=_ranges(s2["ranges"]),
+                              **_read_tunables(doc, "stage2"))
         cfg = AllocationConfig(
             data_version=str(doc["meta"]["data_version"]),
             default_strategy=str(doc["meta"]["default_strategy"]),
             stage1=stage1,
             stage2=stage2,
-            self_correction=SelfCorrection(float(sc["factor"]), float(sc["cap"]), float(sc["tau"])),
-            expert=ExpertRules(_pair(ex["V_hover"]), _pair(ex["V_cruise"]),
-                               _pair(ex["gamma_climb_deg"], _DEG), _pair(ex["a_lateral"])),
+            self_correction=SelfCorrection(**_read_tunables(doc, "self_correction")),
+            expert=ExpertRules(**_read_tunables(doc, "expert")),
             casadi_options=dict(doc["solver"]["casadi"]),
             slsqp_options=dict(doc["solver"]["slsqp"]),
             strategies={k: _strategy(k, v) for k, v in doc["strategies"].items()},
         )
     except KeyError as exc:
         raise ParameterError(f"allocation data: entry {exc} missing") from exc
-    if len(stage1.correction) != 3 or len(stage2.correction) != 2:
-        raise ParameterError("allocation data: correction factors need 3 (stage 1) and 2 (stage 2) values")
     _validate(cfg)
     return cfg
 
@@ -282,6 +366,10 @@ def _validate(cfg: AllocationConfig) -> None:
     if not (cfg.self_correction.factor >= 1.0 and cfg.self_correction.cap >= 1.0
             and cfg.self_correction.tau > 0.0):
         raise ParameterError("self_correction: need factor >= 1, cap >= 1, tau > 0")
+    for key in ("V_hover", "V_cruise", "gamma_climb", "a_lateral"):
+        lo, hi = getattr(cfg.expert, key)
+        if not lo <= hi:
+            raise ParameterError(f"expert.{key}: the ramp's start {lo} exceeds its end {hi}")
     if cfg.expert.V_hover[1] > cfg.expert.V_cruise[0]:
         raise ParameterError("expert: V_hover must end before V_cruise begins")
     cfg.strategy(None)
@@ -295,17 +383,7 @@ def default_config() -> AllocationConfig:
     return config_from_dict(tomllib.loads(text))
 
 
-__all__ = [
-    "TASKS", "VariableRange", "TaskMatrices", "Strategy", "ExpertRules", "SelfCorrection",
-    "Stage1Config", "Stage2Config", "AllocationConfig", "config_from_dict", "default_config",
-    "FlatParam", "flat_table", "config_with_flat",
-]
-
-
-# ---------------------------------------------------------------------------
-# Flat parameter names (FMU parameters, SSV files)
-# ---------------------------------------------------------------------------
-
+# --------------------------------------------------------------------------- flat names
 @dataclass(frozen=True)
 class FlatParam:
     """One tunable allocation value under a flat name (SI value and unit)."""
@@ -329,7 +407,8 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     """Every tunable value of ``cfg`` (with the judgement matrices of ``strategy``) under a flat name.
 
     Judgement matrices are reciprocal, so only their upper triangle is listed:
-    ``strategy.<task>.<matrix>.a<i><j>`` (1-based) sets a_ij and 1 / a_ij.
+    ``strategy.<task>.<matrix>.a<i><j>`` (1-based) sets a_ij and 1 / a_ij.  Then the
+    :data:`TUNABLES`, then the self-correction ranges ``<stage>.range.<variable>.<lo|hi>``.
     """
     s = cfg.strategy(strategy)
     out: list[FlatParam] = []
@@ -338,53 +417,15 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
             for i, j, v in _upper(getattr(tm, key)):
                 out.append(FlatParam(f"strategy.{task}.{key}.a{i + 1}{j + 1}", v, "1",
                                      f"judgement a{i + 1}{j + 1} of {key}, task {task} (inverted AHP scale)"))
-    out.append(FlatParam("stage1.pitch_limit", cfg.stage1.pitch_limit, "rad",
-                         "largest commanded pitch attitude |gamma_k + alpha_c| of stage 1"))
-    for name, r in zip(("alpha", "beta", "mu"), cfg.stage1.angle_rate, strict=True):
-        out.append(FlatParam(f"stage1.rate.{name}", r, "rad/s",
-                             f"largest rate of the commanded {name}_c of stage 1"))
-    out.append(FlatParam("stage1.pitch_referenced", cfg.stage1.pitch_referenced, "1",
-                         "1: stage 1's change term and alpha rate window refer to the pitch attitude"))
-    for name, v in zip(("nozzle", "vane"), cfg.stage1.coupling_angles, strict=True):
-        out.append(FlatParam(f"stage1.coupling.{name}", v, "rad",
-                             f"usable {name} angle of the stage-1 thrust coupling (pi/2: no bound)"))
-    out.append(FlatParam("stage1.w_slack", cfg.stage1.w_slack, "1",
-                         "exact-penalty weight (per N) of the elastic Eq. 2 slacks of stage 1"))
-    out.append(FlatParam("stage1.yaw_reserve_beta", cfg.stage1.yaw_reserve_beta, "rad",
-                         "sideslip the engines' forward-thrust reserve holds in yaw (0: no reserve)"))
-    out.append(FlatParam("stage1.yaw_balance", cfg.stage1.yaw_balance, "1",
-                         "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx"))
-    for k, v in enumerate(cfg.stage1.correction):
-        out.append(FlatParam(f"stage1.correction.S{k + 1}", v, "1",
-                             f"Eq. 11 correction factor of group S{k + 1}"))
-    for k, (g, v) in enumerate(zip(("thrusts", "deflections"), cfg.stage2.correction, strict=True)):
-        out.append(FlatParam(f"stage2.correction.{g}", v, "1", f"stage-2 correction factor of group {k + 1}"))
+    for tn in TUNABLES:
+        v = getattr(getattr(cfg, tn.record), tn.field)
+        out.append(FlatParam(tn.flat, v if tn.index is None else v[tn.index], tn.unit, tn.description))
     for stage, ranges in (("stage1", cfg.stage1.ranges), ("stage2", cfg.stage2.ranges)):
         for vr in ranges:
             u = _range_unit(vr.name)
             for end, v in (("lo", vr.lo), ("hi", vr.hi)):
                 out.append(FlatParam(f"{stage}.range.{vr.name}.{end}", v, u,
                                      f"self-correction range of {vr.name} ({end})"))
-    sc = cfg.self_correction
-    out += [FlatParam("self_correction.factor", sc.factor, "1", "judgement step when out of range"),
-            FlatParam("self_correction.cap", sc.cap, "1", "largest correction against the nominal"),
-            FlatParam("self_correction.tau", sc.tau, "s", "relaxation time constant")]
-    ex = cfg.expert
-    for key, unit in (("V_hover", "m/s"), ("V_cruise", "m/s"), ("gamma_climb", "rad"), ("a_lateral", "m/s2")):
-        lo, hi = getattr(ex, key)
-        out += [FlatParam(f"expert.{key}.lo", lo, unit, f"expert-system ramp {key}, start"),
-                FlatParam(f"expert.{key}.hi", hi, unit, f"expert-system ramp {key}, end")]
-    c2 = cfg.stage2
-    out += [FlatParam("stage2.w_slack", c2.w_slack, "1", "exact-penalty weight of the elastic slacks"),
-            FlatParam("stage2.moment_priority", c2.moment_priority, "1",
-                      "price of a moment slack (per N m) over a force slack (per N)"),
-            FlatParam("stage2.fan_on_threshold", c2.fan_on_threshold, "N", "fan model on above this thrust"),
-            FlatParam("stage2.fan_off_threshold", c2.fan_off_threshold, "N", "fan model off below this"),
-            FlatParam("stage2.gain_eps", c2.gain_eps, "N.m", "Eq. 20 regularisation near V = 0 (per rad)"),
-            FlatParam("stage2.nozzle_pairing", c2.nozzle_pairing, "1",
-                      "weight of (delta_L - delta_R)^2 over the nozzle weights (0: Eq. 18 alone)"),
-            FlatParam("stage2.nozzle_pairing_thrust", c2.nozzle_pairing_thrust, "N",
-                      "mean engine thrust at which the pairing weight has halved")]
     return tuple(out)
 
 
@@ -427,37 +468,27 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
             out.append(VariableRange(r.name, lo, hi, r.group, r.index))
         return tuple(out)
 
-    s1, s2, sc, ex = cfg.stage1, cfg.stage2, cfg.self_correction, cfg.expert
-    stage1 = Stage1Config(
-        correction=tuple(get(f"stage1.correction.S{k + 1}", v) for k, v in enumerate(s1.correction)),  # type: ignore[arg-type]
-        alpha_balance=s1.alpha_balance, alpha_bounds=s1.alpha_bounds, beta_bounds=s1.beta_bounds,
-        mu_bounds=s1.mu_bounds, ranges=ranges("stage1", s1.ranges),
-        pitch_limit=get("stage1.pitch_limit", s1.pitch_limit),
-        angle_rate=tuple(get(f"stage1.rate.{n}", r) for n, r in zip(("alpha", "beta", "mu"),  # type: ignore[arg-type]
-                                                                    s1.angle_rate, strict=True)),
-        pitch_referenced=1.0 if get("stage1.pitch_referenced", s1.pitch_referenced) > 0.5 else 0.0,
-        coupling_angles=(get("stage1.coupling.nozzle", s1.coupling_angles[0]),
-                         get("stage1.coupling.vane", s1.coupling_angles[1])),
-        w_slack=get("stage1.w_slack", s1.w_slack),
-        yaw_balance=1.0 if get("stage1.yaw_balance", s1.yaw_balance) > 0.5 else 0.0,
-        yaw_reserve_beta=get("stage1.yaw_reserve_beta", s1.yaw_reserve_beta))
-    stage2 = Stage2Config(
-        correction=(get("stage2.correction.thrusts", s2.correction[0]),
-                    get("stage2.correction.deflections", s2.correction[1])),
-        w_slack=get("stage2.w_slack", s2.w_slack),
-        moment_priority=get("stage2.moment_priority", s2.moment_priority),
-        fan_on_threshold=get("stage2.fan_on_threshold", s2.fan_on_threshold),
-        fan_off_threshold=get("stage2.fan_off_threshold", s2.fan_off_threshold),
-        gain_eps=get("stage2.gain_eps", s2.gain_eps), rescue_backend=s2.rescue_backend,
-        ranges=ranges("stage2", s2.ranges),
-        nozzle_pairing=get("stage2.nozzle_pairing", s2.nozzle_pairing),
-        nozzle_pairing_thrust=get("stage2.nozzle_pairing_thrust", s2.nozzle_pairing_thrust))
-    pair = {k: (get(f"expert.{k}.lo", getattr(ex, k)[0]), get(f"expert.{k}.hi", getattr(ex, k)[1]))
-            for k in ("V_hover", "V_cruise", "gamma_climb", "a_lateral")}
-    new = replace(cfg, default_strategy=name, stage1=stage1, stage2=stage2,
-                  self_correction=SelfCorrection(get("self_correction.factor", sc.factor),
-                                                 get("self_correction.cap", sc.cap),
-                                                 get("self_correction.tau", sc.tau)),
-                  expert=ExpertRules(**pair), strategies={**cfg.strategies, name: Strategy(name, tasks)})
+    def tuned(record: str) -> Any:
+        rec = getattr(cfg, record)
+        changes: dict[str, Any] = {}
+        for field_name, group in _fields_of(record).items():
+            old = getattr(rec, field_name)
+            new = [get(tn.flat, old if tn.index is None else old[tn.index]) for tn in group]
+            new = [(1.0 if v > 0.5 else 0.0) if tn.switch else v for tn, v in zip(group, new, strict=True)]
+            changes[field_name] = new[0] if group[0].index is None else tuple(new)
+        return replace(rec, **changes)
+
+    new = replace(cfg, default_strategy=name,
+                  stage1=replace(tuned("stage1"), ranges=ranges("stage1", cfg.stage1.ranges)),
+                  stage2=replace(tuned("stage2"), ranges=ranges("stage2", cfg.stage2.ranges)),
+                  self_correction=tuned("self_correction"), expert=tuned("expert"),
+                  strategies={**cfg.strategies, name: Strategy(name, tasks)})
     _validate(new)
     return new
+
+
+__all__ = [
+    "TASKS", "VariableRange", "TaskMatrices", "Strategy", "ExpertRules", "SelfCorrection",
+    "Stage1Config", "Stage2Config", "AllocationConfig", "config_from_dict", "default_config",
+    "Tunable", "TUNABLES", "FlatParam", "flat_table", "config_with_flat",
+]
