@@ -36,16 +36,14 @@ import numpy as np
 
 from . import frames
 from .aero import AeroModel, FullEnvelopeAero
+from .data_tables import flat_of, read_data_table, records_from_flat
 from .errors import ParameterError
 from .ndi import (
     FlightState,
     NDIController,
     ReferenceState,
     commanded_attitude,
-    flat_of,
     path_frame,
-    read_data_table,
-    records_from_flat,
 )
 from .ops import MATH
 from .params import VehicleParams, default_params

@@ -60,61 +60,14 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import lru_cache
-from importlib import resources
-from typing import Any
-
-import tomllib
 
 from . import frames
 from .aero import AeroModel, FullEnvelopeAero
+from .data_tables import ParamInfo, flat_of, read_data_table, records_from_flat
 from .errors import InputError, ParameterError
-from .params import _SI_UNIT, _UNIT_TO_SI, ParamInfo, VehicleParams, default_params
+from .params import VehicleParams, default_params
 
 Vec3 = tuple[float, float, float]
-
-
-# --------------------------------------------------------------------------- data files
-def read_data_table(filename: str, groups: Sequence[str]) -> tuple[ParamInfo, ...]:
-    """Entries ``{value, unit, source}`` of ``data/<filename>`` as SI :class:`ParamInfo`, in file order."""
-    text = resources.files(__package__).joinpath(f"data/{filename}").read_text("utf-8")
-    doc = tomllib.loads(text)
-    out = []
-    for group in groups:
-        if group not in doc:
-            raise ParameterError(f"{filename}: group [{group}] missing")
-        for key, entry in doc[group].items():
-            unit = entry["unit"]
-            out.append(ParamInfo(f"{group}.{key}", float(entry["value"]) * _UNIT_TO_SI.get(unit, 1.0),
-                                 _SI_UNIT.get(unit, unit), entry["source"]))
-    return tuple(out)
-
-
-def records_from_flat(group_types: Mapping[str, type], flat: Mapping[str, float],
-                      what: str) -> dict[str, Any]:
-    """Build one frozen record per group from flat ``group.key`` values (all finite floats)."""
-    out: dict[str, Any] = {}
-    for group, cls in group_types.items():
-        kw = {}
-        for f in fields(cls):
-            key = f"{group}.{f.name}"
-            if key not in flat:
-                raise ParameterError(f"{what} parameter '{key}' missing")
-            val = float(flat[key])
-            if not math.isfinite(val):
-                raise ParameterError(f"{what} parameter '{key}' = {val} is not finite")
-            kw[f.name] = val
-        out[group] = cls(**kw)
-    return out
-
-
-def flat_of(record: Any, group_types: Mapping[str, type]) -> dict[str, float]:
-    """Flat ``{"group.key": value}`` of a record of records."""
-    out: dict[str, float] = {}
-    for group in group_types:
-        rec = getattr(record, group)
-        for f in fields(rec):
-            out[f"{group}.{f.name}"] = float(getattr(rec, f.name))
-    return out
 
 
 # --------------------------------------------------------------------------- gains
@@ -217,10 +170,7 @@ class ControllerConfig:
 
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> ControllerConfig:
-        cfg = ControllerConfig(**records_from_flat(_GROUPS, flat, "controller"))
-        for key, val in cfg.to_flat().items():
-            if key in _POSITIVE and val <= 0.0:
-                raise ParameterError(f"controller parameter '{key}' = {val} must be > 0")
+        cfg = ControllerConfig(**records_from_flat(_GROUPS, flat, "controller", _POSITIVE))
         ls = cfg.low_speed
         if not 0.0 <= ls.V_heading_lo < ls.V_heading_hi:
             raise ParameterError("low_speed.V_heading_lo must be in [0, low_speed.V_heading_hi)")
@@ -618,7 +568,7 @@ def outputs_dict(outer: OuterCommand, inner: InnerCommand) -> dict[str, float]:
 
 
 __all__ = [
-    "ControllerConfig", "default_config", "controller_param_table", "read_data_table",
+    "ControllerConfig", "default_config", "controller_param_table",
     "ReferenceState", "FlightState", "OuterCommand", "InnerCommand", "NDIController",
     "position_loop", "path_frame", "translational_dynamics", "path_rates", "commanded_attitude",
     "rotation_vector", "attitude_error", "rate_loop", "moment_demand", "outputs_dict",

@@ -7,19 +7,12 @@ also its FMU parameter name, so an SSV file can override it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from functools import lru_cache
-from importlib import resources
-from typing import Any
 
-import tomllib
-
+from .data_tables import ParamInfo, read_data_table, read_document, records_from_flat
 from .errors import ParameterError
-
-_UNIT_TO_SI = {"deg": math.pi / 180.0, "deg/s": math.pi / 180.0}
-_SI_UNIT = {"deg": "rad", "deg/s": "rad/s"}
 
 
 @dataclass(frozen=True)
@@ -92,16 +85,6 @@ class Surfaces:
     channel_max: float
 
 
-@dataclass(frozen=True)
-class ParamInfo:
-    """Metadata of one vehicle parameter (SI value, SI unit, source)."""
-
-    name: str
-    value: float
-    unit: str
-    source: str
-
-
 _GROUPS: dict[str, type] = {
     "environment": Environment,
     "mass": Mass,
@@ -159,21 +142,7 @@ class VehicleParams:
 
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> VehicleParams:
-        groups: dict[str, Any] = {}
-        for group, cls in _GROUPS.items():
-            kw = {}
-            for f in fields(cls):
-                key = f"{group}.{f.name}"
-                if key not in flat:
-                    raise ParameterError(f"vehicle parameter '{key}' missing")
-                val = float(flat[key])
-                if not math.isfinite(val):
-                    raise ParameterError(f"vehicle parameter '{key}' = {val} is not finite")
-                if key in _POSITIVE and val <= 0.0:
-                    raise ParameterError(f"vehicle parameter '{key}' = {val} must be > 0")
-                kw[f.name] = val
-            groups[group] = cls(**kw)
-        p = VehicleParams(**groups)
+        p = VehicleParams(**records_from_flat(_GROUPS, flat, "vehicle", _POSITIVE))
         _check_consistency(p)
         return p
 
@@ -195,24 +164,12 @@ def _check_consistency(p: VehicleParams) -> None:
 @lru_cache(maxsize=1)
 def param_table() -> tuple[ParamInfo, ...]:
     """Every vehicle parameter with its SI value, SI unit and source, in file order."""
-    text = resources.files(__package__).joinpath("data/vehicle.toml").read_text("utf-8")
-    doc = tomllib.loads(text)
-    out = []
-    for group in _GROUPS:
-        for key, entry in doc[group].items():
-            unit = entry["unit"]
-            scale = _UNIT_TO_SI.get(unit, 1.0)
-            out.append(
-                ParamInfo(f"{group}.{key}", float(entry["value"]) * scale,
-                          _SI_UNIT.get(unit, unit), entry["source"])
-            )
-    return tuple(out)
+    return read_data_table("vehicle.toml", tuple(_GROUPS))
 
 
 @lru_cache(maxsize=1)
 def data_version() -> str:
-    text = resources.files(__package__).joinpath("data/vehicle.toml").read_text("utf-8")
-    return str(tomllib.loads(text)["meta"]["data_version"])
+    return str(read_document("vehicle.toml")["meta"]["data_version"])
 
 
 @lru_cache(maxsize=1)

@@ -35,8 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .data_tables import flat_of, read_data_table, records_from_flat
 from .errors import ParameterError
-from .ndi import flat_of, read_data_table, records_from_flat
 from .params import ParamInfo
 
 Vec3 = tuple[float, float, float]

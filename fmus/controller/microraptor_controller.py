@@ -29,7 +29,6 @@ plain Eq. 1 demand.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 # isort: off
 # The FMI glue first: it checks the host's packages before the core imports any of them.
@@ -37,15 +36,9 @@ from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
 from .microraptor_fmi.base import ParamSpec
 # isort: on
 from .microraptor import signals
-from .microraptor.ndi import (
-    FlightState,
-    NDIController,
-    ReferenceState,
-    controller_param_table,
-    default_config,
-    outputs_dict,
-)
-from .microraptor.params import default_params, param_table
+from .microraptor.ndi import NDIController, controller_param_table
+from .microraptor.params import param_table
+from .microraptor.ports import CONTROLLER_OUTPUTS, CONTROLLER_TUNING_EXCLUDED, controller_step, make_controller
 from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {
@@ -53,10 +46,8 @@ DEFAULT_INPUTS = {
     "x": 0.0, "y": 0.0, "z": -50.0, "vx": 19.5, "vy": 0.0, "vz": 0.0, "V": 19.5,
     "alpha_c": 0.05,
 }
-_EXCLUDED = {"timing.dt"}  # the control period is the communication step
-_OUT = signals.CONTROLLER_OUTPUTS + signals.CONTROLLER_DIAGNOSTICS
-_OUT_NAMES = [s.name for s in _OUT]
-_STATE_NAMES = [s.name for s in signals.PLANT_STATE_OUTPUTS]
+_OUT_NAMES = [s.name for s in CONTROLLER_OUTPUTS]
+_TUNING = tuple(p for p in controller_param_table() if p.name not in CONTROLLER_TUNING_EXCLUDED)
 
 
 class Controller(Fmi2Slave):
@@ -71,43 +62,28 @@ class Controller(Fmi2Slave):
         inputs = tuple(dataclasses.replace(s, start=DEFAULT_INPUTS.get(s.name, s.start))
                        for s in signals.CONTROLLER_INPUTS)
         self.register_signals(inputs, "input")
-        self.register_signals(_OUT, "output")
+        self.register_signals(CONTROLLER_OUTPUTS, "output")
         self.register_parameters(
             ParamSpec(p.name, p.value, p.unit, f"controller tuning ({p.source})")
-            for p in controller_param_table() if p.name not in _EXCLUDED
+            for p in _TUNING
         )
         self.register_parameters(
             ParamSpec(p.name, p.value, p.unit, f"vehicle data for Eq. 4 ({p.source})") for p in param_table()
         )
         self.ctrl: NDIController | None = None
 
-    def _make(self, dt: float) -> NDIController:
-        cfg = default_config().replace(
-            {p.name: self.value(p.name) for p in controller_param_table() if p.name not in _EXCLUDED}
-            | {"timing.dt": dt})
-        vp = default_params().replace({p.name: self.value(p.name) for p in param_table()})
-        return NDIController(cfg, vp, dt=dt)
-
-    def _evaluate(self, ctrl: NDIController) -> None:
-        v = self._values
-        ref = ReferenceState.from_mapping(v)
-        s = FlightState(*(float(v[n]) for n in _STATE_NAMES))
-        outer, inner = ctrl.step(ref, s, v["alpha_c"], v["beta_c"], v["mu_c"])
-        out = outputs_dict(outer, inner)
-        out.update(ax_des=outer.a_des[0], ay_des=outer.a_des[1], az_des=outer.a_des[2],
-                   gamma_k=outer.gamma_k, chi_k=outer.chi_k)
+    def _evaluate(self, h: float) -> None:
+        assert self.ctrl is not None, "do_step before initialisation"
+        out = controller_step(self.ctrl, self._values, h)
         self.set_outputs(_OUT_NAMES, [out[n] for n in _OUT_NAMES])
 
     def initialize(self) -> None:
-        self.ctrl = self._make(default_config().timing.dt)
-        self._evaluate(self.ctrl)  # outputs at t0 answer the initial inputs
+        self.ctrl = make_controller({p.name: self.value(p.name) for p in (*_TUNING, *param_table())})
+        self._evaluate(self.ctrl.dt)  # outputs at t0 answer the initial inputs
         self.ctrl.reset()
 
     def step(self, t: float, h: float) -> None:
-        assert self.ctrl is not None, "do_step before initialisation"
-        if not math.isclose(self.ctrl.dt, h, rel_tol=1e-12):
-            self.ctrl.dt = h
-        self._evaluate(self.ctrl)
+        self._evaluate(h)
 
     def release(self) -> None:
         self.ctrl = None

@@ -27,29 +27,22 @@ import dataclasses
 from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
 from .microraptor_fmi.base import ParamSpec
 # isort: on
-from .microraptor import frames, signals
+from .microraptor import signals
 from .microraptor.params import VehicleParams, default_params, param_table
 from .microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
 from .microraptor.plant import Plant as PlantModel
+from .microraptor.ports import PLANT_DEFAULT_V0, PLANT_H_MAX_RANGE, PLANT_INITIAL, plant_initial_state
+from .microraptor.signals import Signal
 from .microraptor.trim import trim
 from .pythonfmu.default_experiment import DefaultExperiment
 
-DEFAULT_V0 = (20.0, 0.0, 0.0)
 _CMD = CMD_NAMES[:8]
-_IC_REAL = (
-    ParamSpec("x0", 0.0, "m", "initial position north, NED"),
-    ParamSpec("y0", 0.0, "m", "initial position east, NED"),
-    ParamSpec("z0", 0.0, "m", "initial position down, NED"),
-    ParamSpec("vx0", DEFAULT_V0[0], "m/s", "initial velocity north, NED"),
-    ParamSpec("vy0", DEFAULT_V0[1], "m/s", "initial velocity east, NED"),
-    ParamSpec("vz0", DEFAULT_V0[2], "m/s", "initial velocity down, NED"),
-    ParamSpec("phi0", 0.0, "rad", "initial roll angle (used when trim_initial is false)"),
-    ParamSpec("theta0", 0.0, "rad", "initial pitch angle (used when trim_initial is false)"),
-    ParamSpec("psi0", 0.0, "rad", "initial yaw angle (used when trim_initial is false)"),
-    ParamSpec("p0", 0.0, "rad/s", "initial roll rate, body"),
-    ParamSpec("q0", 0.0, "rad/s", "initial pitch rate, body"),
-    ParamSpec("r0", 0.0, "rad/s", "initial yaw rate, body"),
-)
+
+
+def _parameter(s: Signal) -> ParamSpec:
+    start = bool(s.start) if s.type == "Boolean" else s.start
+    lo, hi = PLANT_H_MAX_RANGE if s.name == "h_max" else (None, None)
+    return ParamSpec(s.name, start, s.unit, s.description, type=s.type, min=lo, max=hi)
 
 
 class Plant(Fmi2Slave):
@@ -62,7 +55,7 @@ class Plant(Fmi2Slave):
         super().__init__(**kwargs)
         self.description = __doc__.split("\n\n")[0]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=0.01)
-        t0 = trim(DEFAULT_V0, fan_on=False)
+        t0 = trim(PLANT_DEFAULT_V0, fan_on=False)
         starts = dict(zip(CMD_NAMES, t0.commands, strict=False))
         inputs = tuple(dataclasses.replace(s, start=starts.get(s.name, s.start)) for s in signals.PLANT_INPUTS)
         self.register_signals(inputs, "input")
@@ -70,15 +63,7 @@ class Plant(Fmi2Slave):
         self.register_parameters(
             ParamSpec(p.name, p.value, p.unit, f"vehicle data ({p.source})") for p in param_table()
         )
-        self.register_parameters(_IC_REAL)
-        self.register_parameters([
-            ParamSpec("trim_initial", True, "1",
-                      "start trimmed in straight flight at (vx0, vy0, vz0)", type="Boolean"),
-            ParamSpec("trim_fan_on", False, "1",
-                      "the initial trim may use the lift fan (set it as the scenario's fan is at t0)",
-                      type="Boolean"),
-            ParamSpec("h_max", 0.002, "s", "largest integration substep (RK4)", min=1e-5, max=0.1),
-        ])
+        self.register_parameters(_parameter(s) for s in PLANT_INITIAL)
         self.model: PlantModel | None = None
         self.set_outputs(OUTPUT_NAMES, self._initial_outputs(t0.state))
 
@@ -94,23 +79,10 @@ class Plant(Fmi2Slave):
 
     def initialize(self) -> None:
         vp = self.vehicle_params()
-        pos = tuple(self.values(("x0", "y0", "z0")))
-        vel = tuple(self.values(("vx0", "vy0", "vz0")))
-        if self.value("trim_initial"):
-            fan_on = bool(self.value("trim_fan_on"))
-            trimmed = trim(vel, pos, vp, fan_on=fan_on)
-            state = trimmed.state
-            held = dict(zip(CMD_NAMES, trimmed.commands, strict=False)) | {"fan_on": fan_on}
-            for name, value in held.items():  # inputs the host never set hold the trim
-                if name in self._inputs and not self.set_by_host(name):
-                    self._values[name] = type(self._values[name])(value)
-        else:
-            q = frames.euler_to_quat(*self.values(("phi0", "theta0", "psi0")))
-            x = [*pos, *vel, *q, *self.values(("p0", "q0", "r0"))]
-            u = self.values(_CMD)
-            a = [u[0], u[1], u[2], u[3], u[4], u[5], 0.0, 0.0, 0.0, 0.0]
-            state = PlantState(x, a)
-        state.x[10:13] = self.values(("p0", "q0", "r0"))
+        state, held = plant_initial_state({s.name: self.value(s.name) for s in PLANT_INITIAL}, vp, self.values(_CMD))
+        for name, value in (held or {}).items():  # inputs the host never set hold the trim
+            if name in self._inputs and not self.set_by_host(name):
+                self._values[name] = type(self._values[name])(value)
         self.model = PlantModel(params=vp, h_max=self.value("h_max"), state=state)
         self.set_outputs(OUTPUT_NAMES, self.model.outputs())
 

@@ -1,0 +1,86 @@
+"""The data files of ``data/`` and their flat names: one reading for the vehicle, the controller and the scenario.
+
+Each file is a TOML document of groups of entries ``{value, unit, source}``; an entry is known by
+its flat name ``group.key`` (the FMU parameter's name) and held in SI: angles written in deg are
+converted to rad on reading.  A record of records (one frozen dataclass a group) is made from and
+turned back into flat values here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from importlib import resources
+from typing import Any
+
+import tomllib
+
+from .errors import ParameterError
+
+UNIT_TO_SI = {"deg": math.pi / 180.0, "deg/s": math.pi / 180.0}
+"""Factor from a unit the data files may use to its SI unit (absent: the unit is SI)."""
+
+SI_UNIT = {"deg": "rad", "deg/s": "rad/s"}
+
+
+@dataclass(frozen=True)
+class ParamInfo:
+    """Metadata of one data entry (SI value, SI unit, source)."""
+
+    name: str
+    value: float
+    unit: str
+    source: str
+
+
+def read_document(filename: str) -> dict[str, Any]:
+    """The TOML document ``data/<filename>`` of this copy of the core."""
+    return tomllib.loads(resources.files(__package__).joinpath(f"data/{filename}").read_text("utf-8"))
+
+
+def read_data_table(filename: str, groups: Sequence[str]) -> tuple[ParamInfo, ...]:
+    """Entries ``{value, unit, source}`` of ``data/<filename>`` as SI :class:`ParamInfo`, in file order."""
+    doc = read_document(filename)
+    out = []
+    for group in groups:
+        if group not in doc:
+            raise ParameterError(f"{filename}: group [{group}] missing")
+        for key, entry in doc[group].items():
+            unit = entry["unit"]
+            out.append(ParamInfo(f"{group}.{key}", float(entry["value"]) * UNIT_TO_SI.get(unit, 1.0),
+                                 SI_UNIT.get(unit, unit), entry["source"]))
+    return tuple(out)
+
+
+def records_from_flat(group_types: Mapping[str, type], flat: Mapping[str, float], what: str,
+                      positive: frozenset[str] | set[str] = frozenset()) -> dict[str, Any]:
+    """One frozen record per group from flat ``group.key`` values: all finite, those of ``positive`` > 0."""
+    out: dict[str, Any] = {}
+    for group, cls in group_types.items():
+        kw = {}
+        for f in fields(cls):
+            key = f"{group}.{f.name}"
+            if key not in flat:
+                raise ParameterError(f"{what} parameter '{key}' missing")
+            val = float(flat[key])
+            if not math.isfinite(val):
+                raise ParameterError(f"{what} parameter '{key}' = {val} is not finite")
+            if key in positive and val <= 0.0:
+                raise ParameterError(f"{what} parameter '{key}' = {val} must be > 0")
+            kw[f.name] = val
+        out[group] = cls(**kw)
+    return out
+
+
+def flat_of(record: Any, group_types: Mapping[str, type]) -> dict[str, float]:
+    """Flat ``{"group.key": value}`` of a record of records."""
+    out: dict[str, float] = {}
+    for group in group_types:
+        rec = getattr(record, group)
+        for f in fields(rec):
+            out[f"{group}.{f.name}"] = float(getattr(rec, f.name))
+    return out
+
+
+__all__ = ["ParamInfo", "SI_UNIT", "UNIT_TO_SI", "flat_of", "read_data_table", "read_document", "records_from_flat"]
