@@ -1,0 +1,5 @@
+"""``python -m orchestration.paper``."""
+
+from .cli import main
+
+raise SystemExit(main())
