@@ -5,7 +5,8 @@ The pieces follow libcosim's separation:
 - :mod:`orchestration.ssp`: the *system structure*, parsed from SSD/SSV/SSM files
   or an ``.ssp`` archive, validated against the SSP 1.0 schema and checked
   without running any FMU code;
-- :mod:`orchestration.slave`: the *slave adapter* over ``fmpy`` and the ``Slave``
+- :mod:`orchestration.model_description`: what is read of an FMU before it runs;
+  :mod:`orchestration.slave`: the *slave adapter* over ``fmpy`` and the ``Slave``
   protocol; :mod:`orchestration.execution`: the *execution* (owns
   integer-nanosecond time and the slaves); :mod:`orchestration.algorithm`: the
   fixed-step *algorithm* (Gauss-Seidel or Jacobi, one step multiple per
@@ -17,4 +18,5 @@ The pieces follow libcosim's separation:
 - :mod:`orchestration.cli`: the ``microraptor`` command line.
 """
 
-__all__ = ["ssp", "slave", "execution", "algorithm", "checks", "builder", "master", "results", "cli"]
+__all__ = ["ssp", "model_description", "slave", "execution", "algorithm", "checks", "builder", "master", "results",
+           "cli"]

@@ -12,7 +12,14 @@ from typing import Any
 
 from orchestration.errors import SspError
 
-from .slave import VariableInfo, coerce, feedthrough_of, inspect_fmu_archive, settable_before_init, variables_of
+from .model_description import (
+    VariableInfo,
+    coerce,
+    feedthrough_of,
+    inspect_fmu_archive,
+    settable_before_init,
+    variables_of,
+)
 from .ssp import (
     SystemStructure,
     did_you_mean,

@@ -30,7 +30,8 @@ from orchestration.errors import OrchestrationError, SspError
 
 from . import ssp
 from .checks import check_against_fmus
-from .slave import SCHEDULES, VariableInfo, read_variables
+from .model_description import VariableInfo, read_variables
+from .slave import SCHEDULES
 from .variants import ROOT, SSP
 
 PROG = "microraptor"

@@ -15,7 +15,8 @@ from typing import Any, Protocol
 from orchestration.errors import SimulationError, SspError
 
 from .interrupts import Interrupted, Signals
-from .slave import VAR_TYPES, EarlyEnd, EndRequested, VariableInfo, coerce, settable_before_init
+from .model_description import VAR_TYPES, VariableInfo, coerce, settable_before_init
+from .slave import EarlyEnd, EndRequested
 from .ssp import (
     NS_PER_S,
     Bound,

@@ -1,5 +1,6 @@
 """The co-simulation master, in libcosim's separation: one module a concept, gathered here.
 
+- :mod:`orchestration.model_description`: what the master reads of an FMU before running it;
 - :mod:`orchestration.slave`: the slave adapter (:class:`FmuSlave`, the :class:`Slave` protocol);
 - :mod:`orchestration.execution`: the execution (slaves, connections, observers, time);
 - :mod:`orchestration.algorithm`: the fixed-step algorithm and its call order;
@@ -29,19 +30,10 @@ from .execution import (  # noqa: F401
     Execution,
     Observer,
 )
-from .slave import (  # noqa: F401
+from .model_description import (  # noqa: F401
     FMI2_INTEGER_MAX,
     FMI2_INTEGER_MIN,
-    FMI2_LAST_SUCCESSFUL_TIME,
-    FMI2_TERMINATED,
-    FMI_STATUS,
-    MAX_REASON_CHARS,
-    SCHEDULES,
     VAR_TYPES,
-    EarlyEnd,
-    EndRequested,
-    FmuSlave,
-    Slave,
     VariableInfo,
     coerce,
     feedthrough_of,
@@ -49,4 +41,15 @@ from .slave import (  # noqa: F401
     read_variables,
     settable_before_init,
     variables_of,
+)
+from .slave import (  # noqa: F401
+    FMI2_LAST_SUCCESSFUL_TIME,
+    FMI2_TERMINATED,
+    FMI_STATUS,
+    MAX_REASON_CHARS,
+    SCHEDULES,
+    EarlyEnd,
+    EndRequested,
+    FmuSlave,
+    Slave,
 )

@@ -11,8 +11,9 @@ import pytest
 from orchestration.algorithm import FixedStepAlgorithm
 from orchestration.errors import SimulationError, SspError
 from orchestration.execution import Execution
+from orchestration.model_description import VariableInfo
 from orchestration.results import TimeSeriesObserver
-from orchestration.slave import EarlyEnd, EndRequested, VariableInfo
+from orchestration.slave import EarlyEnd, EndRequested
 
 NS = 1_000_000_000
 

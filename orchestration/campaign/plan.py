@@ -21,7 +21,7 @@ def run_seed(master_seed: int, sample: int) -> int:
 def _model_variables(path: Path) -> dict[str, Any]:
     from fmpy import read_model_description
 
-    from ..slave import inspect_fmu_archive
+    from ..model_description import inspect_fmu_archive
 
     inspect_fmu_archive(path, "campaign")  # bounded and secure before fmpy reads it
     try:
