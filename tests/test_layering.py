@@ -118,3 +118,11 @@ def test_the_fmu_build_runs_where_orchestration_cannot_be_imported(tmp_path: Pat
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (tmp_path / "fmus" / "Scenario.fmu").is_file()
+
+
+def test_no_source_file_is_longer_than_a_concept() -> None:
+    """A module a concept (libcosim, Reference-FMUs): at most 600 lines a source file."""
+    lengths = {str(p.relative_to(ROOT)): len(p.read_text(encoding="utf-8").splitlines())
+               for package in PACKAGES for p in (ROOT / package).rglob("*.py")}
+    assert len(lengths) > 50  # the tree is read
+    assert {f: n for f, n in lengths.items() if n > 600} == {}
