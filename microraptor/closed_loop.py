@@ -17,7 +17,7 @@ controller, allocator, plant, with the FMUs' timing conventions:
 * the master's steps (:func:`microraptor.timegrid.communication_step`): at ``t_k`` each unit
   gets the ``h`` for which ``t_k + h`` is ``t_{k+1}`` exactly (it differs from the nominal
   step by a rounding unit at some steps); the controller, like its FMU, keeps its period
-  for an ``h`` within :data:`~.ports.CONTROLLER_DT_REL` of it.
+  for an ``h`` within :data:`~.CONTROLLER_DT_REL` of it.
 
 Each unit is made, fed and read through :mod:`.ports`, as its FMU is.
 
@@ -35,12 +35,16 @@ from typing import Any
 
 import numpy as np
 
-from . import ports, signals
+from . import signals
 from .plant import OUTPUT_NAMES, Plant
+from .ports.allocator import ALLOCATOR_INIT_STEP, allocator_outputs, allocator_step, make_allocator
+from .ports.controller import CONTROLLER_OUTPUTS, controller_step, make_controller
+from .ports.plant import PLANT_INITIAL, plant_initial_state
+from .ports.vehicle import vehicle
 from .scenario import Scenario, ScenarioData, scenario_param_table
 from .timegrid import NS_PER_S, communication_step
 
-_PLANT_DEFAULTS = {s.name: s.start for s in ports.PLANT_INITIAL}
+_PLANT_DEFAULTS = {s.name: s.start for s in PLANT_INITIAL}
 _RECORDED_ALLOCATOR = tuple(s.name for s in signals.STAGE1_OUTPUTS + signals.ALLOCATOR_COMMANDS)
 _COMMANDS = tuple(s.name for s in signals.ALLOCATOR_COMMANDS)
 
@@ -68,11 +72,11 @@ class ReferenceLoop:
                                  int(sp.get("seed", 1)), bool(sp.get("fan_schedule", False)), data)
         if not pp.get("trim_initial", True):
             raise NotImplementedError("the reference loop starts trimmed (Plant.trim_initial = true)")
-        vp = ports.vehicle(pp)
-        state, _ = ports.plant_initial_state(pp, vp)
+        vp = vehicle(pp)
+        state, _ = plant_initial_state(pp, vp)
         self.plant = Plant(params=vp, h_max=float(pp.get("h_max", _PLANT_DEFAULTS["h_max"])), state=state)
-        self.controller = ports.make_controller(cp)
-        self.allocator = ports.make_allocator(ap)
+        self.controller = make_controller(cp)
+        self.allocator = make_allocator(ap)
 
     # -------------------------------------------------------------- the run
     def run(self, stop_time: float, step_size: float = 0.01, record_every: int = 1) -> LoopResult:
@@ -87,24 +91,24 @@ class ReferenceLoop:
         # initialisation
         sc = self.scenario.outputs(0.0)
         y = dict(zip(OUTPUT_NAMES, self.plant.outputs(), strict=False))
-        c = ports.controller_step(self.controller, {**sc, **y, "alpha_c": 0.0, "beta_c": 0.0, "mu_c": 0.0},
+        c = controller_step(self.controller, {**sc, **y, "alpha_c": 0.0, "beta_c": 0.0, "mu_c": 0.0},
                                   self.controller.dt)
         self.controller.reset()
-        zero = dict.fromkeys((s.name for s in ports.CONTROLLER_OUTPUTS), 0.0)
-        a = ports.allocator_outputs(ports.allocator_step(self.allocator, {**y, **zero, "fan_on": sc["fan_on"]},
-                                                         ports.ALLOCATOR_INIT_STEP))
+        zero = dict.fromkeys((s.name for s in CONTROLLER_OUTPUTS), 0.0)
+        a = allocator_outputs(allocator_step(self.allocator, {**y, **zero, "fan_on": sc["fan_on"]},
+                                                         ALLOCATOR_INIT_STEP))
         self.allocator.reset()
 
         def record(t: float) -> None:
             row = [*(sc[s.name] for s in signals.SCENARIO_OUTPUTS),
-                   *(c[s.name] for s in ports.CONTROLLER_OUTPUTS),
+                   *(c[s.name] for s in CONTROLLER_OUTPUTS),
                    *(a[n] for n in _RECORDED_ALLOCATOR),
                    *(y[n] for n in OUTPUT_NAMES)]
             rows.append([float(v) for v in row])
             times.append(t)
 
         names = ([f"Scenario.{s.name}" for s in signals.SCENARIO_OUTPUTS]
-                 + [f"Controller.{s.name}" for s in ports.CONTROLLER_OUTPUTS]
+                 + [f"Controller.{s.name}" for s in CONTROLLER_OUTPUTS]
                  + [f"Allocator.{n}" for n in _RECORDED_ALLOCATOR]
                  + [f"Plant.{n}" for n in OUTPUT_NAMES])
         record(0.0)
@@ -112,8 +116,8 @@ class ReferenceLoop:
             t, h = communication_step(k * h_ns, (k + 1) * h_ns)
             stage1 = {"alpha_c": a["alpha_c"], "beta_c": a["beta_c"], "mu_c": a["mu_c"]}
             sc = self.scenario.outputs(t + h)
-            c = ports.controller_step(self.controller, {**sc, **y, **stage1}, h)
-            a = ports.allocator_outputs(ports.allocator_step(self.allocator, {**y, **c, "fan_on": sc["fan_on"]}, h))
+            c = controller_step(self.controller, {**sc, **y, **stage1}, h)
+            a = allocator_outputs(allocator_step(self.allocator, {**y, **c, "fan_on": sc["fan_on"]}, h))
             u = [*(a[n] for n in _COMMANDS), 1.0 if sc["fan_on"] else 0.0]
             self.plant.step(u, (sc["F_xd"], sc["F_yd"], sc["F_zd"]), h)
             y = dict(zip(OUTPUT_NAMES, self.plant.outputs(), strict=False))

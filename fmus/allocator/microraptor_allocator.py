@@ -42,7 +42,7 @@ from .microraptor import signals
 from .microraptor.allocation import TwoStageAllocator
 from .microraptor.allocation.config import default_config, flat_table
 from .microraptor.params import param_table
-from .microraptor.ports import (
+from .microraptor.ports.allocator import (
     ALLOCATOR_CONTROL,
     ALLOCATOR_INIT_STEP,
     ALLOCATOR_OUTPUTS,

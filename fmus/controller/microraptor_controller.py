@@ -38,7 +38,12 @@ from .microraptor_fmi.base import ParamSpec
 from .microraptor import signals
 from .microraptor.ndi import NDIController, controller_param_table
 from .microraptor.params import param_table
-from .microraptor.ports import CONTROLLER_OUTPUTS, CONTROLLER_TUNING_EXCLUDED, controller_step, make_controller
+from .microraptor.ports.controller import (
+    CONTROLLER_OUTPUTS,
+    CONTROLLER_TUNING_EXCLUDED,
+    controller_step,
+    make_controller,
+)
 from .pythonfmu.default_experiment import DefaultExperiment
 
 DEFAULT_INPUTS = {

@@ -31,7 +31,7 @@ from .microraptor import signals
 from .microraptor.params import VehicleParams, default_params, param_table
 from .microraptor.plant import CMD_NAMES, DIST_NAMES, OUTPUT_NAMES, PlantState
 from .microraptor.plant import Plant as PlantModel
-from .microraptor.ports import PLANT_DEFAULT_V0, PLANT_H_MAX_RANGE, PLANT_INITIAL, plant_initial_state
+from .microraptor.ports.plant import PLANT_DEFAULT_V0, PLANT_H_MAX_RANGE, PLANT_INITIAL, plant_initial_state
 from .microraptor.signals import Signal
 from .microraptor.trim import trim
 from .pythonfmu.default_experiment import DefaultExperiment
