@@ -39,7 +39,7 @@ from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
 from .microraptor_fmi.base import ParamSpec
 # isort: on
 from .microraptor import signals
-from .microraptor.allocation import TwoStageAllocator
+from .microraptor.allocation import AllocationResult, TwoStageAllocator
 from .microraptor.allocation.config import default_config, flat_table
 from .microraptor.params import param_table
 from .microraptor.ports.allocator import (
@@ -81,23 +81,27 @@ class Allocator(Fmi2Slave):
                                  for p in param_table())
         self.alloc: TwoStageAllocator | None = None
 
-    def _evaluate(self, dt: float) -> None:
-        assert self.alloc is not None, "do_step before initialisation"
-        out = allocator_outputs(allocator_step(self.alloc, self._values, dt))
+    def _publish(self, result: AllocationResult) -> None:
+        out = allocator_outputs(result)
         self.set_outputs(_OUT_NAMES, [out[n] for n in _OUT_NAMES])
 
+    # initialize and step call the port themselves, one frame less: CPython 3.11 holds frames in
+    # 16 KiB chunks and frees a chunk when its first frame returns, so code that calls right at a
+    # chunk's edge maps and unmaps it on every call; one more frame put the SciPy import of the
+    # first rescue solve there under our master (10,000 times, 0.15 s of each run's start)
     def initialize(self) -> None:
         names = [*(s.name for s in ALLOCATOR_CONTROL), *(p.name for p in flat_table(default_config())),
                  *(p.name for p in param_table())]
         self.alloc = make_allocator({n: self.value(n) for n in names})
         self.log(f"{self.fmu_name}: allocation solvers: {self.alloc.solver_summary()}")
-        self._evaluate(ALLOCATOR_INIT_STEP)  # outputs at t0 answer the initial inputs
+        self._publish(allocator_step(self.alloc, self._values, ALLOCATOR_INIT_STEP))  # t0 answers the inputs
         self.alloc.reset()
 
     def step(self, t: float, h: float) -> None:
+        assert self.alloc is not None, "do_step before initialisation"
         if not (math.isfinite(h) and h > 0.0):
             raise ValueError(f"communication step h = {h} must be positive")
-        self._evaluate(h)
+        self._publish(allocator_step(self.alloc, self._values, h))
 
     def release(self) -> None:
         self.alloc = None
