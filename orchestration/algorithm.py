@@ -136,7 +136,7 @@ class FixedStepAlgorithm:
         """Per destination slave and type: input vrs and their sources (slave, type, position, transform)."""
         plans: list[dict[str, tuple[list[int], list[tuple[int, str, int, Any]]]]] = [{} for _ in ex.slaves]
         for lk in links:
-            pos = ex._out_vrs[lk.src][lk.src_var.type].index(lk.src_var.vr)
+            pos = ex.output_position(lk.src, lk.src_var)
             vrs, srcs = plans[lk.dst].setdefault(lk.dst_var.type, ([], []))
             vrs.append(lk.dst_var.vr)
             srcs.append((lk.src, lk.src_var.type, pos, lk.transform))
@@ -188,8 +188,7 @@ class FixedStepAlgorithm:
             self._check_last_steps(ex, stop_ns)
         for i in self._order:
             slave = ex.slaves[i]
-            if hasattr(slave, "instantiate") and getattr(slave, "_state", None) == "loaded":
-                slave.instantiate()
+            slave.instantiate()  # start values go between fmi2Instantiate and fmi2SetupExperiment
             by_type: dict[str, tuple[list[int], list[Any]]] = {}
             for name, value in ex.start_values[i].items():
                 v = slave.variables[name]
@@ -249,7 +248,6 @@ class FixedStepAlgorithm:
                 slaves[i].do_step(t, h)
                 ex.read_outputs(i, end)
                 cpu[i] += clock() - t_a
-            ex.step_count = n + 1
         else:
             ends = self._ends
             for i in due:
@@ -262,10 +260,9 @@ class FixedStepAlgorithm:
                 slaves[i].do_step(t, h)
                 ends[i] = end
                 cpu[i] += clock() - t_a
-            ex.step_count = n + 1
             now = t_ns + self.base_step_ns
             for i in self._order:
                 if ends[i] == now:  # the slave's step ends here: publish its outputs
                     t_a = clock()
-                    ex.read_outputs(i)
+                    ex.read_outputs(i, now)
                     cpu[i] += clock() - t_a

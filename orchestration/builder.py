@@ -95,7 +95,7 @@ def build_execution(
                            c.delayed)
             except SspError as exc:
                 raise SspError(f"{c.location}: {exc}") from exc
-        cycle = algebraic_loop(structure, {s.name: getattr(s, "feedthrough", {}) for s in ex.slaves})
+        cycle = algebraic_loop(structure, {s.name: s.feedthrough for s in ex.slaves})
         if cycle:
             raise SspError(loop_message(cycle))
         for b in structure.bounds:

@@ -210,6 +210,10 @@ class Execution:
         for obs in self.observers:
             obs.record(self)
 
+    def output_position(self, i: int, var: VariableInfo) -> int:
+        """Where slave ``i``'s exposed variable ``var`` sits in ``values[i][var.type]``."""
+        return self._out_vrs[i][var.type].index(var.vr)
+
     def read_outputs(self, i: int, at_ns: int | None = None) -> None:
         """Read the exposed variables of slave ``i`` (their time is ``at_ns``, default now)."""
         slave = self.slaves[i]
@@ -248,6 +252,7 @@ class Execution:
             self.early_end = EarlyEnd(self.time, req.component, req.last_successful_time)
             log.info("%s", self.early_end)
             return False
+        self.step_count += 1  # the execution owns time: the algorithm stepped the slaves from it
         for obs in self.observers:
             obs.record(self)
         return True

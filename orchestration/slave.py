@@ -96,6 +96,11 @@ class Slave(Protocol):
 
     name: str
     variables: Mapping[str, VariableInfo]
+    feedthrough: Mapping[str, tuple[str, ...] | None]
+    """Output name -> the inputs it depends on directly (``None``: every input, the FMI 2.0 default)."""
+
+    def instantiate(self) -> None:
+        """Make the instance (``fmi2Instantiate``), so that start values can be set; once only."""
 
     def setup(self, start_time: float, stop_time: float | None) -> None: ...
 
@@ -289,15 +294,17 @@ class FmuSlave:
             self._fail(function, status)
 
     def setup(self, start_time: float, stop_time: float | None) -> None:
-        """Instantiate and call ``fmi2SetupExperiment`` (start values must be set in between: see
-        :meth:`instantiate`)."""
-        if self._state == "loaded":
-            self.instantiate()
+        """Instantiate (if not yet) and call ``fmi2SetupExperiment`` (start values are set in between:
+        see :meth:`instantiate`)."""
+        self.instantiate()
         self.time = start_time
         status = self._fmu.setupExperiment(tolerance=self.tolerance, startTime=start_time, stopTime=stop_time)
         self._check("fmi2SetupExperiment", status)
 
     def instantiate(self) -> None:
+        """``fmi2Instantiate`` with our callbacks; a slave already instantiated stays as it is."""
+        if self._state != "loaded":
+            return
         from fmpy import calloc, free
         from fmpy.fmi2 import (
             FMU2Slave,

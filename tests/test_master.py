@@ -35,9 +35,12 @@ class Mock:
         }
         self.vals = {("Real", 0): 0.0, ("Real", 1): 0.0, ("Integer", 0): 0, ("Real", 2): 1.0}
         self.step_fn = step_fn or (lambda u, y, t, h: u + 1.0)
-        self.feedthrough = feedthrough
+        self.direct = feedthrough
+        self.feedthrough = {"y": ("u",) if feedthrough else (), "n": ()}
         self.steps: list[tuple[float, float]] = []
         self.calls: list[str] = []
+
+    def instantiate(self) -> None: ...
 
     def setup(self, start_time: float, stop_time: float | None) -> None:
         self.calls.append("setup")
@@ -49,7 +52,7 @@ class Mock:
         self.calls.append("exit")
 
     def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
-        if self.feedthrough:
+        if self.direct:
             self.vals[("Real", 1)] = 2.0 * self.vals[("Real", 0)] + 1.0
         return [self.vals[(typ, v)] for v in vrs]
 
@@ -75,11 +78,13 @@ class Trivial:
 
     name = "trivial"
     variables: dict[str, VariableInfo] = {}
+    feedthrough: dict[str, tuple[str, ...] | None] = {}
 
     def __init__(self) -> None:
         self.last = (None, None)
         self.count = 0
 
+    def instantiate(self) -> None: ...
     def setup(self, t0: float, t1: float | None) -> None: ...
     def enter_initialization(self) -> None: ...
     def exit_initialization(self) -> None: ...
@@ -343,3 +348,37 @@ def test_a_slow_slaves_last_step_is_cut_at_the_stop_time(schedule: str) -> None:
     assert rec.result()["slow.y"][-1] == 1.0  # and its outputs there are in the last row
     with pytest.raises(SimulationError, match=r"past the stop time 1 s given to fmi2SetupExperiment"):
         ex.simulate_until(11 * h_ns)
+
+
+# ----------------------------------------------------------------------------- the Slave protocol
+class Recording:
+    """A slave seen through a proxy that records every attribute the master touches."""
+
+    def __init__(self, inner: Mock) -> None:
+        self._inner = inner
+        self.used: set[str] = set()
+
+    def __getattr__(self, name: str) -> Any:
+        self.used.add(name)
+        return getattr(self._inner, name)
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_the_master_calls_only_what_the_slave_protocol_declares(schedule: str) -> None:
+    """What the execution and the algorithm use of a slave is the :class:`Slave` protocol, all of it
+    declared: a slave from another tool needs nothing else (libcosim's ``slave`` interface)."""
+    from orchestration.slave import Slave
+
+    declared = {n for n in dir(Slave) if not n.startswith("_")} | set(Slave.__annotations__)
+    ex = Execution(FixedStepAlgorithm(NS // 100, schedule))
+    slaves = [Recording(Mock(n)) for n in "AB"]
+    for s in slaves:
+        ex.add_slave(s)
+    ex.connect("A", "y", "B", "u")
+    ex.set_start_value("A", "k", 2.0)
+    ex.initialize()
+    ex.simulate_until(NS // 10)
+    ex.terminate()
+    used = set().union(*(s.used for s in slaves))
+    assert {"instantiate", "setup", "get", "set", "do_step", "terminate", "free", "variables"} <= used
+    assert used - declared == set()
