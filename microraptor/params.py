@@ -8,10 +8,10 @@ also its FMU parameter name, so an SSV file can override it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import lru_cache
 
-from .data_tables import ParamInfo, read_data_table, read_document, records_from_flat
+from .data_tables import ParamInfo, flat_of, read_data_table, read_document, records_from_flat
 from .errors import ParameterError
 
 
@@ -124,12 +124,7 @@ class VehicleParams:
 
     def to_flat(self) -> dict[str, float]:
         """Flat ``{"group.key": SI value}`` mapping."""
-        out: dict[str, float] = {}
-        for group in _GROUPS:
-            rec = getattr(self, group)
-            for f in fields(rec):
-                out[f"{group}.{f.name}"] = float(getattr(rec, f.name))
-        return out
+        return flat_of(self, _GROUPS)
 
     def replace(self, overrides: Mapping[str, float]) -> VehicleParams:
         """Return a copy with flat-named values (SI) replaced and checked."""
