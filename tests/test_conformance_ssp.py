@@ -451,3 +451,24 @@ def test_5_3_2_a_connector_with_two_sources_is_refused(folder: Path) -> None:
     with pytest.raises(SspError, match=r"system\.ssd:\d+: ssd:Connection E\.y -> Sub\.u_in: connector Sub\.u_in "
                                        r"already has a source \(A\.y -> Sub\.u_in, line \d+\)"):
         ssp.load(write(folder, ssd(top)))
+
+
+TEMPERATURES = ('<ssd:Units><ssc:Unit name="K"><ssc:BaseUnit K="1"/></ssc:Unit>'
+                '<ssc:Unit name="degC"><ssc:BaseUnit K="1" offset="273.15"/></ssc:Unit>'
+                '<ssc:Unit name="degF"><ssc:BaseUnit K="1" factor="0.5555555555555556" '
+                'offset="255.37222222222223"/></ssc:Unit></ssd:Units>')
+
+
+def test_units_with_an_offset_convert_as_temperatures_do(folder: Path) -> None:
+    """``ssc:BaseUnit`` has FMI 2.0's definition (section 2.2.2): a value in the unit is ``factor * v + offset``
+    in the base unit.  A.y [degC] -> B.u [K] and -> C.u [degF]: checked against the textbook conversions
+    (K = C + 273.15, F = 9/5 C + 32), not against the conversion formula.
+    """
+    top = system("top", component("A", conns=connectors(("u", "input", "Real"), ("y", "output", "Real", "degC")))
+                 + component("B", connectors(("u", "input", "Real", "K"), ("y", "output", "Real")))
+                 + component("C", connectors(("u", "input", "Real", "degF"), ("y", "output", "Real"))),
+                 connection("A.y", "B.u") + connection("A.y", "C.u"), bindings=binding({"A.amp": 1.0}))
+    r = run(ssp.load(write(folder, ssd(top, TEMPERATURES))), {"A": ["y"], "B": ["u"], "C": ["u"]})
+    assert r["A.y"][-1] > 0.1
+    np.testing.assert_allclose(r["B.u"], r["A.y"] + 273.15, rtol=1e-15, atol=1e-12)
+    np.testing.assert_allclose(r["C.u"], 1.8 * r["A.y"] + 32.0, rtol=1e-12, atol=1e-12)
