@@ -93,12 +93,15 @@ class Stage1Problem:
     """Eq. 7 and Eq. 2 of one cycle, written from the paper with the allocator's weights and bounds."""
 
     def __init__(self, s1: Stage1Allocator, demand: Demand, state: FlightState,
-                 angles0: tuple[float, float, float]) -> None:
+                 angles0: tuple[float, float, float], steady: bool = False) -> None:
+        """``steady``: the fixed point of the cycles (alpha = alpha_0: no S1 term) with alpha_balance = 0."""
         self.V, self.gk, self.ck, *a_k = s1.eq2_parameters(demand, state)
         self.a_k = np.array(a_k)
-        self.w = s1.weights(s1.memberships(demand, state))
+        self.w = s1.weights(s1.memberships(demand, state)).copy()
         self.angles0 = np.array(angles0)
-        self.alpha_bal = -self.gk  # docs/readings.md: zero pitch attitude in the S2 term
+        self.alpha_bal = 0.0 if steady else -self.gk  # docs/readings.md: zero pitch attitude in the S2 term
+        if steady:
+            self.w[:3] = 0.0
         n, v = s1.config.stage1.coupling_angles
         self.tan_n, self.cot_v = math.tan(n), 1.0 / math.tan(v)
         lb, ub = s1._bounds(True, self.gk, None, self.V)
@@ -176,6 +179,40 @@ def test_stage1_answer_is_the_best_of_a_brute_force_search_over_the_wind_angles(
     assert J_star <= min(best[0], refined.fun) * (1.0 + 1e-6) + 1e-12
     assert refined.fun >= J_star * (1.0 - 1e-6) - 1e-12
     np.testing.assert_allclose(refined.x, x[:3], atol=2e-4)
+
+
+# C7 (docs/readings.md): the steady optimum of stage 1 alone on the Eq. 21 path in level flight,
+# as the readings print it (to the digits printed: half a unit of the last one)
+C7 = {"strategy1": ((117.0, 0.16), (153.0, 15.1), (193.3, 0.46), (224.0, 14.7), (260.2, 0.12)),
+      "strategy2": ((117.0, 0.16), (153.0, 37.7), (193.3, 84.6))}
+
+
+def _printed_precision(printed: float) -> float:
+    text = repr(printed)
+    return 0.5 * 10.0 ** -(len(text.split(".")[1]) if "." in text else 0)
+
+
+@pytest.mark.parametrize(("strategy", "t", "alpha_deg"), [(s, t, a) for s, rows in C7.items() for t, a in rows])
+def test_c7_steady_optimum_against_a_derivation_of_eq7_alone(strategy: str, t: float, alpha_deg: float) -> None:
+    """The steady optimum (``steady_optimum``) against Eq. 7 minimised here over alpha alone (beta = mu = 0
+    by symmetry, the thrust from Eq. 2), and both against the readings' printed C7 value."""
+    V = 15.0 * math.sin(t / 30.0 - 0.5 * math.pi) + 16.0  # Eq. 21 in level flight
+    Vd = 0.5 * math.cos(t / 30.0 - 0.5 * math.pi)
+    demand, state = Demand(Vd, 0.0, 0.0), FlightState(V, 0.0, 0.0, 0.0, 0.0, 0.0)
+    s1 = Stage1Allocator(strategy=strategy, alpha_balance="zero")
+    pb = Stage1Problem(s1, demand, state, (0.0, 0.0, 0.0), steady=True)
+
+    def J_of_alpha(a: float) -> float:
+        z = np.concatenate([[a, 0.0, 0.0], pb.thrust_for(a, 0.0, 0.0)])
+        return pb.J(z) if pb.feasible(z) else math.inf
+
+    grid = np.linspace(pb.lb[0], pb.ub[0], 3601)
+    k = int(np.argmin([J_of_alpha(a) for a in grid]))
+    ref = minimize_scalar(J_of_alpha, bounds=(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]),
+                          method="bounded", options={"xatol": 1e-10}).x
+    code = s1.steady_optimum(demand, state).x[0]
+    assert math.degrees(code) == pytest.approx(math.degrees(ref), abs=1e-3)  # the derivation's own error
+    assert math.degrees(ref) == pytest.approx(alpha_deg, abs=_printed_precision(alpha_deg))
 
 
 # --------------------------------------------------------------------------- stage 2: Eq. 18 s.t. Eq. 14/15, 17

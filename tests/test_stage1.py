@@ -1,4 +1,4 @@
-"""Stage 1 (Eq. 7 s.t. Eq. 2): the paper's steady optima (docs/readings.md C7) and the force balance."""
+"""Stage 1 (Eq. 7 s.t. Eq. 2): the force balance, rate windows, the graceful miss (C7: test_allocation_optimality)."""
 
 from __future__ import annotations
 
@@ -17,9 +17,6 @@ from microraptor.params import default_params
 from microraptor.plant import body_wrench, rigid_body_derivative
 
 TABLE_TIMES = (117.0, 153.0, 193.3, 224.0, 260.2)
-C7_STRATEGY1_DEG = (0.16, 15.2, 0.46, 14.8, 0.13)
-C7_STRATEGY2_DEG = (0.16, 37.9, 84.6)
-C7_TOL_DEG = 1.0
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
 WIDE_VANE = (math.radians(12.0), math.radians(10.0))  # rad: a thrust cone with a 10 deg vane reach
 RESIDUAL_TOL = 1e-7  # N: Eq. 2 miss of an exact (zero-slack) answer
@@ -30,23 +27,6 @@ VP = default_params()
 def example1_reference(t: float) -> tuple[float, float]:
     """Reference speed (m/s) and its rate (m/s^2) of Eq. 21 in level flight."""
     return 15.0 * math.sin(t / 30.0 - 0.5 * math.pi) + 16.0, 0.5 * math.cos(t / 30.0 - 0.5 * math.pi)
-
-
-def _steady_alpha_deg(strategy: str, t: float) -> float:
-    s1 = Stage1Allocator(strategy=strategy, alpha_balance="zero")
-    V, Vd = example1_reference(t)
-    sol = s1.steady_optimum(TranslationalDemand(Vd, 0.0, 0.0), FlightState(V, 0.0, 0.0, 0.0, 0.0, 0.0))
-    return math.degrees(sol.x[0])
-
-
-@pytest.mark.parametrize(("t", "alpha_deg"), list(zip(TABLE_TIMES, C7_STRATEGY1_DEG, strict=True)))
-def test_c7_strategy1(t: float, alpha_deg: float) -> None:
-    assert _steady_alpha_deg("strategy1", t) == pytest.approx(alpha_deg, abs=C7_TOL_DEG)
-
-
-@pytest.mark.parametrize(("t", "alpha_deg"), list(zip(TABLE_TIMES[:3], C7_STRATEGY2_DEG, strict=True)))
-def test_c7_strategy2(t: float, alpha_deg: float) -> None:
-    assert _steady_alpha_deg("strategy2", t) == pytest.approx(alpha_deg, abs=C7_TOL_DEG)
 
 
 def _plant_acceleration(state: FlightState, alpha: float, beta: float, mu: float,
