@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -135,7 +134,6 @@ def test_config_rejects_non_reciprocal() -> None:
         ahp.SelfCorrectingAHP((1.0,), (3, 3), CFG.stage1.ranges, CFG.self_correction)
     with pytest.raises(ParameterError):
         CFG.strategy("no_such_strategy")
-    assert replace(CFG.self_correction, factor=2.0).factor == 2.0
 
 
 @pytest.mark.parametrize("stage", [1, 2])
@@ -153,3 +151,24 @@ def test_fast_schedule_matches_matrix_path(stage: int, strategy: str) -> None:
             sc.update({r.name: r.hi + 1.0 for r in c.ranges[:2]}, 0.01)
         want = sc.weights(*ahp.scheduled_matrices(s, mem, stage))
         assert fast.weights(mem, sc) == pytest.approx(want, rel=1e-12)
+
+
+def _principal(m: object) -> np.ndarray:
+    """The principal right eigenvector of a positive matrix, summing to 1 (Perron-Frobenius), by numpy."""
+    vals, vecs = np.linalg.eig(np.asarray(m, dtype=float))
+    v = np.real(vecs[:, int(np.argmax(np.real(vals)))])
+    return v / v.sum()
+
+
+@pytest.mark.parametrize("strategy", ["strategy1", "strategy2"])
+@pytest.mark.parametrize("task", TASKS)
+def test_hierarchy_weights_are_eq10_to_13_computed_independently(strategy: str, task: str) -> None:
+    """Eq. 10-13 by numpy's eigen-decomposition: a group's priority (Eq. 10) times its correction factor
+    (Eq. 11), times each member's priority within the group (Eq. 12-13); for both stages."""
+    t = CFG.strategy(strategy).task(task)
+    for group, members, correction in ((t.group, (t.S1, t.S2, t.S3), CFG.stage1.correction),
+                                       (t.stage2_group, (t.thrusts, t.deflections), CFG.stage2.correction)):
+        A = _principal(group) * np.array(correction)
+        expected = np.concatenate([A[i] * _principal(m) for i, m in enumerate(members)])
+        got = ahp.hierarchy_weights(group, list(members), correction)
+        np.testing.assert_allclose(got, expected, rtol=1e-10)

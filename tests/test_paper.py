@@ -167,7 +167,8 @@ def test_C1_hover_weight_is_carried_by_thrust_and_lift(paper, base):
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_every_effector_inside_position_and_rate_limits(paper):
+def test_every_command_inside_position_and_rate_limits(paper):
+    """Eq. 19 on what the allocator commands (the plant's own clamps would hide a command beyond a limit)."""
     from microraptor.params import default_params
 
     vp = default_params()
@@ -176,8 +177,13 @@ def test_every_effector_inside_position_and_rate_limits(paper):
     for name, res in paper.items():
         dt = np.diff(res["time"])
         for eff, rate in (("delta_L", vp.engines.delta_rate), ("delta_R", vp.engines.delta_rate),
-                          ("delta_F", vp.fan.vane_rate)):
-            assert np.max(np.abs(np.diff(res[f"Plant.{eff}"])) / dt) <= rate * (1 + RATE_TOL), (name, eff)
+                          ("delta_F", vp.fan.vane_rate), ("delta_a", 0.5 * vp.surfaces.rate),
+                          ("delta_e", 0.5 * vp.surfaces.rate)):
+            cmd = np.asarray(res[f"Allocator.{eff}_cmd"])
+            # the first cycle's window starts at the effectors the plant holds at t0 (its trim), every
+            # later one at the previous command
+            steps = np.abs(np.diff(np.concatenate([[res[f"Plant.{eff}"][0]], cmd[1:]])))
+            assert np.max(steps / dt) <= rate * (1 + RATE_TOL), (name, eff)
 
 
 @pytest.mark.slow

@@ -16,7 +16,6 @@ from microraptor.allocation.records import Stage1Result
 from microraptor.params import default_params
 from microraptor.plant import body_wrench, rigid_body_derivative
 
-TABLE_TIMES = (117.0, 153.0, 193.3, 224.0, 260.2)
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
 WIDE_VANE = (math.radians(12.0), math.radians(10.0))  # rad: a thrust cone with a 10 deg vane reach
 RESIDUAL_TOL = 1e-7  # N: Eq. 2 miss of an exact (zero-slack) answer

@@ -77,7 +77,7 @@ class Limits:
     d_min: float
     d_max: float
     vane: float
-    surface: float
+    channel: float
 
 
 def _limits() -> Limits:
@@ -85,19 +85,23 @@ def _limits() -> Limits:
 
     vp = default_params()
     return Limits(vp.engines.T_max, vp.fan.T_max, vp.engines.delta_min, vp.engines.delta_max, vp.fan.vane_max,
-                  vp.surfaces.delta_max)
+                  vp.surfaces.channel_max)
 
 
 def limit_violations(res: np.ndarray, tol: float = 1e-9) -> list[str]:
-    """Effectors outside their position limits anywhere in the run (empty: none)."""
+    """Allocator commands outside their position limits anywhere in the run (empty: none).
+
+    The commands, not the plant's effectors: the plant clamps whatever it is given, so its
+    outputs would hide a command beyond a limit (Eq. 19 is the allocator's to keep).
+    """
     lim = _limits()
     bad = []
     checks = {"T_L": (0.0, lim.T_max), "T_R": (0.0, lim.T_max), "T_F": (0.0, lim.T_F_max),
               "delta_L": (lim.d_min, lim.d_max), "delta_R": (lim.d_min, lim.d_max),
-              "delta_F": (-lim.vane, lim.vane), "delta_a": (-lim.surface, lim.surface),
-              "delta_e": (-lim.surface, lim.surface)}
+              "delta_F": (-lim.vane, lim.vane), "delta_a": (-lim.channel, lim.channel),
+              "delta_e": (-lim.channel, lim.channel)}
     for n, (lo, hi) in checks.items():
-        x = np.asarray(res[f"Plant.{n}"])
+        x = np.asarray(res[f"Allocator.{n}_cmd"])
         if np.any(x < lo - tol) or np.any(x > hi + tol):
             bad.append(f"{n} in [{x.min():.4g}, {x.max():.4g}] outside [{lo:.4g}, {hi:.4g}]")
     return bad
