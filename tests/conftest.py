@@ -44,3 +44,11 @@ def ssp_archives(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathF
 
     out = tmp_path_factory.mktemp("ssp")
     return {p.stem: p for p in pack(next(iter(built_fmus.values())).parent, out)}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A test that needs this checkout's FMUs (``built_fmus``, directly or through another fixture) is
+    marked ``fmu`` by that alone, so ``-m "not fmu"`` leaves out every test that builds them."""
+    for item in items:
+        if "built_fmus" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.fmu)

@@ -38,7 +38,7 @@ ATTAIN_TOL = 1e-5  # N and N m: achieved against an attainable demand
 MIN_CONVERGED = 0.99  # share of attainable cold-start demands met exactly
 BOUND_TOL = 1e-9  # relative slack on the limits (round-off of the clamps)
 RESID_TOL = 1e-6  # N: Eq. 2 residual of a converged stage-1 solve
-SETTINGS = dict(deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])  # derandomised by the ci profile
 
 unit = st.floats(0.0, 1.0)
 POSITION = ((E.T_min, E.T_max), (E.T_min, E.T_max), (0.0, F.T_max), (E.delta_min, E.delta_max),

@@ -11,7 +11,6 @@ import math
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -237,16 +236,17 @@ def test_a_run_that_kills_its_worker_is_a_row_with_its_error(tmp_path: Path, cli
             "parameters": {"A.u": 1.0},
             "dispersion": [{"name": "fault", "targets": ["A.fail_at"], "sweep": [-1.0, 0.2, -1.0]}],
             "metrics": {"peaks": {"y": "A.y"}}}
+    before = set(client.run(cw._cache_dir).values())  # every worker's FMU folder, made now
     res = cp.run_campaign(cp.campaign_from_dict(data), client=client, progress=False)
     assert [r["status"] for r in res.rows] == ["ok", "failed", "ok"]
     assert "KilledWorker" in res.rows[1]["error"] and math.isnan(res.rows[1]["peak_y"])
     assert res.rows[0]["peak_y"] == pytest.approx(1.0 - math.exp(-STOP / 0.5), rel=ROUNDOFF)  # tau = 0.5
     client.wait_for_workers(2, timeout=60)  # the nannies restart the workers the crash took
     # the killed worker could not remove its FMU folder; the next worker to start removes it
-    client.run(cw._cache_dir)
-    mine = [p for p in Path(tempfile.gettempdir()).glob(f"{cw._CACHE_PREFIX}*") if cw._owner_pid(p) is not None]
-    stale = [p for p in mine if cw._process_gone(cw._owner_pid(p))]
-    assert mine and not stale, stale  # the live workers' folders, none of the killed one
+    after = set(client.run(cw._cache_dir).values())
+    killed = before - after
+    assert killed and after and all(Path(d).is_dir() for d in after)
+    assert not any(Path(d).exists() for d in killed), killed  # the killed worker's folder is swept
 
 
 @pytest.mark.skipif(os.name != "posix", reason="process liveness is read on POSIX only")

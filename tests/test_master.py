@@ -382,3 +382,44 @@ def test_the_master_calls_only_what_the_slave_protocol_declares(schedule: str) -
     used = set().union(*(s.used for s in slaves))
     assert {"instantiate", "setup", "get", "set", "do_step", "terminate", "free", "variables"} <= used
     assert used - declared == set()
+
+
+class Switch(Mock):
+    """A Mock with a Boolean output ``on`` (vr 0) that flips every step, an Integer output ``count`` (vr 1)
+    and a Boolean input ``enable`` (vr 1) and Integer input ``level`` (vr 2)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.variables = {
+            **self.variables,
+            "on": VariableInfo("on", 0, "Boolean", "output", "discrete", "calculated"),
+            "enable": VariableInfo("enable", 1, "Boolean", "input", "discrete", None, False),
+            "count": VariableInfo("count", 1, "Integer", "output", "discrete", "calculated"),
+            "level": VariableInfo("level", 2, "Integer", "input", "discrete", None, 0),
+        }
+        self.vals.update({("Boolean", 0): False, ("Boolean", 1): False, ("Integer", 1): 0, ("Integer", 2): 0})
+        self.seen: list[tuple[bool, int]] = []
+
+    def do_step(self, t: float, h: float) -> None:
+        self.seen.append((self.vals[("Boolean", 1)], self.vals[("Integer", 2)]))
+        super().do_step(t, h)
+        self.vals[("Boolean", 0)] = not self.vals[("Boolean", 0)]
+        self.vals[("Integer", 1)] += 3
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_boolean_and_integer_connections_carry_their_values(schedule: str) -> None:
+    """FMI 2.0 section 3.2.2: every base type is transferred (a master that dropped Booleans or Integers
+    would leave B's inputs at their start values)."""
+    ex = Execution(FixedStepAlgorithm(NS // 100, schedule, ("A", "B")))
+    a, b = Switch("A"), Switch("B")
+    ex.add_slave(a)
+    ex.add_slave(b)
+    ex.connect("A", "on", "B", "enable")
+    ex.connect("A", "count", "B", "level")
+    ex.initialize()
+    ex.simulate_until(NS // 100 * 6)
+    # Gauss-Seidel: B steps after A in the same step and sees its new outputs; Jacobi: the previous ones
+    lag = 0 if schedule == "gauss-seidel" else 1
+    expected = [((k + 1 - lag) % 2 == 1, 3 * (k + 1 - lag)) for k in range(6)]
+    assert b.seen == expected

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from microraptor.ndi import (
     path_frame,
     path_rates,
     position_loop,
+    rate_loop,
     rotation_vector,
     translational_dynamics,
 )
@@ -89,8 +91,9 @@ def test_config_rejects_bad_values():
 # ----------------------------------------------------------------------------- loop 1
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_position_loop_time_constant(axis):
-    """Loop 1 alone (ideal velocity tracking, p' = v_c): step in the reference position."""
-    g = CFG.position
+    """Loop 1 alone (ideal velocity tracking, p' = v_c): step in the reference position.  A gain of its
+    own on each axis, so an axis that used another's gain would show."""
+    g = replace(CFG.position, K_x=0.15, K_y=0.2, K_z=0.3)
     K = (g.K_x, g.K_y, g.K_z)[axis]
     step = 2.0
     ref_pos = [10.0, -5.0, -40.0]
@@ -111,8 +114,8 @@ def test_position_loop_time_constant(axis):
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_velocity_loop_time_constant(axis):
     """Loop 2 alone (ideal force generation, v' = a_des): step in the velocity command along a
-    flight-path axis (0 speed, 1 cross track, 2 normal) in a climbing turn."""
-    g = CFG.velocity
+    flight-path axis (0 speed, 1 cross track, 2 normal) in a climbing turn; a gain of its own on each."""
+    g = replace(CFG.velocity, K_V=0.6, K_chi=0.8, K_gamma=1.0)
     K = (g.K_V, g.K_chi, g.K_gamma)[axis]
     V0, gam0, chi0 = 15.0, 0.2, 0.6
     Lkg = frames.L_kg(gam0, chi0)
@@ -272,6 +275,11 @@ def test_rate_loop_time_constant(axis, V):
     assert tau == pytest.approx(1 / K, rel=TAU_REL_TOL)
     for other in {0, 1, 2} - {axis}:  # decoupled: the other rates stay within 10 % of the step
         assert w[other] == pytest.approx(w0[other], abs=0.1 * RATE_STEP)
+
+
+def test_eq3_uses_each_axis_own_gain() -> None:
+    g = replace(CFG.rate, K_p=7.0, K_q=10.0, K_r=13.0)
+    assert rate_loop((0.3, -0.2, 0.1), (0.1, 0.1, 0.1), g) == pytest.approx((7.0 * 0.2, 10.0 * -0.3, 0.0))
 
 
 def test_rate_loop_needs_the_hold_correction_in_roll():

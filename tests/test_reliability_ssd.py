@@ -13,12 +13,12 @@ import os
 import re
 import subprocess
 import sys
-import time
 import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import bounded
 import pytest
 from faultfmu import CONNECTORS, build_faulty_fmu
 
@@ -39,7 +39,7 @@ ENTITY_BOMB = ('<!DOCTYPE bomb [<!ENTITY a "aaaaaaaaaa">'
                + "]>")
 """A 'billion laughs' DTD: ``&i;`` would expand to 10^9 characters."""
 
-EXPANSION_BUDGET_S = 5.0
+BOMB_MEMORY = 512 * 1024**2  # bytes of address space a refused bomb runs within (an expanded one needs GiB)
 """Wall time within which a hostile file must be refused (expanding the bomb would take far longer)."""
 
 
@@ -380,9 +380,7 @@ def test_bad_input_gives_one_line_status_1_and_no_output(folder: Path, case: str
     c = BAD_INPUTS[case]
     path, args = c.make(folder)
     out = folder / "result.csv"
-    t0 = time.perf_counter()
     code = main(["run", str(path), "--output-file", str(out), "--no-progress", *args])
-    elapsed = time.perf_counter() - t0
     text, err = capsys.readouterr()
     assert code == 1, (text, err)
     lines = err.strip().splitlines()
@@ -390,7 +388,6 @@ def test_bad_input_gives_one_line_status_1_and_no_output(folder: Path, case: str
     assert "Traceback" not in err + text and "internal error" not in err, err
     assert re.search(c.pattern, lines[0]), lines[0]
     assert not out.exists(), "a bad input must not leave a result file"
-    assert elapsed < EXPANSION_BUDGET_S
     if c.escaped:
         assert not (folder.parent / c.escaped).exists() and not (folder / c.escaped).exists()
     assert "TOP-SECRET" not in err
@@ -454,3 +451,14 @@ def test_command_line_process_prints_no_traceback(folder: Path) -> None:
         assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, proc.stderr
         assert re.search(BAD_INPUTS[case].pattern, proc.stderr), proc.stderr
         assert not (folder / "r.csv").exists()
+
+
+@pytest.mark.parametrize("case", [c for c in BAD_INPUTS if "bomb" in c])
+def test_an_entity_bomb_is_refused_within_a_bounded_process(folder: Path, case: str) -> None:
+    """The refusal costs nothing: the command runs in a child held to ``BOMB_MEMORY`` of address space."""
+    c = BAD_INPUTS[case]
+    path, args = c.make(folder)
+    proc = bounded.cli(["run", str(path), "--output-file", str(folder / "result.csv"), "--no-progress", *args],
+                       folder, bounded.Bounds(memory=BOMB_MEMORY, seconds=120.0))
+    assert re.search(c.pattern, bounded.one_error_line(proc))
+    assert not (folder / "result.csv").exists()
