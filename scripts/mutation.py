@@ -1,0 +1,137 @@
+"""Mutation testing (cosmic-ray) of the modules where a silent error would mislead a user.
+
+Each module is mutated in a copy of this checkout of its own (cosmic-ray edits the file on disk),
+against the fast tests that cover it, with the interpreted back end (``MICRORAPTOR_CODEGEN=never``,
+so no mutant recompiles C).  Modules run side by side, ``--jobs`` at a time; a module's session
+(``build/mutation/<module>.sqlite``) is kept, so a second run resumes where the first stopped.
+
+    python scripts/mutation.py                    # every module of MODULES
+    python scripts/mutation.py --modules aero ahp # some
+    python scripts/mutation.py --report           # the table of the sessions there are
+
+Prints, per module: mutants, killed, survived, timeouts and the kill rate; ``--survivors`` lists
+each surviving mutant (file, line, operator) to kill with a test or to show equivalent.  It takes
+long (hours for all modules on two cores): it is a script, not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "build" / "mutation"
+
+# module -> (file, the fast tests that cover it)
+MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "aero": ("microraptor/aero.py", ("test_physics_independent", "test_plant_core")),
+    "propulsion": ("microraptor/propulsion.py", ("test_plant_core", "test_physics_independent", "test_stage2")),
+    "plant": ("microraptor/plant.py", ("test_plant_core", "test_physics_independent")),
+    "frames": ("microraptor/frames.py", ("test_plant_core", "test_physics_independent", "test_ndi")),
+    "stage1": ("microraptor/allocation/stage1.py", ("test_stage1", "test_allocation_optimality")),
+    "stage2": ("microraptor/allocation/stage2.py", ("test_stage2", "test_allocation_optimality")),
+    "ahp": ("microraptor/allocation/ahp.py", ("test_ahp",)),
+    "limits": ("microraptor/allocation/limits.py", ("test_stage2", "test_allocation_optimality")),
+    "ndi": ("microraptor/ndi.py", ("test_ndi",)),
+    "ssp_bindings": ("orchestration/ssp/bindings.py", ("test_ssp_loader", "test_conformance_ssp")),
+    "ssp_units_transformations": ("orchestration/ssp/records.py", ("test_ssp_loader", "test_conformance_ssp")),
+    "ssp_connections": ("orchestration/ssp/connections.py", ("test_ssp_loader", "test_conformance_ssp")),
+    "master_transfer": ("orchestration/algorithm.py", ("test_master",)),
+}
+# Replacing an arithmetic operator by a bitwise, shift, floor-division, modulo or matrix one makes
+# float code raise at once: such mutants are killed by any test and only inflate the score, so they
+# are filtered out (marked skipped) and the rate is over the arithmetic, comparison, boolean,
+# constant and statement mutants that can leave a plausible wrong number.
+TRIVIAL_OPERATORS = (r"core/ReplaceBinaryOperator_\w+_(BitAnd|BitOr|BitXor|LShift|RShift|FloorDiv|Mod|MatMult)$",
+                     r"core/ReplaceBinaryOperator_(BitAnd|BitOr|BitXor|LShift|RShift|FloorDiv|Mod|MatMult)_\w+$")
+COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__", "*.pyc", "mutants")
+
+
+def _config(module_file: str, tests: tuple[str, ...]) -> str:
+    files = " ".join(f"tests/{t}.py" for t in tests)
+    return (f'[cosmic-ray]\nmodule-path = "{module_file}"\ntimeout = 120.0\nexcluded-modules = []\n'
+            f'test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider {files}"\n\n'
+            '[cosmic-ray.distributor]\nname = "local"\n\n'
+            '[cosmic-ray.filters.operators-filter]\nexclude-operators = [' + ", ".join(
+                json.dumps(r) for r in TRIVIAL_OPERATORS) + ']\n')
+
+
+def _run(name: str) -> str:
+    module_file, tests = MODULES[name]
+    session = OUT / f"{name}.sqlite"
+    env = {**os.environ, "MICRORAPTOR_CODEGEN": "never", "HYPOTHESIS_PROFILE": "ci"}
+    with tempfile.TemporaryDirectory(prefix=f"mutation_{name}_") as tmp:
+        copy = Path(tmp) / "checkout"
+        shutil.copytree(ROOT, copy, ignore=COPY_IGNORE)
+        cfg = copy / "mutation.toml"
+        cfg.write_text(_config(module_file, tests), encoding="utf-8")
+        cr = [sys.executable, "-m", "cosmic_ray.cli"]
+        if not session.exists():
+            subprocess.run([*cr, "init", str(cfg), str(session)], cwd=copy, env=env, check=True)
+            subprocess.run([sys.executable, "-m", "cosmic_ray.tools.filters.operators_filter", str(session),
+                            str(cfg)], cwd=copy, env=env, check=True)
+            base = subprocess.run([*cr, "baseline", str(cfg)], cwd=copy, env=env, capture_output=True, text=True)
+            if base.returncode != 0:
+                session.unlink()
+                return f"{name}: the tests fail unmutated: {base.stdout[-500:]} {base.stderr[-500:]}"
+        subprocess.run([*cr, "exec", str(cfg), str(session)], cwd=copy, env=env, check=True)
+    return f"{name}: done"
+
+
+def _outcomes(session: Path) -> list[dict]:
+    dump = subprocess.run([sys.executable, "-m", "cosmic_ray.cli", "dump", str(session)], capture_output=True,
+                          text=True, check=True).stdout
+    out = []
+    for line in dump.splitlines():
+        job, result = json.loads(line)
+        out.append({"module": job["mutations"][0]["module_path"], "line": job["mutations"][0]["start_pos"][0],
+                    "operator": job["mutations"][0]["operator_name"], "occurrence": job["mutations"][0]["occurrence"],
+                    "outcome": (result or {}).get("test_outcome"), "worker": (result or {}).get("worker_outcome")})
+    return out
+
+
+def report(names: list[str], survivors: bool) -> None:
+    print(f"{'module':28s} {'mutants':>8s} {'killed':>7s} {'survived':>9s} {'timeout':>8s} {'pending':>8s} {'kill %':>7s}")
+    for name in names:
+        session = OUT / f"{name}.sqlite"
+        if not session.exists():
+            continue
+        rows = _outcomes(session)
+        rows = [r for r in rows if r["worker"] != "skipped"]
+        killed = sum(r["outcome"] == "killed" for r in rows)
+        survived = [r for r in rows if r["outcome"] == "survived"]
+        timeout = sum(r["worker"] == "timeout" for r in rows)
+        pending = sum(r["outcome"] is None and r["worker"] != "timeout" for r in rows)
+        done = len(rows) - pending
+        rate = 100.0 * (killed + timeout) / done if done else float("nan")
+        print(f"{name:28s} {len(rows):8d} {killed:7d} {len(survived):9d} {timeout:8d} {pending:8d} {rate:7.1f}")
+        if survivors:
+            for r in survived:
+                print(f"    survived: {r['module']}:{r['line']} {r['operator']} #{r['occurrence']}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--modules", nargs="*", choices=list(MODULES), default=list(MODULES))
+    ap.add_argument("--jobs", type=int, default=2, help="modules mutated side by side")
+    ap.add_argument("--report", action="store_true", help="only print the table of the sessions there are")
+    ap.add_argument("--survivors", action="store_true", help="list every surviving mutant")
+    a = ap.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
+    if not a.report:
+        with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
+            for line in pool.map(_run, a.modules):
+                print(line, flush=True)
+    report(a.modules, a.survivors)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
