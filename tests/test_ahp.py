@@ -172,3 +172,69 @@ def test_hierarchy_weights_are_eq10_to_13_computed_independently(strategy: str, 
         expected = np.concatenate([A[i] * _principal(m) for i, m in enumerate(members)])
         got = ahp.hierarchy_weights(group, list(members), correction)
         np.testing.assert_allclose(got, expected, rtol=1e-10)
+
+
+SAATY_RI = {3: 0.58, 4: 0.90, 5: 1.12, 6: 1.24, 7: 1.32, 8: 1.41, 9: 1.45}  # Saaty (1980), Table 1.7
+
+
+@pytest.mark.parametrize("n", sorted(SAATY_RI))
+def test_consistency_ratio_is_saatys_for_a_perturbed_matrix(n: int) -> None:
+    """CR = (lambda_max - n) / (n - 1) / RI(n), lambda_max from numpy, RI from Saaty's table."""
+    rng = np.random.default_rng(n)
+    w = rng.uniform(0.5, 3.0, n)
+    a = w[:, None] / w[None, :]
+    a[0, 1] *= 2.0
+    a[1, 0] /= 2.0  # still reciprocal, no longer consistent
+    lam = max(np.real(np.linalg.eigvals(a)))
+    assert ahp.consistency_ratio(a) == pytest.approx((lam - n) / (n - 1) / SAATY_RI[n], rel=1e-12)
+    assert ahp.consistency_ratio(w[:, None] / w[None, :]) < CONSISTENT
+
+
+def test_a_pair_is_always_consistent() -> None:
+    assert ahp.consistency_ratio([[1.0, 7.0], [1 / 7, 1.0]]) == 0.0
+
+
+@pytest.mark.parametrize("bad", [[[1.0, 0.0], [1.0, 1.0]], [[1.0, -2.0], [-0.5, 1.0]], [[1.0, math.nan], [1.0, 1.0]],
+                                 [[1.0, 2.0, 3.0]], [1.0, 2.0], [[1.0, math.inf], [0.0, 1.0]]])
+def test_a_judgement_matrix_must_be_square_positive_and_finite(bad: object) -> None:
+    with pytest.raises(ParameterError, match="square with positive finite entries"):
+        ahp.priority_vector(bad)  # type: ignore[arg-type]
+
+
+def test_priorities_are_normalised_row_geometric_means_for_an_inconsistent_matrix() -> None:
+    """Eq. 12 on a matrix where the geometric means and the eigenvector differ: the geometric means."""
+    a = [[1.0, 3.0, 0.5], [1 / 3, 1.0, 4.0], [2.0, 0.25, 1.0]]
+    g = [(1.0 * 3.0 * 0.5) ** (1 / 3), (1 / 3 * 1.0 * 4.0) ** (1 / 3), (2.0 * 0.25 * 1.0) ** (1 / 3)]
+    assert ahp.priority_vector(a) == pytest.approx([x / sum(g) for x in g], rel=1e-12)
+    assert ahp.group_priorities(a, (2.0, 1.0, 0.5)) == pytest.approx(
+        [2.0 * g[0] / sum(g), g[1] / sum(g), 0.5 * g[2] / sum(g)], rel=1e-12)
+    with pytest.raises(ParameterError):
+        ahp.group_priorities(a, (1.0, 1.0))
+    with pytest.raises(ParameterError):
+        ahp.hierarchy_weights(a, [a, a], (1.0, 1.0, 1.0))
+
+
+def test_blending_is_the_weighted_geometric_mean() -> None:
+    a, b = np.array([[1.0, 4.0], [0.25, 1.0]]), np.array([[1.0, 0.5], [2.0, 1.0]])
+    got = ahp.blend_matrices([a, b], [3.0, 1.0])  # memberships normalised: 3/4 and 1/4
+    assert got == pytest.approx(a ** 0.75 * b ** 0.25, rel=1e-12)
+    for bad in ([0.0, 0.0], [1.0, -0.5]):
+        with pytest.raises(ParameterError):
+            ahp.blend_matrices([a, b], bad)
+
+
+@pytest.mark.parametrize(("V", "gamma_deg", "a_lat"), [(0.0, 0.0, 0.0), (2.0, 40.0, 0.0), (6.0, 10.0, 1.0),
+                                                      (14.0, -5.0, 0.0), (22.0, 0.0, 3.0), (40.0, 0.0, 9.0)])
+def test_task_memberships_follow_the_ramps(V: float, gamma_deg: float, a_lat: float) -> None:
+    """The expert rule written out: slow/fast ramps in V, climb ramp in gamma, lateral ramp in |a_lat|."""
+    ex = CFG.expert
+
+    def ramp(x: float, lo: float, hi: float) -> float:
+        return 0.0 if x <= lo else 1.0 if x >= hi else (x - lo) / (hi - lo)
+
+    gamma = math.radians(gamma_deg)
+    lat, slow, fast = ramp(abs(a_lat), *ex.a_lateral), 1.0 - ramp(V, *ex.V_hover), ramp(V, *ex.V_cruise)
+    climb = ramp(gamma, *ex.gamma_climb)
+    lon = np.array([slow * climb, slow * (1 - climb), max(0.0, 1 - slow - fast), fast, 0.0]) * (1 - lat)
+    lon[4] += lat
+    assert ahp.task_memberships(ex, V, gamma, a_lat) == pytest.approx(lon / lon.sum(), abs=1e-12)

@@ -14,9 +14,11 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_allocation_optimality import Stage1Problem
 
 from microraptor.aero import FullEnvelopeAero
 from microraptor.allocation import (
@@ -86,8 +88,9 @@ def test_attainable_demand_is_met(prev: EffectorState, target: list[float], fan_
     s2.previous = prev
     r = s2.solve(forces, moments, V, fan_active, None, dt)
     _check_limits(r.commands, prev, dt, fan_active)
-    if r.info.success:
-        assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=ATTAIN_TOL)
+    # attainable by construction (the wrench of commands inside this period's windows): met, whatever
+    # the solver says of itself
+    assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=ATTAIN_TOL)
 
 
 def test_attainable_demands_mostly_converge() -> None:
@@ -146,8 +149,12 @@ def test_stage1_outputs(V: float, gamma: float, chi: float, demand: tuple[float,
     assert all(math.isfinite(v) for v in out)
     if not fan_active:
         assert r.Ty_c == 0.0
+    # the miss it reports is Eq. 2's as test_allocation_optimality writes it, and an exact answer has none
+    miss = float(np.abs(Stage1Problem(s1, TranslationalDemand(*demand), FlightState(V, gamma, chi, *angles),
+                                      angles).eq2(np.array(out))).max())
+    assert r.residual == pytest.approx(miss, rel=1e-6, abs=1e-9)
     if r.info.success:
-        assert r.residual <= RESID_TOL
+        assert miss <= RESID_TOL
 
 
 @settings(max_examples=3000, **SETTINGS)

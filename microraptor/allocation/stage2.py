@@ -30,7 +30,7 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from ..propulsion import effector_wrench
 from . import ahp
-from ._common import EXACT_TOL, acceptable, backend_for
+from ._common import EXACT_TOL, STALL_STATUSES, acceptable, backend_for, finite_array
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Strategy, default_config
@@ -255,6 +255,12 @@ class Stage2Allocator:
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
             total_time += sol.solve_time
             total_iter += max(sol.iterations, 0)
+            if sol.status in STALL_STATUSES and not _acceptable(solver, sol, lbx, ubx) and finite_array(sol.x):
+                # a stall just off the box (the last QP step a few 1e-5 past a bound, seen at a
+                # corner where one engine idles): once more from the point put back in the box
+                sol = solver.solve(np.clip(sol.x, lbx, ubx), p, lbx, ubx)
+                total_time += sol.solve_time
+                total_iter += max(sol.iterations, 0)
             if _acceptable(solver, sol, lbx, ubx):
                 if best is None or sol.f < best.f:
                     best = sol
