@@ -38,7 +38,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     "stage1": ("microraptor/allocation/stage1.py", ("test_stage1", "test_allocation_optimality")),
     "stage2": ("microraptor/allocation/stage2.py", ("test_stage2", "test_allocation_optimality")),
     "ahp": ("microraptor/allocation/ahp.py", ("test_ahp",)),
-    "limits": ("microraptor/allocation/limits.py", ("test_stage2", "test_allocation_optimality")),
+    "limits": ("microraptor/allocation/limits.py", ("test_limits", "test_stage2", "test_allocation_optimality")),
     "ndi": ("microraptor/ndi.py", ("test_ndi",)),
     "ssp_bindings": ("orchestration/ssp/bindings.py", ("test_ssp_loader", "test_conformance_ssp")),
     "ssp_units_transformations": ("orchestration/ssp/records.py", ("test_ssp_loader", "test_conformance_ssp")),
