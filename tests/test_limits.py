@@ -42,6 +42,7 @@ def test_at_bound_includes_the_tolerance_band_and_nothing_inside_it() -> None:
     w = Window(-1.0, 2.0)
     assert w.at_bound(-1.0 + 0.25, 0.25) and w.at_bound(2.0 - 0.25, 0.25)
     assert not w.at_bound(-1.0 + 0.2501, 0.25) and not w.at_bound(2.0 - 0.2501, 0.25)
+    assert w.at_bound(-1.0, 0.25) and w.at_bound(2.0, 0.25) and w.at_bound(3.0, 0.0)
     assert w.clamp(math.nan) == 0.0 and w.clamp(5.0) == 2.0 and w.clamp(-5.0) == -1.0
 
 
@@ -66,3 +67,11 @@ def test_fan_switch_turns_on_at_its_threshold_and_off_below_the_other() -> None:
     assert sw.update(True, 1.0) and not sw.update(True, 0.99)  # held down to off, off below it
     assert sw.update(True, 3.0) and not sw.update(False, 3.0)  # disabled: off whatever the thrust
     assert not sw.update(True, math.nan)
+    sw = FanSwitch(on=0.5, off=0.2, active=True)
+    assert not sw.update(True, math.nan)  # an unreadable thrust counts as none
+
+
+def test_a_previous_command_that_is_not_a_number_gives_a_window_about_zero() -> None:
+    w = effector_windows(VP, (math.nan,) * 8, DT, True)
+    assert (w[3].lo, w[3].hi) == pytest.approx((-E.delta_rate * DT, E.delta_rate * DT))
+    assert (w[6].lo, w[6].hi) == pytest.approx((-0.5 * S.rate * DT, 0.5 * S.rate * DT))
