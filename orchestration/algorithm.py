@@ -153,9 +153,7 @@ class FixedStepAlgorithm:
             span = ex.decimation[i] * self.base_step_ns
             if (stop_ns - ex.start_ns) % span == 0:
                 continue
-            md = getattr(ex.slaves[i], "model_description", None)
-            cs = getattr(md, "coSimulation", None)
-            if cs is not None and not cs.canHandleVariableCommunicationStepSize:
+            if not ex.slaves[i].variable_steps:
                 raise SspError(
                     f"Component {ex.slaves[i].name!r}: stop time {stop_ns / NS_PER_S:.9g} s is not a whole number "
                     f"of its steps of {span / NS_PER_S:.9g} s from t = {ex.start_ns / NS_PER_S:.9g} s, and its FMU "

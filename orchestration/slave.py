@@ -98,6 +98,8 @@ class Slave(Protocol):
     variables: Mapping[str, VariableInfo]
     feedthrough: Mapping[str, tuple[str, ...] | None]
     """Output name -> the inputs it depends on directly (``None``: every input, the FMI 2.0 default)."""
+    variable_steps: bool
+    """It can take a step other than its usual one (``canHandleVariableCommunicationStepSize``)."""
 
     def instantiate(self) -> None:
         """Make the instance (``fmi2Instantiate``), so that start values can be set; once only."""
@@ -229,6 +231,7 @@ class FmuSlave:
         self.model_description = md
         self.variables: dict[str, VariableInfo] = variables_of(md)
         self.feedthrough = feedthrough_of(md)
+        self.variable_steps = bool(md.coSimulation.canHandleVariableCommunicationStepSize)
         self.tolerance = default_tolerance(md, f"Component {name!r}: {self.path}")
         """The tolerance of the FMU's DefaultExperiment, passed to fmi2SetupExperiment (None: not defined)."""
         self._tmp: str | None = None

@@ -37,6 +37,7 @@ class Mock:
         self.step_fn = step_fn or (lambda u, y, t, h: u + 1.0)
         self.direct = feedthrough
         self.feedthrough = {"y": ("u",) if feedthrough else (), "n": ()}
+        self.variable_steps = True
         self.steps: list[tuple[float, float]] = []
         self.calls: list[str] = []
 
@@ -79,6 +80,7 @@ class Trivial:
     name = "trivial"
     variables: dict[str, VariableInfo] = {}
     feedthrough: dict[str, tuple[str, ...] | None] = {}
+    variable_steps = True
 
     def __init__(self) -> None:
         self.last = (None, None)
@@ -372,15 +374,16 @@ def test_the_master_calls_only_what_the_slave_protocol_declares(schedule: str) -
     declared = {n for n in dir(Slave) if not n.startswith("_")} | set(Slave.__annotations__)
     ex = Execution(FixedStepAlgorithm(NS // 100, schedule))
     slaves = [Recording(Mock(n)) for n in "AB"]
-    for s in slaves:
-        ex.add_slave(s)
+    ex.add_slave(slaves[0])
+    ex.add_slave(slaves[1], 3)  # B steps every 3 base steps: its last step is cut at the stop time
     ex.connect("A", "y", "B", "u")
     ex.set_start_value("A", "k", 2.0)
-    ex.initialize()
+    ex.initialize(NS // 10)
     ex.simulate_until(NS // 10)
     ex.terminate()
     used = set().union(*(s.used for s in slaves))
-    assert {"instantiate", "setup", "get", "set", "do_step", "terminate", "free", "variables"} <= used
+    assert {"instantiate", "setup", "get", "set", "do_step", "terminate", "free", "variables",
+            "variable_steps"} <= used
     assert used - declared == set()
 
 
