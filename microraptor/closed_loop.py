@@ -39,12 +39,11 @@ from . import signals
 from .plant import OUTPUT_NAMES, Plant
 from .ports.allocator import ALLOCATOR_INIT_STEP, allocator_outputs, allocator_step, make_allocator
 from .ports.controller import CONTROLLER_OUTPUTS, controller_step, make_controller
-from .ports.plant import PLANT_INITIAL, plant_initial_state
+from .ports.plant import PLANT_INITIAL_DEFAULTS, plant_initial_state
 from .ports.vehicle import vehicle
 from .scenario import Scenario, ScenarioData, scenario_param_table
 from .timegrid import NS_PER_S, communication_step
 
-_PLANT_DEFAULTS = {s.name: s.start for s in PLANT_INITIAL}
 _RECORDED_ALLOCATOR = tuple(s.name for s in signals.STAGE1_OUTPUTS + signals.ALLOCATOR_COMMANDS)
 _COMMANDS = tuple(s.name for s in signals.ALLOCATOR_COMMANDS)
 
@@ -74,7 +73,7 @@ class ReferenceLoop:
             raise NotImplementedError("the reference loop starts trimmed (Plant.trim_initial = true)")
         vp = vehicle(pp)
         state, _ = plant_initial_state(pp, vp)
-        self.plant = Plant(params=vp, h_max=float(pp.get("h_max", _PLANT_DEFAULTS["h_max"])), state=state)
+        self.plant = Plant(params=vp, h_max=float(pp.get("h_max", PLANT_INITIAL_DEFAULTS["h_max"])), state=state)
         self.controller = make_controller(cp)
         self.allocator = make_allocator(ap)
 

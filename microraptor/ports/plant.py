@@ -37,7 +37,8 @@ PLANT_INITIAL = (
 )
 """The plant's initial-condition and integration parameters, with their defaults."""
 
-_PLANT_INITIAL_DEFAULTS = {s.name: s.start for s in PLANT_INITIAL}
+PLANT_INITIAL_DEFAULTS = {s.name: s.start for s in PLANT_INITIAL}
+"""The defaults of :data:`PLANT_INITIAL` by name."""
 
 
 def plant_initial_state(values: Mapping[str, Any], vp: VehicleParams,
@@ -48,7 +49,7 @@ def plant_initial_state(values: Mapping[str, Any], vp: VehicleParams,
     (phi0, theta0, psi0) with the effectors at ``commands`` (the first six of :data:`~.plant.CMD_NAMES`).
     Either way the body rates are (p0, q0, r0).
     """
-    v = {**_PLANT_INITIAL_DEFAULTS, **values}
+    v = {**PLANT_INITIAL_DEFAULTS, **values}
     pos = (float(v["x0"]), float(v["y0"]), float(v["z0"]))
     vel = (float(v["vx0"]), float(v["vy0"]), float(v["vz0"]))
     held: dict[str, float] | None = None
