@@ -8,10 +8,15 @@ so no mutant recompiles C).  Modules run side by side, ``--jobs`` at a time; a m
     python scripts/mutation.py                    # every module of MODULES
     python scripts/mutation.py --modules aero ahp # some
     python scripts/mutation.py --report           # the table of the sessions there are
+    python scripts/mutation.py --rerun-survivors  # run the survivors again (after new tests)
 
-Prints, per module: mutants, killed, survived, timeouts and the kill rate; ``--survivors`` lists
-each surviving mutant (file, line, operator) to kill with a test or to show equivalent.  It takes
-long (hours for all modules on two cores): it is a script, not part of the test suite.
+Prints, per module: mutants, killed, equivalent, survived, timeouts and the kill rate;
+``--survivors`` lists each surviving mutant (file, line, operator, ``--diffs`` its diff) to kill
+with a test or to show equivalent.  A mutant shown equivalent (its outputs identical on the tests'
+inputs, or the change unobservable by construction) is listed with the reason in
+``scripts/mutation_equivalents.toml`` and counted apart: the rate is killed over killed plus
+survived.  It takes long (hours for all modules on two cores): it is a script, not part of the
+test suite.
 """
 
 from __future__ import annotations
@@ -22,12 +27,15 @@ import os
 import shutil
 import subprocess
 import sys
+import sqlite3
 import tempfile
+import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "build" / "mutation"
+EQUIVALENTS = ROOT / "scripts" / "mutation_equivalents.toml"
 
 # module -> (file, the fast tests that cover it)
 MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -85,6 +93,24 @@ def _run(name: str) -> str:
     return f"{name}: done"
 
 
+def _rerun_survivors(name: str) -> None:
+    """Make a session's survivors pending again, so that the next run tries them with today's tests."""
+    session = OUT / f"{name}.sqlite"
+    if session.exists():
+        with sqlite3.connect(session) as db:
+            db.execute("DELETE FROM work_results WHERE test_outcome = 'survived'")
+
+
+def _mutated_line(diff: str) -> str:
+    """The mutant's new line, as its diff shows it (what an equivalence entry names)."""
+    return next((ln[1:].strip() for ln in diff.splitlines() if ln.startswith("+") and not ln.startswith("+++")), "")
+
+
+def _equivalents() -> dict[tuple[str, str, int], dict]:
+    entries = tomllib.loads(EQUIVALENTS.read_text(encoding="utf-8")).get("equivalent", []) if EQUIVALENTS.exists() else []
+    return {(e["module"], e["operator"], int(e["occurrence"])): e for e in entries}
+
+
 def _outcomes(session: Path) -> list[dict]:
     dump = subprocess.run([sys.executable, "-m", "cosmic_ray.cli", "dump", str(session)], capture_output=True,
                           text=True, check=True).stdout
@@ -93,28 +119,43 @@ def _outcomes(session: Path) -> list[dict]:
         job, result = json.loads(line)
         out.append({"module": job["mutations"][0]["module_path"], "line": job["mutations"][0]["start_pos"][0],
                     "operator": job["mutations"][0]["operator_name"], "occurrence": job["mutations"][0]["occurrence"],
-                    "outcome": (result or {}).get("test_outcome"), "worker": (result or {}).get("worker_outcome")})
+                    "outcome": (result or {}).get("test_outcome"), "worker": (result or {}).get("worker_outcome"),
+                    "diff": (result or {}).get("diff") or ""})
     return out
 
 
-def report(names: list[str], survivors: bool) -> None:
-    print(f"{'module':28s} {'mutants':>8s} {'killed':>7s} {'survived':>9s} {'timeout':>8s} {'pending':>8s} {'kill %':>7s}")
+def report(names: list[str], survivors: bool, diffs: bool) -> None:
+    equivalents = _equivalents()
+    print(f"{'module':28s} {'mutants':>8s} {'killed':>7s} {'equiv':>6s} {'survived':>9s} {'timeout':>8s} "
+          f"{'pending':>8s} {'kill %':>7s}")
     for name in names:
         session = OUT / f"{name}.sqlite"
         if not session.exists():
             continue
-        rows = _outcomes(session)
-        rows = [r for r in rows if r["worker"] != "skipped"]
+        rows = [r for r in _outcomes(session) if r["worker"] != "skipped"]
         killed = sum(r["outcome"] == "killed" for r in rows)
-        survived = [r for r in rows if r["outcome"] == "survived"]
         timeout = sum(r["worker"] == "timeout" for r in rows)
         pending = sum(r["outcome"] is None and r["worker"] != "timeout" for r in rows)
-        done = len(rows) - pending
-        rate = 100.0 * (killed + timeout) / done if done else float("nan")
-        print(f"{name:28s} {len(rows):8d} {killed:7d} {len(survived):9d} {timeout:8d} {pending:8d} {rate:7.1f}")
+        survived, equivalent, stale = [], [], []
+        for r in (r for r in rows if r["outcome"] == "survived"):
+            entry = equivalents.get((r["module"], r["operator"], r["occurrence"]))
+            if entry is None:
+                survived.append(r)
+            elif entry["mutated"] != _mutated_line(r["diff"]):  # the module changed since the entry
+                stale.append(r)
+            else:
+                equivalent.append(r)
+        survived += stale
+        caught = killed + timeout
+        rate = 100.0 * caught / (caught + len(survived)) if caught + len(survived) else float("nan")
+        print(f"{name:28s} {len(rows):8d} {killed:7d} {len(equivalent):6d} {len(survived):9d} {timeout:8d} "
+              f"{pending:8d} {rate:7.1f}")
         if survivors:
             for r in survived:
-                print(f"    survived: {r['module']}:{r['line']} {r['operator']} #{r['occurrence']}")
+                tag = " (its equivalence entry names another line: check it again)" if r in stale else ""
+                print(f"    survived: {r['module']}:{r['line']} {r['operator']} #{r['occurrence']}{tag}")
+                if diffs:
+                    print("      " + r["diff"].replace("\n", "\n      "))
 
 
 def main() -> int:
@@ -123,13 +164,18 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=2, help="modules mutated side by side")
     ap.add_argument("--report", action="store_true", help="only print the table of the sessions there are")
     ap.add_argument("--survivors", action="store_true", help="list every surviving mutant")
+    ap.add_argument("--diffs", action="store_true", help="with --survivors: each survivor's diff")
+    ap.add_argument("--rerun-survivors", action="store_true", help="run the survivors again with today's tests")
     a = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
+    if a.rerun_survivors:
+        for name in a.modules:
+            _rerun_survivors(name)
     if not a.report:
         with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
             for line in pool.map(_run, a.modules):
                 print(line, flush=True)
-    report(a.modules, a.survivors)
+    report(a.modules, a.survivors, a.diffs)
     return 0
 
 

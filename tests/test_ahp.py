@@ -238,3 +238,156 @@ def test_task_memberships_follow_the_ramps(V: float, gamma_deg: float, a_lat: fl
     lon = np.array([slow * climb, slow * (1 - climb), max(0.0, 1 - slow - fast), fast, 0.0]) * (1 - lat)
     lon[4] += lat
     assert ahp.task_memberships(ex, V, gamma, a_lat) == pytest.approx(lon / lon.sum(), abs=1e-12)
+
+
+# ----------------------------------------------------------------- self-correction, written out
+def _cruise_mats() -> tuple:
+    t = CFG.strategy("strategy1").task("cruise")
+    return t.group, [t.S1, t.S2, t.S3]
+
+
+def _group_sums(w: np.ndarray) -> np.ndarray:
+    return np.array([w[0:3].sum(), w[3:6].sum(), w[6:9].sum()])
+
+
+def test_a_correction_raises_the_group_priority_by_the_factor() -> None:
+    """Eq. 11 after one correction of beta (group S2): S2 against S1 and S3 rises by ``factor``, S1
+    against S3 stays."""
+    sc, mats = _sc(), _cruise_mats()
+    g0 = _group_sums(sc.weights(*mats))
+    sc.update({"beta": math.radians(45.0)}, 0.01)
+    g1 = _group_sums(sc.weights(*mats))
+    f = CFG.self_correction.factor
+    assert (g1[1] / g1[0]) / (g0[1] / g0[0]) == pytest.approx(f, rel=1e-12)
+    assert (g1[1] / g1[2]) / (g0[1] / g0[2]) == pytest.approx(f, rel=1e-12)
+    assert (g1[0] / g1[2]) / (g0[0] / g0[2]) == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("dt_over_tau", [0.1, 0.5, 1.0])
+def test_a_correction_relaxes_exponentially_with_tau(dt_over_tau: float) -> None:
+    """While everything is in range the log-multiplier decays as exp(-dt / tau): after dt the ratio
+    beta/alpha within S2 is ``factor ** exp(-dt / tau)`` of the nominal; a negative dt relaxes nothing."""
+    sc, mats = _sc(), _cruise_mats()
+    w0 = sc.weights(*mats)
+    sc.update({"beta": math.radians(45.0)}, 0.01)
+    sc.update({"beta": 0.0}, -1.0)
+    f = CFG.self_correction.factor
+    assert (sc.weights(*mats)[4] / sc.weights(*mats)[3]) / (w0[4] / w0[3]) == pytest.approx(f, rel=1e-12)
+    tau = CFG.self_correction.tau
+    sc.update({"beta": 0.0}, dt_over_tau * tau)
+    w = sc.weights(*mats)
+    assert (w[4] / w[3]) / (w0[4] / w0[3]) == pytest.approx(f ** math.exp(-dt_over_tau), rel=1e-12)
+    assert sc.corrected
+
+
+def test_the_correction_resets_once_below_the_relax_floor() -> None:
+    """The correction is dropped (``corrected`` false) exactly when every log-multiplier has relaxed
+    below RELAX_FLOOR, and kept while any is above it."""
+    sc = _sc()
+    sc.update({"beta": math.radians(45.0)}, 0.01)
+    step = math.log(CFG.self_correction.factor)
+    tau = CFG.self_correction.tau
+    above = tau * math.log(step / (4.0 * ahp.RELAX_FLOOR))  # leaves 4 floors of log
+    sc.update({"beta": 0.0}, above)
+    assert sc.corrected
+    assert max(abs(sc.group_log).max(), *(abs(s).max() for s in sc.sub_log)) > ahp.RELAX_FLOOR
+    sc.update({"beta": 0.0}, tau * math.log(8.0))  # now half a floor
+    assert not sc.corrected
+    assert not np.any(sc.group_log) and not any(np.any(s) for s in sc.sub_log)
+
+
+def test_out_of_range_includes_both_range_ends_and_sees_both_sides() -> None:
+    (r, *_) = CFG.stage1.ranges
+    sc = _sc()
+    assert sc.out_of_range({r.name: r.lo}) == [] and sc.out_of_range({r.name: r.hi}) == []
+    assert sc.out_of_range({r.name: r.lo - 1e-9}) == [r.name]
+    assert sc.out_of_range({r.name: r.hi + 1e-9}) == [r.name]
+    assert sc.out_of_range({"not_a_range": 1e9}) == []
+
+
+@pytest.mark.parametrize(("group", "index"), [(3, 0), (4, 0), (-1, 0), (0, 3), (0, 4), (0, -1)])
+def test_a_range_outside_the_hierarchy_is_refused(group: int, index: int) -> None:
+    from microraptor.allocation.config import VariableRange
+
+    bad = VariableRange("x", -1.0, 1.0, group, index)
+    with pytest.raises(ParameterError, match="'x': group/index outside the hierarchy"):
+        ahp.SelfCorrectingAHP(CFG.stage1.correction, (3, 3, 3), (bad,), CFG.self_correction)
+
+
+@pytest.mark.parametrize("n_correction", [2, 4])
+def test_one_correction_factor_per_group(n_correction: int) -> None:
+    with pytest.raises(ParameterError, match="one correction factor per group"):
+        ahp.SelfCorrectingAHP((1.0,) * n_correction, (3, 3, 3), (), CFG.self_correction)
+    with pytest.raises(ParameterError, match="one correction factor per group"):
+        ahp.group_priorities(EQ9, (1.0,) * n_correction)
+
+
+def test_one_subordinate_matrix_per_group() -> None:
+    with pytest.raises(ParameterError, match="one subordinate matrix per group"):
+        ahp.hierarchy_weights(EQ9, [EQ9] * 4, (1.0, 1.0, 1.0))
+
+
+def test_matrix_checks_are_about_shape_and_sign() -> None:
+    """A cube is not a matrix; a large square matrix is; priorities must be positive and finite."""
+    with pytest.raises(ParameterError):
+        ahp.priority_vector(np.ones((2, 2, 2)))
+    assert ahp.priority_vector(np.ones((300, 300))) == pytest.approx(np.full(300, 1 / 300), rel=1e-12)
+    for bad in ([1.0, 0.0], [1.0, -1.0], [1.0, math.inf], [1.0, math.nan]):
+        with pytest.raises(ParameterError, match="positive and finite"):
+            ahp.consistent_matrix(bad)
+    assert ahp.consistency_ratio([[1.0]]) == 0.0
+
+
+def test_the_consistency_ratio_of_a_consistent_matrix_is_never_negative() -> None:
+    """lambda_max >= n for a positive reciprocal matrix (Perron-Frobenius); round-off below n is 0."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        w = rng.uniform(0.01, 100.0, 5)
+        assert ahp.consistency_ratio(w[:, None] / w[None, :]) >= 0.0
+
+
+def test_memberships_are_normalised_when_the_speed_ramps_overlap() -> None:
+    """Rules whose hover and cruise ramps overlap make slow + fast exceed 1: no negative membership,
+    and the memberships still sum to 1."""
+    from microraptor.allocation.config import ExpertRules
+
+    rules = ExpertRules(V_hover=(10.0, 20.0), V_cruise=(0.0, 10.0), gamma_climb=(0.1, 0.2), a_lateral=(1.0, 2.0))
+    mem = ahp.task_memberships(rules, 5.0, 0.0, 0.0)  # slow = 1, fast = 0.5
+    assert mem.sum() == pytest.approx(1.0, abs=1e-12) and np.all(mem >= 0.0)
+    assert mem[TASKS.index("cruise")] == pytest.approx(0.5 / 1.5, rel=1e-12)
+
+
+def test_a_step_ramp_is_zero_at_its_edge() -> None:
+    """A ramp with lo == hi is a step: 0 at the edge, 1 above."""
+    from microraptor.allocation.config import ExpertRules
+
+    rules = ExpertRules(V_hover=(2.0, 5.0), V_cruise=(8.0, 16.0), gamma_climb=(0.1, 0.2), a_lateral=(1.0, 1.0))
+    assert ahp.task_memberships(rules, 12.0, 0.0, 1.0)[TASKS.index("lateral_manoeuvre")] == 0.0
+    assert ahp.task_memberships(rules, 12.0, 0.0, 1.0 + 1e-12)[TASKS.index("lateral_manoeuvre")] == 1.0
+
+
+@pytest.mark.parametrize("stage", [1, 2])
+def test_the_fast_schedule_is_right_through_its_cache(stage: int) -> None:
+    """The fast path remembers the last uncorrected weights: repeated, alternating, corrected and
+    relaxed-back memberships all match the matrix path; unnormalised memberships are normalised."""
+    s = CFG.strategy("strategy2")
+    c = CFG.stage1 if stage == 1 else CFG.stage2
+    sc = ahp.SelfCorrectingAHP(c.correction, (3, 3, 3) if stage == 1 else (3, 3), c.ranges, CFG.self_correction)
+    fast = ahp.TaskSchedule(s, stage)
+    a, b = (0.5, 0.2, 0.1, 0.1, 0.1), (0.0, 0.1, 0.3, 0.4, 0.2)
+
+    def check(mem: tuple) -> None:
+        want = sc.weights(*ahp.scheduled_matrices(s, mem, stage))
+        got = fast.weights(mem, sc)
+        assert isinstance(got, np.ndarray) and got == pytest.approx(want, rel=1e-12)
+
+    for mem in (a, a, b, a, b, b):
+        check(mem)
+    sc.update({c.ranges[0].name: c.ranges[0].hi + 1.0}, 0.01)
+    check(b)
+    check(b)
+    for _ in range(400):
+        sc.update({}, CFG.self_correction.tau)
+    assert not sc.corrected
+    check(b)
+    check(tuple(3.0 * m for m in a))
