@@ -98,7 +98,7 @@ def _rerun_survivors(name: str) -> None:
     session = OUT / f"{name}.sqlite"
     if session.exists():
         with sqlite3.connect(session) as db:
-            db.execute("DELETE FROM work_results WHERE test_outcome = 'survived'")
+            db.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
 
 
 def _mutated_line(diff: str) -> str:
