@@ -9,6 +9,7 @@ so no mutant recompiles C).  Modules run side by side, ``--jobs`` at a time; a m
     python scripts/mutation.py --modules aero ahp # some
     python scripts/mutation.py --report           # the table of the sessions there are
     python scripts/mutation.py --rerun-survivors  # run the survivors again (after new tests)
+    python scripts/mutation.py --sample 120       # at most 120 mutants a module, a seeded draw
 
 Prints, per module: mutants, killed, equivalent, survived, timeouts and the kill rate;
 ``--survivors`` lists each surviving mutant (file, line, operator, ``--diffs`` its diff) to kill
@@ -16,12 +17,15 @@ with a test or to show equivalent.  A mutant shown equivalent (its outputs ident
 inputs, or the change unobservable by construction) is listed with the reason in
 ``scripts/mutation_equivalents.toml`` and counted apart: the rate is killed over killed plus
 survived.  It takes long (hours for all modules on two cores): it is a script, not part of the
-test suite.
+test suite.  ``--sample N`` runs at most N mutants a module: the mutants already run and a seeded
+uniform draw of the pending ones; the others are marked not sampled (``--sample 0`` drops the
+marks, so that a later run takes every mutant).
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import json
 import os
 import shutil
@@ -59,6 +63,8 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 # constant and statement mutants that can leave a plausible wrong number.
 TRIVIAL_OPERATORS = (r"core/ReplaceBinaryOperator_\w+_(BitAnd|BitOr|BitXor|LShift|RShift|FloorDiv|Mod|MatMult)$",
                      r"core/ReplaceBinaryOperator_(BitAnd|BitOr|BitXor|LShift|RShift|FloorDiv|Mod|MatMult)_\w+$")
+NOT_SAMPLED = "not sampled"
+SAMPLE_SEED = 0
 COPY_IGNORE = shutil.ignore_patterns(".git", ".venv", "build", "results", "__pycache__", "*.pyc", "mutants")
 
 
@@ -71,7 +77,7 @@ def _config(module_file: str, tests: tuple[str, ...]) -> str:
                 json.dumps(r) for r in TRIVIAL_OPERATORS) + ']\n')
 
 
-def _run(name: str) -> str:
+def _run(name: str, sample: int | None = None) -> str:
     module_file, tests = MODULES[name]
     session = OUT / f"{name}.sqlite"
     env = {**os.environ, "MICRORAPTOR_CODEGEN": "never", "HYPOTHESIS_PROFILE": "ci"}
@@ -89,6 +95,8 @@ def _run(name: str) -> str:
             if base.returncode != 0:
                 session.unlink()
                 return f"{name}: the tests fail unmutated: {base.stdout[-500:]} {base.stderr[-500:]}"
+        if sample is not None:
+            _sample(name, sample)
         subprocess.run([*cr, "exec", str(cfg), str(session)], cwd=copy, env=env, check=True)
     return f"{name}: done"
 
@@ -99,6 +107,24 @@ def _rerun_survivors(name: str) -> None:
     if session.exists():
         with sqlite3.connect(session) as db:
             db.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
+
+
+def _sample(name: str, n: int) -> None:
+    """Leave at most ``n`` mutants of a session to run: those run already, then a seeded draw of the rest."""
+    session = OUT / f"{name}.sqlite"
+    if not session.exists():
+        return
+    with sqlite3.connect(session) as db:
+        db.execute("DELETE FROM work_results WHERE output = ?", (NOT_SAMPLED,))
+        if n <= 0:
+            return
+        ran = db.execute("SELECT COUNT(*) FROM work_results WHERE worker_outcome != 'SKIPPED'").fetchone()[0]
+        pending = [j for (j,) in db.execute(
+            "SELECT s.job_id FROM mutation_specs s LEFT JOIN work_results r ON r.job_id = s.job_id "
+            "WHERE r.job_id IS NULL ORDER BY s.module_path, s.start_pos_row, s.operator_name, s.occurrence")]
+        keep = set(random.Random(SAMPLE_SEED).sample(pending, max(0, min(len(pending), n - ran))))
+        db.executemany("INSERT INTO work_results (worker_outcome, output, test_outcome, diff, job_id) "
+                       "VALUES ('SKIPPED', ?, NULL, NULL, ?)", [(NOT_SAMPLED, j) for j in pending if j not in keep])
 
 
 def _mutated_line(diff: str) -> str:
@@ -120,19 +146,20 @@ def _outcomes(session: Path) -> list[dict]:
         out.append({"module": job["mutations"][0]["module_path"], "line": job["mutations"][0]["start_pos"][0],
                     "operator": job["mutations"][0]["operator_name"], "occurrence": job["mutations"][0]["occurrence"],
                     "outcome": (result or {}).get("test_outcome"), "worker": (result or {}).get("worker_outcome"),
-                    "diff": (result or {}).get("diff") or ""})
+                    "diff": (result or {}).get("diff") or "", "sampled_out": (result or {}).get("output") == NOT_SAMPLED})
     return out
 
 
 def report(names: list[str], survivors: bool, diffs: bool) -> None:
     equivalents = _equivalents()
-    print(f"{'module':28s} {'mutants':>8s} {'killed':>7s} {'equiv':>6s} {'survived':>9s} {'timeout':>8s} "
-          f"{'pending':>8s} {'kill %':>7s}")
+    print(f"{'module':28s} {'mutants':>8s} {'sampled':>8s} {'killed':>7s} {'equiv':>6s} {'survived':>9s} "
+          f"{'timeout':>8s} {'pending':>8s} {'kill %':>7s}")
     for name in names:
         session = OUT / f"{name}.sqlite"
         if not session.exists():
             continue
-        rows = [r for r in _outcomes(session) if r["worker"] != "skipped"]
+        every = [r for r in _outcomes(session) if r["worker"] != "skipped" or r["sampled_out"]]
+        rows = [r for r in every if not r["sampled_out"]]
         killed = sum(r["outcome"] == "killed" for r in rows)
         timeout = sum(r["worker"] == "timeout" for r in rows)
         pending = sum(r["outcome"] is None and r["worker"] != "timeout" for r in rows)
@@ -148,8 +175,8 @@ def report(names: list[str], survivors: bool, diffs: bool) -> None:
         survived += stale
         caught = killed + timeout
         rate = 100.0 * caught / (caught + len(survived)) if caught + len(survived) else float("nan")
-        print(f"{name:28s} {len(rows):8d} {killed:7d} {len(equivalent):6d} {len(survived):9d} {timeout:8d} "
-              f"{pending:8d} {rate:7.1f}")
+        print(f"{name:28s} {len(every):8d} {len(rows):8d} {killed:7d} {len(equivalent):6d} {len(survived):9d} "
+              f"{timeout:8d} {pending:8d} {rate:7.1f}")
         if survivors:
             for r in survived:
                 tag = " (its equivalence entry names another line: check it again)" if r in stale else ""
@@ -166,14 +193,18 @@ def main() -> int:
     ap.add_argument("--survivors", action="store_true", help="list every surviving mutant")
     ap.add_argument("--diffs", action="store_true", help="with --survivors: each survivor's diff")
     ap.add_argument("--rerun-survivors", action="store_true", help="run the survivors again with today's tests")
+    ap.add_argument("--sample", type=int, default=None, metavar="N",
+                    help="run at most N mutants a module (a seeded draw); 0: every mutant")
     a = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
-    if a.rerun_survivors:
-        for name in a.modules:
+    for name in a.modules:
+        if a.sample is not None:  # before the rerun, so that known survivors count as run and stay in
+            _sample(name, a.sample)
+        if a.rerun_survivors:
             _rerun_survivors(name)
     if not a.report:
         with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
-            for line in pool.map(_run, a.modules):
+            for line in pool.map(lambda name: _run(name, a.sample), a.modules):
                 print(line, flush=True)
     report(a.modules, a.survivors, a.diffs)
     return 0

@@ -30,6 +30,8 @@ def test_fan_off_pins_its_thrust_at_zero_and_drives_the_vane_home() -> None:
     w = effector_windows(VP, (5.0, 5.0, 9.0, 0.0, 0.0, 0.15, 0.0, 0.0), DT, False)
     assert (w[2].lo, w[2].hi) == (0.0, 0.0)
     assert w[5].lo == w[5].hi == pytest.approx(0.15 - F.vane_rate * DT)
+    w = effector_windows(VP, (5.0, 5.0, 9.0, 0.0, 0.0, -0.15, 0.0, 0.0), DT, False)  # from the other side
+    assert w[5].lo == w[5].hi == pytest.approx(-0.15 + F.vane_rate * DT)
 
 
 def test_position_limits_win_over_the_rate_window() -> None:
