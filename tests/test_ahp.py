@@ -195,7 +195,8 @@ def test_a_pair_is_always_consistent() -> None:
 
 
 @pytest.mark.parametrize("bad", [[[1.0, 0.0], [1.0, 1.0]], [[1.0, -2.0], [-0.5, 1.0]], [[1.0, math.nan], [1.0, 1.0]],
-                                 [[1.0, 2.0, 3.0]], [1.0, 2.0], [[1.0, math.inf], [0.0, 1.0]]])
+                                 [[1.0, 2.0, 3.0]], [[1.0, 2.0], [0.5, 1.0], [2.0, 4.0]], [1.0, 2.0],
+                                 [[1.0, math.inf], [0.0, 1.0]]])
 def test_a_judgement_matrix_must_be_square_positive_and_finite(bad: object) -> None:
     with pytest.raises(ParameterError, match="square with positive finite entries"):
         ahp.priority_vector(bad)  # type: ignore[arg-type]

@@ -71,6 +71,8 @@ def test_fan_switch_turns_on_at_its_threshold_and_off_below_the_other() -> None:
     assert not sw.update(True, math.nan)
     sw = FanSwitch(on=0.5, off=0.2, active=True)
     assert not sw.update(True, math.nan)  # an unreadable thrust counts as none
+    sw = FanSwitch(on=0.0, off=0.0, active=True)
+    assert sw.update(True, math.nan)  # none, not less than none: a zero threshold keeps it on
 
 
 def test_a_previous_command_that_is_not_a_number_gives_a_window_about_zero() -> None:

@@ -204,3 +204,137 @@ def test_the_response_to_a_sideslip_starts_as_the_data_predicts() -> None:
     assert p == pytest.approx(pdot * h, rel=0.02) and r == pytest.approx(rdot * h, rel=0.02)
     # the data's directional instability: the nose turns away from the wind, so beta grows
     assert rdot < 0.0
+
+
+# --------------------------------------------------------------------------- the plant's assembly
+# A general state: every component distinct and non-zero, so that an index or a sign mixed up in
+# the plant's bookkeeping changes a number.
+X_GENERAL = [3.0, -7.0, -45.0, 9.0, 2.5, -1.5, *frames.euler_to_quat(0.2, 0.15, -0.4), 0.3, -0.2, 0.25]
+A_THRUST = [11.0, 7.0, 9.5, math.radians(-30.0), math.radians(5.0), math.radians(7.0), 0.0, 0.0, 0.0, 0.0]
+
+
+def hand_effector_wrench(T_L: float, T_R: float, T_F: float, d_L: float, d_R: float, d_F: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 14 written out: engines at (+-d_yt, behind by d_xt), the fan at d_xf; nozzle angles
+    positive pointing the thrust down (+z body), the vane tilting the fan's thrust to +y."""
+    dyt, dxt, dxf = d("geometry", "d_yt"), d("geometry", "d_xt"), d("geometry", "d_xf")
+    F = np.array([T_L * math.cos(d_L) + T_R * math.cos(d_R), T_F * math.sin(d_F),
+                  T_L * math.sin(d_L) + T_R * math.sin(d_R) - T_F * math.cos(d_F)])
+    M = np.array([(T_R * math.sin(d_R) - T_L * math.sin(d_L)) * dyt,
+                  (T_L * math.sin(d_L) + T_R * math.sin(d_R)) * dxt + T_F * math.cos(d_F) * dxf,
+                  (T_L * math.cos(d_L) - T_R * math.cos(d_R)) * dyt + T_F * math.sin(d_F) * dxf])
+    return F, M
+
+
+def test_the_body_wrench_adds_thrust_and_the_body_axis_disturbance_to_the_aerodynamics() -> None:
+    """F = aero + thrust (Eq. 14) + disturbance (Eq. 22, body axes); the disturbance moves no moment."""
+    zero = [0.0] * NA
+    F0, M0 = body_wrench(X_GENERAL, zero, (0.0, 0.0, 0.0), VP, AERO)
+    F1, M1 = body_wrench(X_GENERAL, A_THRUST, (0.0, 0.0, 0.0), VP, AERO)
+    Ft, Mt = hand_effector_wrench(*A_THRUST[:6])
+    np.testing.assert_allclose(np.subtract(F1, F0), Ft, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.subtract(M1, M0), Mt, rtol=1e-12, atol=1e-12)
+    dist = (3.0, -4.0, 5.5)
+    F2, M2 = body_wrench(X_GENERAL, A_THRUST, dist, VP, AERO)
+    np.testing.assert_allclose(np.subtract(F2, F1), dist, rtol=1e-12, atol=1e-12)
+    assert M2 == M1
+
+
+def test_the_rigid_body_derivative_is_newton_euler() -> None:
+    """dx/dt against Newton-Euler with scipy's rotation and numpy's inverse inertia:
+    p' = v, v' = C_nb F / m + (0, 0, g), q' = q (x) (0, w) / 2, w' = I^-1 (M - w x I w),
+    I = [[Ixx, 0, Ixz], [0, Iyy, 0], [Ixz, 0, Izz]] (the data's Ixz as its product term)."""
+    from scipy.spatial.transform import Rotation
+
+    x = X_GENERAL
+    F, M = np.array([4.0, -3.0, -60.0]), np.array([0.7, -1.1, 0.4])
+    got = np.array(rigid_body_derivative(x, tuple(F), tuple(M), VP), dtype=float)
+    q0, q1, q2, q3 = x[6:10]
+    C_nb = Rotation.from_quat([q1, q2, q3, q0]).as_matrix()
+    w = np.array(x[10:13])
+    inertia = np.array([[IXX, 0.0, IXZ], [0.0, IYY, 0.0], [IXZ, 0.0, IZZ]])
+    q_dot = 0.5 * np.array([-q1 * w[0] - q2 * w[1] - q3 * w[2], q0 * w[0] + q2 * w[2] - q3 * w[1],
+                            q0 * w[1] + q3 * w[0] - q1 * w[2], q0 * w[2] + q1 * w[1] - q2 * w[0]])
+    want = np.concatenate([x[3:6], C_nb @ F / MASS + np.array([0.0, 0.0, G]), q_dot,
+                           np.linalg.solve(inertia, M - np.cross(w, inertia @ w))])
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_each_actuator_follows_its_own_lag_rate_and_limit() -> None:
+    """One actuator step of h from a distinct state under distinct commands, each channel written out:
+    thrusts an exact first-order lag (engines' and fan's own time constants), nozzles and vane a
+    rate-limited move (no lag), the surfaces the mixed channels through their lag and rate limit;
+    a fan_on outside [0, 1] counts as the nearest end."""
+    from microraptor.aero import mix_surfaces
+    from microraptor.plant import actuator_update
+
+    h = 0.004
+    a = [10.0, 6.0, 4.0, math.radians(-20.0), math.radians(-40.0), math.radians(2.0), 0.01, -0.02, 0.03, -0.04]
+    u = [14.0, 3.0, 12.0, math.radians(-10.0), math.radians(-60.0), math.radians(-8.0), 0.05, -0.03]
+
+    def lag(x: float, target: float, tau: float) -> float:
+        return x + (1.0 - math.exp(-h / tau)) * (target - x)
+
+    def toward(x: float, target: float, rate_deg: float) -> float:
+        step = math.radians(rate_deg) * h
+        return x + max(-step, min(step, target - x))
+
+    for fan_on, on in ((1.0, 1.0), (2.0, 1.0), (0.0, 0.0), (-1.0, 0.0)):
+        got = actuator_update(a, [*u, fan_on], h, VP)
+        want = [lag(a[0], u[0], d("engines", "tau_T")), lag(a[1], u[1], d("engines", "tau_T")),
+                lag(a[2], on * u[2], d("fan", "tau_T")), toward(a[3], u[3], d("engines", "delta_rate")),
+                toward(a[4], u[4], d("engines", "delta_rate")), toward(a[5], on * u[5], d("fan", "vane_rate"))]
+        for i, cmd in enumerate(mix_surfaces(u[6], u[7])):
+            moved = lag(a[6 + i], cmd, d("surfaces", "tau"))
+            step = math.radians(d("surfaces", "rate")) * h
+            want.append(a[6 + i] + max(-step, min(step, moved - a[6 + i])))
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-15), fan_on
+
+
+def test_the_outputs_are_the_state_read_in_their_frames() -> None:
+    """Position, velocity, rates and actuators as they are; V, gamma, chi from the NED velocity;
+    alpha, beta from the body velocity; phi, theta, psi by scipy (ZYX); delta_a, delta_e unmixed."""
+    from scipy.spatial.transform import Rotation
+
+    from microraptor.plant import OUTPUT_NAMES, outputs
+
+    x = X_GENERAL
+    a = [11.0, 7.0, 9.5, -0.5, 0.1, 0.12, 0.04, -0.02, 0.03, -0.05]
+    y = dict(zip(OUTPUT_NAMES, outputs(x, a), strict=True))
+    q0, q1, q2, q3 = x[6:10]
+    rot = Rotation.from_quat([q1, q2, q3, q0])
+    u_b, v_b, w_b = rot.inv().apply(x[3:6])
+    vn, ve, vd = x[3:6]
+    V = math.sqrt(vn * vn + ve * ve + vd * vd)
+    psi, theta, phi = rot.as_euler("ZYX")
+    want = {"x": x[0], "y": x[1], "z": x[2], "vx": vn, "vy": ve, "vz": vd, "V": V,
+            "gamma": math.atan2(-vd, math.hypot(vn, ve)), "chi": math.atan2(ve, vn),
+            "alpha": math.atan2(w_b, u_b), "beta": math.asin(v_b / V), "phi": phi, "theta": theta, "psi": psi,
+            "p": x[10], "q": x[11], "r": x[12], "T_L": a[0], "T_R": a[1], "T_F": a[2], "delta_L": a[3],
+            "delta_R": a[4], "delta_F": a[5], "delta_a": 0.25 * (a[6] - a[7] + a[8] - a[9]),
+            "delta_e": 0.25 * (a[6] + a[7] - a[8] - a[9])}
+    for name, value in want.items():
+        assert y[name] == pytest.approx(value, rel=1e-12, abs=1e-12), name
+
+
+def test_a_default_plant_starts_level_at_rest_at_the_origin() -> None:
+    """No state given: at the origin, at rest, level, heading north; it then falls freely at first."""
+    from microraptor.plant import OUTPUT_NAMES
+
+    plant = Plant(params=VP)
+    y = dict(zip(OUTPUT_NAMES, plant.outputs(), strict=True))
+    assert all(y[k] == 0.0 for k in ("x", "y", "z", "vx", "vy", "vz", "V", "phi", "theta", "psi", "p", "q", "r"))
+    assert len(plant.state.x) == 13 and len(plant.state.a) == NA
+    h = 0.01
+    plant.step([0.0] * 9, (0.0, 0.0, 0.0), h)
+    # gravity less the drag of the first 0.1 m/s (a relative 2e-5)
+    assert plant.state.x[5] == pytest.approx(G * h, rel=1e-4)
+    assert plant.state.x[0:2] == pytest.approx([0.0, 0.0], abs=1e-15)  # straight down
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, math.nan, math.inf])
+def test_a_plant_step_must_be_positive_and_finite(dt: float) -> None:
+    from microraptor.errors import InputError
+
+    with pytest.raises(InputError, match="must be a positive number"):
+        Plant(params=VP).step([0.0] * 9, (0.0, 0.0, 0.0), dt)
