@@ -426,3 +426,91 @@ def test_boolean_and_integer_connections_carry_their_values(schedule: str) -> No
     lag = 0 if schedule == "gauss-seidel" else 1
     expected = [((k + 1 - lag) % 2 == 1, 3 * (k + 1 - lag)) for k in range(6)]
     assert b.seen == expected
+
+
+# ----------------------------------------------------------------------------- what the mutation run asked for
+class Timed(Mock):
+    """A Mock that records the times given to fmi2SetupExperiment."""
+
+    def setup(self, start_time: float, stop_time: float | None) -> None:
+        super().setup(start_time, stop_time)
+        self.experiment = (start_time, stop_time)
+
+
+def test_the_experiment_times_reach_the_slave_in_seconds() -> None:
+    """fmi2SetupExperiment(startTime, stopTime) takes seconds (FMI 2.0 section 2.1.6)."""
+    ex = Execution(FixedStepAlgorithm(NS // 10), start_ns=3 * NS)
+    m = Timed("A")
+    ex.add_slave(m)
+    ex.initialize(5 * NS)
+    assert m.experiment == (3.0, 5.0)
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_a_fixed_step_fmu_runs_whole_steps_from_a_late_start_and_is_refused_a_cut(schedule: str) -> None:
+    """Without canHandleVariableCommunicationStepSize a slave's steps must divide the run from its start
+    time: 0.1 s base, multiple 4, from 0.1 s to 0.9 s runs; to 0.7 s is refused, naming the component,
+    the stop time, its step and the start time."""
+    ex = Execution(FixedStepAlgorithm(NS // 10, schedule), start_ns=NS // 10)
+    fixed = Mock("fixed")
+    fixed.variable_steps = False
+    ex.add_slave(fixed, 4)
+    ex.initialize(9 * NS // 10)
+    ex.simulate_until(9 * NS // 10)
+    assert [round(t + h, 12) for t, h in fixed.steps] == [0.5, 0.9]
+
+    ex = Execution(FixedStepAlgorithm(NS // 10, schedule), start_ns=NS // 10)
+    fixed = Mock("fixed")
+    fixed.variable_steps = False
+    ex.add_slave(fixed, 4)
+    with pytest.raises(SspError, match=r"Component 'fixed': stop time 0\.7 s is not a whole number of its "
+                                       r"steps of 0\.4 s from t = 0\.1 s"):
+        ex.initialize(7 * NS // 10)
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_every_slave_on_the_same_multiple_steps_at_that_multiple(schedule: str) -> None:
+    ex = Execution(FixedStepAlgorithm(NS // 10, schedule))
+    a, b = Mock("A"), Mock("B")
+    ex.add_slave(a, 2)
+    ex.add_slave(b, 2)
+    ex.initialize()
+    ex.simulate_until(NS)
+    for m in (a, b):
+        assert [round(t, 12) for t, _ in m.steps] == [0.0, 0.2, 0.4, 0.6, 0.8]
+        assert all(h == pytest.approx(0.2, abs=1e-15) for _, h in m.steps)
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_the_cpu_time_of_each_slave_is_part_of_the_run(schedule: str) -> None:
+    """The time charged to each slave is non-negative and, summed, within the run's own wall time."""
+    import time
+
+    ex, mocks, _ = chain(schedule)
+    t0 = time.perf_counter()
+    ex.initialize()
+    ex.simulate_until(NS)
+    elapsed = time.perf_counter() - t0
+    assert all(c >= 0.0 for c in ex.cpu_time) and 0.0 < sum(ex.cpu_time) <= elapsed
+
+
+@pytest.mark.parametrize("order", [["A", "A", "C"], ["A", "B"], ["A", "B", "C", "A"]])
+def test_an_order_must_name_each_component_once(order: list[str]) -> None:
+    ex, _, _ = chain("gauss-seidel", order=order)
+    with pytest.raises(SspError, match="must name every component exactly once"):
+        ex.initialize()
+
+
+@pytest.mark.parametrize("base", [0, -5])
+def test_a_base_step_must_be_a_positive_number_of_nanoseconds(base: int) -> None:
+    with pytest.raises(SspError, match="must be a positive integer"):
+        FixedStepAlgorithm(base)
+
+
+def test_a_step_too_small_for_the_clock_names_its_time() -> None:
+    """At t = 1e10 s one nanosecond is below a float's resolution: no h makes t + h the next point."""
+    ex = Execution(FixedStepAlgorithm(1), start_ns=10**19)
+    ex.add_slave(Mock("A"))
+    ex.initialize()
+    with pytest.raises(SimulationError, match=r"step of 1 base steps at t = 10000000000\.0 s"):
+        ex.step()
