@@ -53,6 +53,21 @@ def test_stage2_weight_ratio() -> None:
     assert w[:3] / w[3] == pytest.approx([1e-2, 1e-2, 1.5e-2], rel=1e-9)  # docs/readings.md
 
 
+@pytest.mark.parametrize("strategy", ["strategy1", "strategy2"])
+def test_the_lateral_manoeuvre_prices_beta_and_mu_a_third_of_alpha(strategy: str) -> None:
+    """data/allocation.toml: in the lateral manoeuvre bank and sideslip are penalised 3x less than
+    alpha (S2 priorities 3 : 1 : 1); the other tasks keep the strategy's default judgements."""
+    s = CFG.strategy(strategy)
+    lat = s.task("lateral_manoeuvre")
+    w = ahp.hierarchy_weights(lat.group, [lat.S1, lat.S2, lat.S3], CFG.stage1.correction)
+    assert w[3:6] / w[3] == pytest.approx([1.0, 1 / 3, 1 / 3], rel=1e-12)
+    cruise = s.task("cruise")
+    for task in TASKS:
+        if task != "lateral_manoeuvre":
+            t = s.task(task)
+            assert np.array_equal(t.S2, cruise.S2) and np.array_equal(t.group, cruise.group), task
+
+
 def test_inconsistent_matrix_has_positive_cr() -> None:
     bad = [[1.0, 9.0, 1 / 9], [1 / 9, 1.0, 9.0], [9.0, 1 / 9, 1.0]]
     assert ahp.consistency_ratio(bad) > 0.1
