@@ -25,17 +25,18 @@ marks, so that a later run takes every mutant).
 from __future__ import annotations
 
 import argparse
-import random
 import json
 import os
+import random
 import shutil
+import sqlite3
 import subprocess
 import sys
-import sqlite3
 import tempfile
-import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "build" / "mutation"
@@ -133,7 +134,9 @@ def _mutated_line(diff: str) -> str:
 
 
 def _equivalents() -> dict[tuple[str, str, int], dict]:
-    entries = tomllib.loads(EQUIVALENTS.read_text(encoding="utf-8")).get("equivalent", []) if EQUIVALENTS.exists() else []
+    if not EQUIVALENTS.exists():
+        return {}
+    entries = tomllib.loads(EQUIVALENTS.read_text(encoding="utf-8")).get("equivalent", [])
     return {(e["module"], e["operator"], int(e["occurrence"])): e for e in entries}
 
 
@@ -143,10 +146,11 @@ def _outcomes(session: Path) -> list[dict]:
     out = []
     for line in dump.splitlines():
         job, result = json.loads(line)
-        out.append({"module": job["mutations"][0]["module_path"], "line": job["mutations"][0]["start_pos"][0],
-                    "operator": job["mutations"][0]["operator_name"], "occurrence": job["mutations"][0]["occurrence"],
-                    "outcome": (result or {}).get("test_outcome"), "worker": (result or {}).get("worker_outcome"),
-                    "diff": (result or {}).get("diff") or "", "sampled_out": (result or {}).get("output") == NOT_SAMPLED})
+        mutation, result = job["mutations"][0], result or {}
+        out.append({"module": mutation["module_path"], "line": mutation["start_pos"][0],
+                    "operator": mutation["operator_name"], "occurrence": mutation["occurrence"],
+                    "outcome": result.get("test_outcome"), "worker": result.get("worker_outcome"),
+                    "diff": result.get("diff") or "", "sampled_out": result.get("output") == NOT_SAMPLED})
     return out
 
 
