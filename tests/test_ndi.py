@@ -350,3 +350,90 @@ def test_non_finite_inputs_raise():
         ctrl.step_inner(good, float("inf"), 0.0, 0.0)
     with pytest.raises(InputError):
         ctrl.step_outer(ReferenceState((float("nan"), 0.0, 0.0), (0, 0, 0), (0, 0, 0)), good)
+
+
+# ----------------------------------------------------------------------------- what the mutation run asked for
+def _level_state(vel: tuple[float, float, float], pos: tuple[float, float, float] = (0.0, 0.0, -20.0)) -> FlightState:
+    return _state([*pos, *vel, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def test_position_loop_feeds_forward_each_axis_velocity_error_with_its_own_gain() -> None:
+    from microraptor.ndi import PositionGains
+
+    g = PositionGains(K_x=0.5, K_y=0.7, K_z=1.1)
+    ref = ReferenceState((10.0, -4.0, -30.0), (3.0, 1.0, -0.5), (0.2, -0.1, 0.05))
+    pos, vel = (9.0, -3.0, -29.0), (2.5, 1.5, 0.0)
+    v_c, a_ff = position_loop(ref, pos, vel, g)
+    K = (0.5, 0.7, 1.1)
+    assert v_c == pytest.approx([ref.vel[i] + K[i] * (ref.pos[i] - pos[i]) for i in range(3)], rel=1e-15)
+    assert a_ff == pytest.approx([ref.acc[i] + K[i] * (ref.vel[i] - vel[i]) for i in range(3)], rel=1e-15)
+
+
+def test_velocity_loop_passes_the_feed_forward_through_when_the_velocity_is_met() -> None:
+    a_ff = (0.3, -0.7, 1.9)
+    vel = (4.0, 2.0, -1.0)
+    assert translational_dynamics(vel, a_ff, vel, 0.1, 0.4, CFG.velocity) == pytest.approx(a_ff, abs=1e-15)
+
+
+def test_the_disturbance_observer_is_a_first_order_filter_of_the_unexplained_acceleration() -> None:
+    """d_k = d_(k-1) + (1 - exp(-dt/tau)) ((v_k - v_(k-1)) / dt - a_des,(k-1) - d_(k-1)): a constant
+    disturbance acceleration is estimated as d (1 - exp(-n dt / tau)) after n periods; the estimate is
+    limited to dob.a_max along its own direction."""
+    ref = ReferenceState((0.0, 0.0, -20.0), (5.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    for d_true in ((0.4, -0.3, 0.2), (2.4, 0.0, 3.2)):  # |d| = 0.54, and 4 > dob.a_max
+        ctrl = NDIController()
+        vel = np.array([5.0, 0.0, 0.0])
+        k = 1.0 - math.exp(-DT / CFG.dob.tau)
+        want = np.zeros(3)
+        for n in range(300):  # six time constants
+            out = ctrl.step_outer(ref, _level_state(tuple(vel)))
+            assert out.d_hat == pytest.approx(want, rel=1e-9, abs=1e-12), n
+            if np.linalg.norm(d_true) < CFG.dob.a_max:
+                assert want == pytest.approx(np.array(d_true) * (1.0 - (1.0 - k) ** n), rel=1e-9, abs=1e-15)
+            vel = vel + (np.array(out.a_des) + np.array(d_true)) * DT
+            want = want + k * (np.array(d_true) - want)
+            want *= min(1.0, CFG.dob.a_max / np.linalg.norm(want))
+    assert np.linalg.norm(out.d_hat) == pytest.approx(CFG.dob.a_max, rel=1e-12)
+    assert out.d_hat == pytest.approx(np.array(d_true) * CFG.dob.a_max / 4.0, rel=1e-9)
+
+
+def test_the_acceleration_demand_is_limited_along_its_own_direction() -> None:
+    """With the observer off (d_hat = 0), a far reference asks for more than limits.a_max: the demand
+    is loop 2's, scaled down to a_max."""
+    from microraptor.ndi import ControllerConfig
+
+    flat = {**CFG.to_flat(), "dob.enabled": 0.0}
+    cfg = ControllerConfig.from_flat(flat)
+    ctrl = NDIController(cfg)
+    ref = ReferenceState((400.0, -300.0, -120.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    s = _level_state((2.0, 0.0, 0.0))
+    out = ctrl.step_outer(ref, s)
+    assert out.d_hat == (0.0, 0.0, 0.0)
+    v_c, a_ff = position_loop(ref, (s.x, s.y, s.z), (s.vx, s.vy, s.vz), cfg.position)
+    a_nom = np.array(translational_dynamics(v_c, a_ff, (s.vx, s.vy, s.vz), out.gamma_k, out.chi_k, cfg.velocity))
+    assert np.linalg.norm(a_nom) > cfg.limits.a_max
+    assert out.a_des == pytest.approx(a_nom * cfg.limits.a_max / np.linalg.norm(a_nom), rel=1e-12)
+
+
+@pytest.mark.parametrize("axis", [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (1 / 3, 2 / 3, 2 / 3),
+                                  (-2 / 3, 1 / 3, 2 / 3), (0.6, -0.8, 0.0)])
+def test_the_rotation_vector_of_a_half_turn_rebuilds_its_matrix(axis: tuple[float, float, float]) -> None:
+    """At pi the log map's sine vanishes and the axis comes from the symmetric part: the vector
+    returned has length pi and rebuilds the (passive) matrix, by scipy."""
+    M = Rotation.from_rotvec(math.pi * np.array(axis)).as_matrix().T  # passive: the transpose
+    v = np.array(rotation_vector(M.tolist()))
+    assert np.linalg.norm(v) == pytest.approx(math.pi, rel=1e-12)
+    np.testing.assert_allclose(Rotation.from_rotvec(v).as_matrix().T, M, atol=1e-12)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.5, -2.0, math.nan, math.inf])
+def test_the_controller_period_must_be_positive_and_finite(dt: float) -> None:
+    with pytest.raises(ParameterError, match="controller period"):
+        NDIController(dt=dt)
+
+
+def test_the_course_band_must_start_at_a_non_negative_speed() -> None:
+    from microraptor.ndi import ControllerConfig
+
+    with pytest.raises(ParameterError, match="V_course_lo"):
+        ControllerConfig.from_flat({**CFG.to_flat(), "low_speed.V_course_lo": -0.5})

@@ -575,3 +575,22 @@ def test_the_writer_writes_nested_systems_that_the_loader_flattens(tmp_path: Pat
     assert [c.name for c in s.components] == ["A", "Sub.B"]
     (c,) = s.connections
     assert (c.label, c.via, c.transform) == ("A.y -> Sub.B.u", ("Sub.u_in",), ssp.LinearTransformation(3.0, 0.0))
+
+
+def test_without_a_default_experiment_the_run_starts_at_zero_with_no_stop_or_step(folder: Path) -> None:
+    text = re.sub(r"<ssd:DefaultExperiment.*</ssd:DefaultExperiment>", "", ssd_text(), flags=re.S)
+    de = ssp.load(write(folder, text)).default_experiment
+    assert (de.start_time, de.stop_time, de.base_step_size) == (0.0, None, None)
+
+
+@pytest.mark.parametrize(("lo", "hi", "x", "side"), [
+    (0.0, 1.0, 0.0, None), (0.0, 1.0, 1.0, None), (0.0, 1.0, 0.5, None),  # the ends belong to the bound
+    (0.0, 1.0, -1e-12, "min"), (0.0, 1.0, 1.0 + 1e-12, "max"),
+    (None, 1.0, -1e300, None), (0.0, None, 1e300, None), (None, None, math.nan, None),
+    (0.0, 1.0, math.nan, "min"), (None, 1.0, math.nan, "max"),  # not a number is outside any bound
+])
+def test_a_bound_says_which_side_a_value_crosses(lo: float | None, hi: float | None, x: float,
+                                                 side: str | None) -> None:
+    from orchestration.ssp.records import Bound, Location
+
+    assert Bound("A", "y", lo, hi, Location("f.ssd", 3)).violated_by(x) == side
