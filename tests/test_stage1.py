@@ -263,3 +263,63 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG
     held = _decelerate(1.0, yaw_reserve_beta=0.0)[-1]  # no forward thrust kept: no side force at all
     assert math.degrees(max(abs(held.beta_c), abs(held.mu_c))) < SMALL_ANGLE_DEG
+
+
+# ----------------------------------------------------------------------------- what the mutation run asked for
+def test_the_thrust_box_is_what_the_nozzle_range_allows() -> None:
+    """Tz (body, down positive) from -2 T_max sin(-delta_min) less the fan's T_max (fan on) to
+    2 T_max sin(delta_max); a range whose nozzles cannot point a side gives nothing on that side."""
+    from microraptor.allocation.stage1 import thrust_box
+    from microraptor.params import default_params
+
+    vp = default_params()
+    e, f = vp.engines, vp.fan
+    lo, hi = thrust_box(vp, True)
+    assert lo[2] == pytest.approx(-2 * e.T_max * math.sin(-e.delta_min) - f.T_max, rel=1e-15)
+    assert hi[2] == pytest.approx(2 * e.T_max * math.sin(e.delta_max), rel=1e-15)
+    assert thrust_box(vp, False)[0][2] == pytest.approx(-2 * e.T_max * math.sin(-e.delta_min), rel=1e-15)
+    down_only = replace(vp, engines=replace(e, delta_min=math.radians(-90.0), delta_max=math.radians(-10.0)))
+    assert thrust_box(down_only, False)[1][2] == 0.0
+
+
+def test_the_box_bounds_hold_the_pitch_limit_the_rate_window_and_the_yaw_reserve() -> None:
+    s1 = Stage1Allocator()
+    c = s1.config.stage1
+    gamma_k, dt = 0.3, 0.02
+    lbx, ubx = s1._bounds(True, gamma_k)
+    assert lbx[0] == pytest.approx(max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), rel=1e-15)
+    assert ubx[0] == pytest.approx(min(c.alpha_bounds[1], c.pitch_limit - gamma_k), rel=1e-15)
+    angles0 = (0.1, -0.05, 0.2)  # inside the static bounds: the window is the rate times dt
+    lbx, ubx = s1._bounds(True, 0.0, (angles0, dt))
+    for i in range(3):
+        assert (lbx[i], ubx[i]) == pytest.approx((angles0[i] - c.angle_rate[i] * dt, angles0[i] + c.angle_rate[i] * dt))
+    s_lo, s_hi = s1._bounds(True, 0.0)
+    far_below = (s_lo[0] - 1.0, s_lo[1] - 1.0, 0.0)  # no overlap: the nearest static bound
+    lbx, ubx = s1._bounds(True, 0.0, (far_below, dt))
+    assert lbx[0] == ubx[0] == s_lo[0] and lbx[1] == ubx[1] == s_lo[1]
+    far_above = (s_hi[0] + 1.0, s_hi[1] + 1.0, 0.0)
+    lbx, ubx = s1._bounds(True, 0.0, (far_above, dt))
+    assert lbx[0] == ubx[0] == s_hi[0] and lbx[1] == ubx[1] == s_hi[1]
+    V = 15.0  # Tx starts at the yaw reserve, inside the thrust box
+    lbx, ubx = s1._bounds(True, 0.0, None, V)
+    assert s1.yaw_reserve(V) > 0.0 and lbx[3] == pytest.approx(min(s1.yaw_reserve(V), ubx[3]), rel=1e-15)
+
+
+def test_a_start_point_is_moved_into_the_thrust_cone() -> None:
+    """Tz above the cone (Tz > Tx tan(nozzle)): Ty = 0 and Tz = Tx tan(nozzle); |Ty| beyond the
+    room the cone leaves: Ty = room / cot(vane) with its sign; with the yaw balance, |Ty| at most
+    d_yt Tx / d_xf (the engines' differential thrust can hold the fan's yawing moment)."""
+    s1 = Stage1Allocator()
+    tan_n, cot_v = s1._coupling()
+    g = s1.params.geometry
+
+    def cone(Tx: float, Ty: float, Tz: float) -> tuple[float, float, float]:
+        return tuple(float(v) for v in s1._into_cone(np.array([0.1, 0.2, 0.3, Tx, Ty, Tz]))[3:6])
+
+    assert cone(10.0, 1.0, 10.0 * tan_n + 1.0) == pytest.approx((10.0, 0.0, 10.0 * tan_n), rel=1e-15)
+    Tx, Tz = 10.0, 10.0 * tan_n - 0.01  # room 0.01 N: Ty at most 0.01 / cot_v
+    assert cone(Tx, -3.0, Tz) == pytest.approx((Tx, -0.01 / cot_v, Tz), rel=1e-9)
+    Tx, Tz = 0.5, -20.0  # room enough, but the yaw balance limits |Ty| to d_yt Tx / d_xf
+    assert s1.config.stage1.yaw_balance
+    assert cone(Tx, 4.0, Tz) == pytest.approx((Tx, g.d_yt * Tx / g.d_xf, Tz), rel=1e-12)
+    assert cone(Tx, 0.5 * g.d_yt * Tx / g.d_xf, Tz)[1] == pytest.approx(0.5 * g.d_yt * Tx / g.d_xf, rel=1e-15)

@@ -150,3 +150,34 @@ def test_nozzle_pairing_fades_with_thrust() -> None:
     off = Stage2Allocator(config=config_with_flat(default_config(), {"stage2.nozzle_pairing": 0.0},
                                                   strategy="strategy1"), strategy="custom")
     assert off.pairing((0.0, 0.0)) == 0.0
+
+
+@pytest.mark.parametrize("fan_active", [True, False])
+def test_the_component_guess_solves_eq14_for_the_demand(fan_active: bool) -> None:
+    """The solver's start point: Eq. 14 (fan on) or 15 (off) are linear in the thrust components,
+    so the guess produces the demanded forces and the thrust-vector moments exactly: l_T the roll
+    demand clipped into its Eq. 17 range, m_T the middle of its range, n_T the yaw demand less what the
+    ailerons' yaw (Cn_da / Cl_da of their roll) makes."""
+    import numpy as np
+
+    from microraptor.params import default_params
+    from microraptor.propulsion import effector_wrench
+
+    vp = default_params()
+    s2 = Stage2Allocator()
+    Txd, Tyd, Tzd, l_c, n_c = 14.0, 0.8, -30.0, 0.9, -0.4
+    l_lo, l_hi, m_lo, m_hi = -0.5, 0.6, -0.3, 0.7
+    p = np.array([Txd, Tyd if fan_active else 0.0, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi] + [0.0] * 40)
+    x = s2._component_guess(p, fan_active, 2)
+    assert len(x) == (6 if fan_active else 4) + 2 and not np.any(x[-2:])
+    T_L, T_R, T_F, d_L, d_R, d_F = (x[0], x[1], x[2], x[3], x[4], x[5]) if fan_active else (
+        x[0], x[1], 0.0, x[2], x[3], 0.0)
+    l_T = min(max(l_c, l_lo), l_hi)
+    n_T = n_c - vp.aero.Cn_da / vp.aero.Cl_da * (l_c - l_T)
+    got = effector_wrench(T_L, T_R, T_F, d_L, d_R, d_F, vp.geometry)
+    if fan_active:
+        want = (Txd, Tyd, Tzd, l_T, 0.5 * (m_lo + m_hi), n_T)
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
+    else:  # four equations: m_T follows from Tz (Eq. 15), Ty is zero
+        assert (got[0], got[1], got[2], got[3], got[5]) == pytest.approx((Txd, 0.0, Tzd, l_T, n_T), rel=1e-12,
+                                                                         abs=1e-12)
