@@ -472,3 +472,30 @@ def test_units_with_an_offset_convert_as_temperatures_do(folder: Path) -> None:
     assert r["A.y"][-1] > 0.1
     np.testing.assert_allclose(r["B.u"], r["A.y"] + 273.15, rtol=1e-15, atol=1e-12)
     np.testing.assert_allclose(r["C.u"], 1.8 * r["A.y"] + 32.0, rtol=1e-12, atol=1e-12)
+
+
+def _without_tau(folder: Path) -> None:
+    """``NoTau.fmu``: the filter FMU with its parameter renamed, so that one punned name exists in one FMU only."""
+    import zipfile
+
+    with zipfile.ZipFile(folder / "Filter.fmu") as src, zipfile.ZipFile(folder / "NoTau.fmu", "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                data = data.replace(b'name="tau"', b'name="tau_s"')
+            dst.writestr(info, data)
+
+
+def test_5_2_3_a_punned_name_is_applied_to_the_variables_that_exist(folder: Path) -> None:
+    """SSP 1.0 section 5.2.3: a value for a punned name goes to every variable of that name there is; an
+    element whose FMU has no such variable is left alone.  A name no FMU has is refused by the run, naming it."""
+    _without_tau(folder)
+    other = component("C").replace('source="Filter.fmu"', 'source="NoTau.fmu"')
+    top = system("top", component("B.C") + system("B", other), bindings=binding({"B.C.tau": 0.05}))
+    s = ssp.load(write(folder, ssd(top)))
+    assert bound(s, '"B.C"', "tau") == 0.05 and "tau" not in s.component("B.C").parameters
+    top = system("top", component("B.C") + system("B", other), bindings=binding({"B.C.no_such": 0.05}))
+    s = ssp.load(write(folder, ssd(top)))  # to the element of the longest name: the run's check names it
+    assert "no_such" in s.component('"B.C"').parameters and "no_such" not in s.component("B.C").parameters
+    with pytest.raises(SspError, match=r"no_such"):
+        run(s, {})
