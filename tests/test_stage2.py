@@ -5,10 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from microraptor.allocation import EffectorState, MomentDemand, Stage2Allocator
+from microraptor.allocation._common import STALL_STATUSES
+from microraptor.allocation.backends import NLPSolution
+from microraptor.allocation.config import default_config
 from microraptor.allocation.limits import FanSwitch
+from microraptor.allocation.stage2 import SLACK_TOL
 from microraptor.params import default_params
 from microraptor.propulsion import effector_wrench
 
@@ -181,3 +186,129 @@ def test_the_component_guess_solves_eq14_for_the_demand(fan_active: bool) -> Non
     else:  # four equations: m_T follows from Tz (Eq. 15), Ty is zero
         assert (got[0], got[1], got[2], got[3], got[5]) == pytest.approx((Txd, 0.0, Tzd, l_T, n_T), rel=1e-12,
                                                                          abs=1e-12)
+
+
+class _Scripted:
+    """A stage-2 back end that answers from a script and records every start it is given.
+
+    Each script entry maps (x0, lam_x0) to an answer: ``"real"`` forwards to the real solver,
+    ``"fail"`` gives a non-finite failure, a number gives a converged answer with that much
+    elastic slack (an inexact answer) and cost, ``"stall_off_box"`` a stall a little past the
+    upper bound of the first variable.  Past the script's end every call forwards to the real
+    solver.
+    """
+
+    def __init__(self, real, script):
+        self.real, self.script, self.name, self.definition = real, list(script), "scripted", real.definition
+        self.starts: list[tuple[np.ndarray, object]] = []
+        self.boxes: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):
+        self.starts.append((np.array(x0, dtype=float), lam_x0))
+        self.boxes.append((np.array(lbx, dtype=float), np.array(ubx, dtype=float)))
+        what = self.script.pop(0) if self.script else "real"
+        if what == "real":
+            return self.real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+        n = len(x0)
+        if what == "fail":
+            x, ok, status = np.full(n, np.nan), False, "Maximum_Iterations_Exceeded"
+        elif what == "stall_off_box":
+            x, ok, status = np.clip(np.array(x0, dtype=float), lbx, ubx), False, STALL_STATUSES[0]
+            x[0] = ubx[0] + 1e-3
+        else:
+            x, ok, status = np.clip(np.array(x0, dtype=float), lbx, ubx), True, "Solve_Succeeded"
+            x[n - 1] = float(what)  # the last elastic slack
+        m = len(self.definition.lbg)  # g = 0 meets every row of the elastic problem's bounds
+        cost = 1e6 * float(what) if ok else math.inf  # slack priced far above any Eq. 18 cost
+        return NLPSolution(x, np.zeros(m), np.zeros(n), np.zeros(m), cost, ok,
+                           status, 7, 0.25)
+
+
+def _scripted_stage2(script, rescue_script=None):
+    cfg = default_config()
+    s2 = Stage2Allocator(config=replace(cfg, stage2=replace(cfg.stage2, rescue_backend="slsqp")))
+    s2._solver_on = _Scripted(s2._solver_on, script)
+    s2._solver_on_rescue = _Scripted(s2._solver_on_rescue, rescue_script or [])
+    return s2
+
+
+_U, _W = _table_case(193.3)
+# Table 2's hover row as the previous command, a demand a little off its wrench (so that the
+# component guess and the previous command differ), met within one long period
+HOVER_DEMAND = ((_W[0] + 0.5, _W[1], _W[2] - 0.5), MomentDemand(*_W[3:]), _speed(193.3))
+HOVER_PREV = EffectorState(*_U, 0.0, 0.0)
+
+
+def test_a_cold_exact_answer_takes_one_solve_from_the_component_guess() -> None:
+    s2 = _scripted_stage2([])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert r.info.success and len(s2._solver_on.starts) == 1 and not s2._solver_on_rescue.starts
+    x0 = s2._solver_on.starts[0][0]
+    forces, moments, V = HOVER_DEMAND
+    wrench = effector_wrench(*x0[:6], VP.geometry)
+    assert wrench[:3] == pytest.approx(forces, abs=1e-9)  # the start is Eq. 14 solved for the demand
+    # the next cycle starts warm, with the multipliers of the last answer
+    s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 2 and s2._solver_on.starts[1][1] is not None
+
+
+def test_restarts_go_guess_previous_middle_then_rescue_and_add_their_cost() -> None:
+    prev = HOVER_PREV
+    s2 = _scripted_stage2(["fail"] * 3, ["fail"])
+    r = s2.solve(*HOVER_DEMAND, True, prev, 1.0)
+    starts = [x for x, _ in s2._solver_on.starts]
+    assert len(starts) == 3 and len(s2._solver_on_rescue.starts) == 1
+    n = len(starts[0])
+    wrench = effector_wrench(*starts[0][:6], VP.geometry)
+    assert wrench[:3] == pytest.approx(HOVER_DEMAND[0], abs=1e-6)  # first: the component guess
+    assert starts[1][:6] == pytest.approx(prev.as_tuple()[:6], abs=1e-12)  # then the previous command
+    assert np.all(starts[1][6:] == 0.0) and len(starts[1]) == n
+    assert not np.allclose(starts[2], starts[1]) and not np.allclose(starts[2], starts[0])  # the middle
+    assert s2._solver_on_rescue.starts[0][0] == pytest.approx(starts[0])  # rescue from the guess
+    assert r.info.fallback and not r.info.success
+    assert r.info.iterations == 4 * 7 and r.info.solve_time == pytest.approx(4 * 0.25)
+
+
+def test_an_inexact_answer_tries_the_other_starts_and_keeps_the_cheapest() -> None:
+    # cold: every start is tried (guess, previous, middle), the cheapest inexact answer kept; the
+    # rescue is tried too, and loses on cost
+    s2 = _scripted_stage2([3.0, 1.0, 2.0], [5.0])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 3 and len(s2._solver_on_rescue.starts) == 1
+    kept = s2._solver_on.starts[1][0]  # the answer of cost 1 sits where that start was
+    assert r.commands.as_tuple()[:6] == pytest.approx(kept[:6], abs=1e-9)
+    assert r.info.iterations == 4 * 7
+    # warm: the warm start and the component guess only, no rescue
+    s2._solver_on.script = [2.0, 1.5, 0.5]
+    s2._solver_on.starts.clear()
+    s2._solver_on_rescue.starts.clear()
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    (warm, lam), (guess, _) = s2._solver_on.starts
+    assert lam is not None and not s2._solver_on_rescue.starts
+    assert r.commands.as_tuple()[:6] == pytest.approx(guess[:6], abs=1e-9) and r.info.iterations == 2 * 7
+    # a tie keeps the earlier start
+    s2 = _scripted_stage2([1.0, 1.0, 2.0], [5.0])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert r.commands.as_tuple()[:6] == pytest.approx(s2._solver_on.starts[0][0][:6], abs=1e-9)
+
+
+def test_an_exact_answer_ends_the_search_and_beats_an_inexact_one() -> None:
+    s2 = _scripted_stage2([2.0, "real"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 2 and not s2._solver_on_rescue.starts
+    assert r.info.success
+    # slack up to SLACK_TOL counts as none
+    s2 = _scripted_stage2([SLACK_TOL])
+    s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 1 and not s2._solver_on_rescue.starts
+
+
+def test_a_stall_just_off_the_box_is_solved_again_from_inside_it() -> None:
+    s2 = _scripted_stage2(["stall_off_box"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    (first, _), (second, lam) = s2._solver_on.starts
+    lbx, ubx = s2._solver_on.boxes[0]
+    assert second[0] == ubx[0] and second[1:] == pytest.approx(first[1:], abs=0.0)  # put back in the box
+    # the real solve's iterations and time are added to the stall's
+    assert lam is None and r.info.success and r.info.iterations > 7 and r.info.solve_time > 0.25
+    assert np.all(second >= lbx)
