@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import re
+import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -476,8 +477,6 @@ def test_units_with_an_offset_convert_as_temperatures_do(folder: Path) -> None:
 
 def _without_tau(folder: Path) -> None:
     """``NoTau.fmu``: the filter FMU with its parameter renamed, so that one punned name exists in one FMU only."""
-    import zipfile
-
     with zipfile.ZipFile(folder / "Filter.fmu") as src, zipfile.ZipFile(folder / "NoTau.fmu", "w") as dst:
         for info in src.infolist():
             data = src.read(info)
@@ -499,3 +498,103 @@ def test_5_2_3_a_punned_name_is_applied_to_the_variables_that_exist(folder: Path
     assert "no_such" in s.component('"B.C"').parameters and "no_such" not in s.component("B.C").parameters
     with pytest.raises(SspError, match=r"no_such"):
         run(s, {})
+
+
+@pytest.mark.parametrize("lacking", ["top", "sub"])
+@pytest.mark.parametrize("component_first", [True, False])
+def test_5_2_3_a_punned_name_finds_its_variable_in_either_element_in_either_order(
+        folder: Path, lacking: str, component_first: bool) -> None:
+    """SSP 1.0 section 5.2.3: ``B.C.tau`` names the component ``B.C`` and the component ``C`` of the system
+    ``B``; whichever of them lacks ``tau``, and in whichever order the SSD writes them, the value goes to the
+    one that has it.  A name neither has goes to the element of the longer name (``"B.C"``), which the run
+    then refuses, naming the variable."""
+    _without_tau(folder)
+    fmu = {"top": "NoTau.fmu" if lacking == "top" else "Filter.fmu",
+           "sub": "NoTau.fmu" if lacking == "sub" else "Filter.fmu"}
+    top_c = component("B.C").replace('source="Filter.fmu"', f'source="{fmu["top"]}"')
+    sub = system("B", component("C").replace('source="Filter.fmu"', f'source="{fmu["sub"]}"'))
+    elements = top_c + sub if component_first else sub + top_c
+    s = ssp.load(write(folder, ssd(system("top", elements, bindings=binding({"B.C.tau": 0.05})))))
+    has, lacks = ('B.C', '"B.C"') if lacking == "top" else ('"B.C"', "B.C")
+    assert bound(s, has, "tau") == 0.05 and "tau" not in s.component(lacks).parameters
+    s = ssp.load(write(folder, ssd(system("top", elements, bindings=binding({"B.C.no_such": 0.05})))))
+    assert "no_such" in s.component('"B.C"').parameters and "no_such" not in s.component("B.C").parameters
+
+
+def test_5_2_3_a_punned_name_of_a_system_connector_and_a_missing_variable_goes_to_the_connector(
+        folder: Path) -> None:
+    """SSP 1.0 section 5.2.3: in system ``B``, ``C.tau`` is both a parameter connector of ``B`` (connector
+    names may hold a ".") and the variable ``tau`` of its component ``C``, whose FMU has none; the value
+    goes through the connector to the ``tau`` it feeds (component ``D``) and not to ``C``."""
+    _without_tau(folder)
+    no_tau = component("C").replace('source="Filter.fmu"', 'source="NoTau.fmu"')
+    sub = system("B", no_tau + component("D", FILTER_TAU),
+                 '<ssd:Connection startConnector="C.tau" endElement="D" endConnector="tau"/>',
+                 conns=connectors(("C.tau", "parameter", "Real")))
+    s = ssp.load(write(folder, ssd(system("top", sub, bindings=binding({"B.C.tau": 0.05})))))
+    assert bound(s, "B.D", "tau") == 0.05 and "tau" not in s.component("B.C").parameters
+
+
+@pytest.mark.parametrize("fault", ["no modelDescription.xml", "malformed XML", "a DOCTYPE", "not a zip"])
+def test_5_2_3_a_punned_name_with_an_unreadable_fmu_goes_to_every_element(folder: Path, fault: str) -> None:
+    """An FMU that cannot be read cannot say which variables it has: a punned value goes to both elements,
+    and the run refuses the unreadable FMU with an error naming it (not a crash of the loader)."""
+    bad = folder / "Bad.fmu"
+    with zipfile.ZipFile(folder / "Filter.fmu") as src:
+        md = src.read("modelDescription.xml")
+    if fault == "not a zip":
+        bad.write_bytes(b"not a zip archive")
+    else:
+        with zipfile.ZipFile(bad, "w") as dst:
+            if fault == "malformed XML":
+                dst.writestr("modelDescription.xml", md[: len(md) // 2])
+            elif fault == "a DOCTYPE":
+                dst.writestr("modelDescription.xml", md.replace(b"<fmiModelDescription",
+                                                                b"<!DOCTYPE x><fmiModelDescription", 1))
+            else:
+                dst.writestr("other.xml", md)
+    sub = system("B", component("C").replace('source="Filter.fmu"', 'source="Bad.fmu"'))
+    s = ssp.load(write(folder, ssd(system("top", component("B.C") + sub, bindings=binding({"B.C.tau": 0.05})))))
+    assert bound(s, '"B.C"', "tau") == bound(s, "B.C", "tau") == 0.05
+    with pytest.raises(SspError, match=r"Bad\.fmu"):
+        run(s, {})
+
+
+def test_5_3_2_a_parameter_value_that_cannot_pass_a_connection_transformation_is_refused(folder: Path) -> None:
+    """A String value bound to a Real parameter connector whose connection scales it: the error names the
+    parameter set, the parameter, its value and the connector."""
+    sub = system("B", component("C", FILTER_TAU),
+                 connection("tau_in", "C.tau", linear(2.0)), conns=connectors(("tau_in", "parameter", "Real")))
+    s = write(folder, ssd(system("top", sub, bindings=binding({"B.tau_in": "fast"}))))
+    with pytest.raises(SspError, match=r"B\.tau_in: the value 'fast' cannot pass the transformation of the "
+                                       r"connection from system connector B\.tau_in"):
+        ssp.load(s)
+
+
+def test_a_top_level_value_may_name_a_component_by_its_flat_name(folder: Path) -> None:
+    """The names result columns use (``"w.1"."x""y"``, element paths quoted where a name holds a "." or a
+    '"') also name a component's variable in the top system's bindings; inside a system, names are
+    hierarchical only (SSP 1.0 section 5.2.3), so there the flat form matches nothing."""
+    odd = system("w.1", component('x"y'), conns="")
+    flat = {'"w.1"."x""y".tau': 0.3}
+    s = ssp.load(write(folder, ssd(system("top", odd, bindings=binding(flat)))))
+    assert bound(s, '"w.1"."x""y"', "tau") == 0.3
+    inner = system("w.1", component('x"y'), conns="", bindings=binding(flat))
+    s = ssp.load(write(folder, ssd(system("top", inner))))
+    assert "tau" not in s.component('"w.1"."x""y"').parameters
+    assert [u.rsplit(": ", 1)[1] for u in s.unbound] == ['"w.1"."x""y".tau']
+
+
+def test_a_structure_made_without_an_ssd_binds_flat_names(folder: Path) -> None:
+    """A :class:`SystemStructure` assembled in code has no SSD hierarchy to resolve names over: a value's
+    name is a component's flat name (quoted as in result columns), a dot and the variable."""
+    from dataclasses import replace
+
+    from orchestration.ssp import ParameterValue
+
+    s = ssp.load(write(folder, ssd(system("top", component("A") + component("A.b")))))
+    s = replace(s, _resolver=None).with_parameters(
+        [ParameterValue(n, "Real", v, None, "code") for n, v in (("A.tau", 0.1), ('"A.b".tau', 0.2),
+                                                                            ("Z.tau", 0.3))])
+    assert bound(s, "A", "tau") == 0.1 and bound(s, '"A.b"', "tau") == 0.2
+    assert s.unbound == ("code: Z.tau",)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import replace
 from pathlib import Path
@@ -28,7 +27,7 @@ def _fmu_variable_names(path: Path) -> frozenset[str] | None:
             data = read_member(zf, "modelDescription.xml", path)
         refuse_doctype(data, str(path))
         root = etree.fromstring(data, secure_parser())
-    except (OSError, KeyError, zipfile.BadZipFile, etree.XMLSyntaxError, SspError):
+    except (KeyError, etree.XMLSyntaxError, SspError):  # open_archive reports an unreadable file as SspError
         return None
     return frozenset(v.get("name") for v in root.iterfind("ModelVariables/ScalarVariable"))
 
@@ -93,7 +92,7 @@ def _through(transform: Any, pv: ParameterValue, via: str) -> Any:
         return pv.value
     try:
         return transform(pv.value)
-    except (TypeError, ValueError):
+    except TypeError:  # a value of another type than the connector's (the transformations take any number)
         raise SspError(f"{pv.origin}: {pv.name}: the value {pv.value!r} cannot pass the transformation of the "
                        f"connection from system connector {via}") from None
 
