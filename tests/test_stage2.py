@@ -76,6 +76,9 @@ def test_fan_off_ignores_side_thrust_and_leaves_pitch_to_elevator() -> None:
     r = s2.solve((10.0, 3.0, -5.0), MomentDemand(0.0, 0.0, 0.0), 20.0, False,
                  EffectorState(5.0, 5.0, 0.0, 0.0, 0.0, 0.0), dt=1.0)
     assert r.demand.Ty == 0.0 and r.commands.T_F == 0.0
+    # a fan held at {0} and its vane driven home are not saturations (no weight is raised for them)
+    assert not r.saturated[2] and not r.saturated[5]
+    assert s2.solver_off.definition.name == "stage2_fan_off" and s2.solver_on.definition.name == "stage2_fan_on"
     # Eq. 15: m_T = d_xt Tz is fixed; the elevator takes it back
     assert r.achieved.m == pytest.approx(0.0, abs=WRENCH_TOL)
     assert r.commands.delta_e != 0.0
@@ -151,6 +154,8 @@ def test_nozzle_pairing_fades_with_thrust() -> None:
     assert k0 > 0.0  # on in the data
     assert s2.pairing((0.0, 0.0)) == pytest.approx(k0)
     assert s2.pairing((T0, T0)) == pytest.approx(k0 / 2)
+    # the mean of the two engines' thrusts, of a whole previous command
+    assert s2.pairing((2.0 * T0, 0.0, 5.0, 0.1, 0.2, 0.0, 0.0, 0.3)) == pytest.approx(k0 / 2)
     assert s2.pairing((24.4, 24.4)) < 0.1 * k0  # strategy-2 hover: the moments set the split
     off = Stage2Allocator(config=config_with_flat(default_config(), {"stage2.nozzle_pairing": 0.0},
                                                   strategy="strategy1"), strategy="custom")
@@ -212,6 +217,8 @@ class _Scripted:
         n = len(x0)
         if what == "fail":
             x, ok, status = np.full(n, np.nan), False, "Maximum_Iterations_Exceeded"
+        elif what == "stall_in_box":
+            x, ok, status = self.real.solve(x0, p, lbx, ubx).x, False, STALL_STATUSES[0]
         elif what == "stall_off_box":
             x, ok, status = np.clip(np.array(x0, dtype=float), lbx, ubx), False, STALL_STATUSES[0]
             x[0] = ubx[0] + 1e-3
@@ -312,3 +319,65 @@ def test_a_stall_just_off_the_box_is_solved_again_from_inside_it() -> None:
     # the real solve's iterations and time are added to the stall's
     assert lam is None and r.info.success and r.info.iterations > 7 and r.info.solve_time > 0.25
     assert np.all(second >= lbx)
+
+
+def test_a_command_within_a_relative_tolerance_of_its_bound_is_saturated() -> None:
+    """A solver's answer on a bound lies within about 1e-9 of it, relative to the command's size."""
+    from microraptor.allocation.limits import Window
+    from microraptor.allocation.stage2 import SAT_TOL, _saturated
+
+    w = Window(0.0, 20.0)
+    assert _saturated(20.0 - 10.0 * SAT_TOL, w) and not _saturated(20.0 - 30.0 * SAT_TOL, w)
+    assert _saturated(0.0, w) and not _saturated(0.0, Window(0.0, 0.0))  # a point window: held, not saturated
+
+
+def test_a_stall_inside_the_box_is_used_as_it_is() -> None:
+    s2 = _scripted_stage2(["stall_in_box"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 1 and not r.info.fallback and r.info.status == STALL_STATUSES[0]
+    assert not r.info.success  # a usable command, not a converged answer
+
+
+def test_the_rescue_answers_when_every_start_fails_or_beats_their_cost() -> None:
+    s2 = _scripted_stage2(["fail"] * 3, ["real"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert r.info.success and not r.info.fallback
+    assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=WRENCH_TOL)
+    s2 = _scripted_stage2([3.0, 1.0, 2.0], ["real"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert r.info.success and r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=WRENCH_TOL)
+
+
+def test_a_fallback_is_never_a_success_even_where_the_previous_command_meets_the_demand() -> None:
+    s2 = _scripted_stage2(["fail"] * 3, ["fail"])
+    r = s2.solve(_W[:3], MomentDemand(*_W[3:]), _speed(193.3), True, HOVER_PREV, 1.0)
+    assert r.info.fallback and not r.info.success
+    assert r.commands.as_tuple()[:6] == pytest.approx(_U, abs=1e-12)
+    assert r.achieved.as_tuple()[:3] == pytest.approx(_W[:3], abs=1e-9)
+
+
+def test_defaults_are_a_10_ms_period_and_cruise_memberships() -> None:
+    """Without memberships the weights are the cruise task's; shown with a strategy whose stage-2
+    judgements differ by task (the shipped ones price the effectors alike in every task)."""
+    from microraptor.allocation.config import config_with_flat
+
+    cfg = config_with_flat(default_config(), {"strategy.hover.stage2_group.a12": 4.0}, strategy="strategy1")
+    a, b, c = (Stage2Allocator(config=cfg) for _ in range(3))
+    ra = a.solve(*HOVER_DEMAND, True, HOVER_PREV)
+    rb = b.solve(*HOVER_DEMAND, True, HOVER_PREV, 0.01, (0.0, 0.0, 0.0, 1.0, 0.0))
+    rc = c.solve(*HOVER_DEMAND, True, HOVER_PREV, 0.01, (0.0, 1.0, 0.0, 0.0, 0.0))
+    assert ra.commands == rb.commands and ra.weights == rb.weights and rc.weights != rb.weights
+
+
+@pytest.mark.parametrize("fan_active", [True, False])
+def test_moment_channels_flag_what_the_surfaces_cannot_give(fan_active: bool) -> None:
+    """``saturated[6:8]``: a rolling or pitching moment left over after the thrust vector and the surfaces."""
+    s2 = Stage2Allocator()
+    prev = EffectorState(8.0, 8.0, 5.0 if fan_active else 0.0, D(-10), D(-10), 0.0, 0.0, 0.0)
+    forces = (12.0, 0.0, -10.0 if fan_active else -2.0)  # fan off: m_T = d_xt Tz, for the elevator
+    r = s2.solve(forces, MomentDemand(0.0, 0.0, 0.0), 20.0, fan_active, prev, dt=1.0)
+    assert r.saturated[6:] == (False, False)
+    assert r.achieved.as_tuple() == pytest.approx(r.demand.as_tuple(), abs=WRENCH_TOL)
+    r = s2.solve(forces, MomentDemand(50.0, -50.0, 0.0), 20.0, fan_active, prev, dt=1.0)
+    assert r.saturated[6:] == (True, True)
+    assert r.achieved.l < 50.0 and r.achieved.m > -50.0

@@ -149,9 +149,7 @@ class Stage2Allocator:
             self._warm[fan_active] = (sol.x, sol.lam_x, sol.lam_g)
         else:
             self._warm.pop(fan_active, None)
-        if not fan_active:
-            cand[2] = 0.0
-        # Eq. 19: final position/rate clamp of the engine and fan commands.
+        # Eq. 19: final position/rate clamp of the engine and fan commands (an inactive fan's window is {0}).
         cmd = [wins[i].clamp(cand[i]) for i in range(6)]
         Tx, Ty, Tz, l_T, m_T, n_T = (float(v) for v in effector_wrench(cmd[0], cmd[1], cmd[2], cmd[3], cmd[4],
                                                                         cmd[5], vp.geometry, MATH))
@@ -213,7 +211,7 @@ class Stage2Allocator:
             Y = Tyd
             dX = (n_T - g.d_xf * Y) / g.d_yt  # X_L - X_R
         else:
-            S, W, Y, dX = Tzd, 0.0, 0.0, n_T / g.d_yt
+            S, dX = Tzd, n_T / g.d_yt
         dZ = l_T / g.d_yt  # Z_R - Z_L
         XL, XR = 0.5 * (Txd + dX), 0.5 * (Txd - dX)
         ZL, ZR = 0.5 * (S - dZ), 0.5 * (S + dZ)
