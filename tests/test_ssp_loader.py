@@ -594,3 +594,20 @@ def test_a_bound_says_which_side_a_value_crosses(lo: float | None, hi: float | N
     from orchestration.ssp.records import Bound, Location
 
     assert Bound("A", "y", lo, hi, Location("f.ssd", 3)).violated_by(x) == side
+
+
+def test_the_records_of_a_loaded_structure_cannot_be_changed() -> None:
+    """A loaded structure is shared by every run of a campaign and copied by ``with_parameters`` and
+    ``with_source``: its records (units, connectors, transformations, connections, bounds, values,
+    components, systems, the experiment) are immutable, so no run can alter what the next one gets."""
+    import dataclasses
+
+    from orchestration.ssp import records
+
+    classes = [c for c in vars(records).values()
+               if isinstance(c, type) and dataclasses.is_dataclass(c) and c.__module__ == records.__name__]
+    assert len(classes) >= 14
+    for cls in classes:
+        blank = object.__new__(cls)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(blank, dataclasses.fields(cls)[0].name, None)
