@@ -598,3 +598,102 @@ def test_a_structure_made_without_an_ssd_binds_flat_names(folder: Path) -> None:
                                                                             ("Z.tau", 0.3))])
     assert bound(s, "A", "tau") == 0.1 and bound(s, '"A.b"', "tau") == 0.2
     assert s.unbound == ("code: Z.tau",)
+
+
+# --------------------------------------------------------------------------- connections: units, kinds, names
+UNIT_KINDS = ('<ssd:Units><ssc:Unit name="m"><ssc:BaseUnit m="1"/></ssc:Unit>'
+              '<ssc:Unit name="metre"><ssc:BaseUnit m="1"/></ssc:Unit>'
+              '<ssc:Unit name="cm"><ssc:BaseUnit m="1" factor="0.01"/></ssc:Unit>'
+              '<ssc:Unit name="s"><ssc:BaseUnit s="1"/></ssc:Unit>'
+              '<ssc:Unit name="K"><ssc:BaseUnit K="1"/></ssc:Unit>'
+              '<ssc:Unit name="degC"><ssc:BaseUnit K="1" offset="273.15"/></ssc:Unit></ssd:Units>')
+
+
+def _unit_pair(folder: Path, su: str, du: str) -> ssp.SystemStructure:
+    top = system("top", component("Src", connectors(("u", "input", "Real"), ("y", "output", "Real", su)))
+                 + component("Dst", connectors(("u", "input", "Real", du), ("y", "output", "Real"))),
+                 connection("Src.y", "Dst.u"))
+    return ssp.load(write(folder, ssd(top, UNIT_KINDS)))
+
+
+@pytest.mark.parametrize(("su", "du"), [("m", "s"), ("s", "m"), ("K", "m"), ("m", "K")])
+def test_5_3_2_connectors_of_incompatible_units_are_refused_either_way(folder: Path, su: str, du: str) -> None:
+    """SSP 1.0 section 5.3.2 / FMI 2.0 section 2.2.2: a conversion exists only between units of one base unit."""
+    with pytest.raises(SspError, match=rf"Src\.y -> Dst\.u: units '{su}' and '{du}' are incompatible"):
+        _unit_pair(folder, su, du)
+
+
+@pytest.mark.parametrize(("su", "du", "value", "expected"),
+                         [("m", "metre", 2.5, None), ("cm", "m", 250.0, 2.5), ("m", "cm", 2.5, 250.0),
+                          ("K", "degC", 300.0, 300.0 - 273.15), ("degC", "K", 26.85, 26.85 + 273.15)])
+def test_5_3_2_unit_conversions_from_the_base_unit_definitions(folder: Path, su: str, du: str, value: float,
+                                                                expected: float | None) -> None:
+    """Two names of one definition need no conversion (the connection carries none); otherwise the value is
+    converted through the base unit, whichever way the factor and offset lie."""
+    (c,) = _unit_pair(folder, su, du).connections
+    if expected is None:
+        assert c.transform is None
+    else:
+        assert c.transform(value) == pytest.approx(expected, rel=1e-14)
+
+
+KINDS_REFUSED = {
+    "component parameter to component parameter": (
+        system("top", component("Aa", FILTER_TAU) + component("Bb", FILTER_TAU), connection("Aa.tau", "Bb.tau")),
+        r"Aa\.tau -> Bb\.tau: end connector is of kind 'parameter', not an input$"),
+    "system parameter to a component output": (
+        system("top", system("Sub", component("Cc", FILTER_TAU), connection("p", "Cc.y"),
+                             conns=connectors(("p", "parameter", "Real")))),
+        r"p -> Cc\.y: no data can flow between a connector of kind 'parameter' of system 'Sub' and one of kind "
+        r"'output'"),
+}
+
+
+@pytest.mark.parametrize("case", list(KINDS_REFUSED))
+def test_5_3_2_no_data_flows_where_the_connector_kinds_give_no_direction(folder: Path, case: str) -> None:
+    """SSP 1.0 section 5.3.2: data flows from an output (or a system's own input or parameter, seen from
+    inside) to an input or parameter; a system's parameter connector may feed its components' parameters,
+    nothing else feeds a parameter."""
+    top, pattern = KINDS_REFUSED[case]
+    with pytest.raises(SspError, match=pattern):
+        ssp.load(write(folder, ssd(top)))
+
+
+def test_5_3_2_an_integer_mapping_on_an_integer_connection(folder: Path) -> None:
+    """``ssc:IntegerMappingTransformation`` on a connection of two Integer connectors (SSP 1.0 section 5.3.3)."""
+    ints = connectors(("k", "input", "Integer"), ("n", "output", "Integer"))
+    top = system("top", component("Aa", ints) + component("Bb", ints), connection(
+        "Aa.n", "Bb.k", '<ssc:IntegerMappingTransformation><ssc:MapEntry source="2" target="3"/>'
+                        '</ssc:IntegerMappingTransformation>'))
+    (c,) = ssp.load(write(folder, ssd(top))).connections
+    assert c.transform(2) == 3 and c.transform(5) == 5
+
+
+@pytest.mark.parametrize(("extra", "pattern"), [
+    ("", r"Cc\.y -> Bb\.u: input Bb\.u already has a source \(Aa\.y -> Bb\.u"),
+    ("top", r"Cc\.y -> out: connector out already has a source \(Aa\.y -> out"),
+])
+def test_5_3_2_the_second_source_of_an_input_is_named(folder: Path, extra: str, pattern: str) -> None:
+    """SSP 1.0 section 5.3.2: an input has one source; the error names the input by its flat name, a
+    connector of the top-level system by its own name."""
+    end = "Bb.u" if not extra else "out"
+    top = system("top", component("Aa") + component("Bb") + component("Cc"),
+                 connection("Aa.y", end) + connection("Cc.y", end),
+                 conns=connectors(("out", "output", "Real")) if extra else "")
+    with pytest.raises(SspError, match=pattern):
+        ssp.load(write(folder, ssd(top)))
+
+
+def test_a_delay_annotation_marks_a_connection_delayed(folder: Path) -> None:
+    """``mr:Delay`` in the project's annotation (``org.microraptor.cosim``) declares an algebraic loop's
+    break; an annotation of that type without it, or ``mr:Delay`` under another type, does not."""
+    mr = 'xmlns:mr="urn:microraptor:ssp-annotations"'
+
+    def ann(atype: str, body: str) -> str:
+        return f'<ssd:Annotations><ssc:Annotation type="{atype}" {mr}>{body}</ssc:Annotation></ssd:Annotations>'
+    top = system("top", component("Aa") + component("Bb") + component("Cc") + component("Dd"),
+                 connection("Aa.y", "Bb.u", ann("org.microraptor.cosim", "<mr:Delay/>"))
+                 + connection("Bb.y", "Cc.u", ann("org.microraptor.cosim", "<mr:Other/>"))
+                 + connection("Cc.y", "Dd.u", ann("org.example", "<mr:Delay/>")))
+    s = ssp.load(write(folder, ssd(top)))
+    assert [c.delayed for c in s.connections] == [True, False, False]

@@ -329,7 +329,7 @@ STRUCTURE_ERRORS = {
     "output to output": (
         dict(extra_connections='<ssd:Connection startElement="A" startConnector="above" endElement="B" '
                                'endConnector="above"/>'),
-        r"A\.above -> B\.above: end connector is of kind 'output'"),
+        r"A\.above -> B\.above: end connector is of kind 'output', not an input \(output -> output\?\)"),
     "two sources": (
         dict(extra_connections='<ssd:Connection startElement="B" startConnector="y" endElement="B" '
                                'endConnector="u"/>'),

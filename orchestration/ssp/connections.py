@@ -186,8 +186,9 @@ def _parse_hops(system: _System, path: Path, units: Mapping[str, Unit],
             raise SspError(f"{where}: ssd:Connection {label}: start connector is of kind {a[1].kind!r}, "
                            "not an output")
         else:
+            hint = " (output -> output?)" if b[1].kind == "output" else ""
             raise SspError(f"{where}: ssd:Connection {label}: end connector is of kind {b[1].kind!r}, "
-                           "not an input (output -> output?)")
+                           f"not an input{hint}")
         (src_node, sconn, _), (dst_node, dconn, dst_owner) = src, dst
         prev = sinks.get(dst_node)
         if prev is not None:
