@@ -299,6 +299,44 @@ def test_an_unchanged_input_batch_is_not_sent_again_while_stepping() -> None:
     assert b.calls.count("setReal") - n0 == 1 + 5  # 3.0 once, then each of the five changes
 
 
+def test_an_unchanged_batch_of_one_type_does_not_hold_back_another_type() -> None:
+    """B's Real input stays at 3 while its Integer input (A's step count) changes every step: the Integer
+    batch is set each step although the Real one, set first, is skipped."""
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    a = Mock("A", step_fn=lambda u, y, t, h: 3.0)
+    b = Mock("B", step_fn=lambda u, y, t, h: u)
+    b.variables["m"] = VariableInfo("m", 1, "Integer", "input", "discrete", None, 0)
+    b.vals[("Integer", 1)] = 0
+    for m in (a, b):
+        ex.add_slave(m)
+    ex.connect("A", "y", "B", "u")
+    ex.connect("A", "n", "B", "m")
+    ex.initialize()
+    seen = []
+    for k in range(1, 6):
+        ex.simulate_until(k * NS // 100)
+        seen.append(b.vals[("Integer", 1)])
+    assert seen == [1, 2, 3, 4, 5]  # the Integer input follows A's count, step by step
+
+
+def test_outputs_are_read_again_after_initialization_mode() -> None:
+    """An FMU may compute its outputs on leaving initialisation mode: the values
+    recorded at the start time are those read after fmi2ExitInitializationMode (FMI 2.0 section 2.1.6)."""
+
+    class ExitSets(Mock):
+        def exit_initialization(self) -> None:
+            super().exit_initialization()
+            self.vals[("Real", 1)] = 7.0
+
+    ex = Execution(FixedStepAlgorithm(NS // 100))
+    ex.add_slave(ExitSets("A"))
+    rec = TimeSeriesObserver({"A": ["y"]})
+    ex.observers.append(rec)
+    ex.initialize()
+    ex.simulate_until(NS // 100)
+    assert rec._rows[0][0] == 7.0
+
+
 # ----------------------------------------------------------------------------- an FMU ends the run
 class Ender(Mock):
     """A Mock that asks to end the simulation (raises EndRequested) in its step from ``t = at``."""
@@ -494,15 +532,15 @@ def test_the_cpu_time_of_each_slave_is_part_of_the_run(schedule: str) -> None:
     assert all(c >= 0.0 for c in ex.cpu_time) and 0.0 < sum(ex.cpu_time) <= elapsed
 
 
-@pytest.mark.parametrize("order", [["A", "A", "C"], ["A", "B"], ["A", "B", "C", "A"]])
+@pytest.mark.parametrize("order", [["A", "A", "C"], ["B", "B", "C"], ["A", "B"], ["A", "B", "C", "A"]])
 def test_an_order_must_name_each_component_once(order: list[str]) -> None:
     ex, _, _ = chain("gauss-seidel", order=order)
     with pytest.raises(SspError, match="must name every component exactly once"):
         ex.initialize()
 
 
-@pytest.mark.parametrize("base", [0, -5])
-def test_a_base_step_must_be_a_positive_number_of_nanoseconds(base: int) -> None:
+@pytest.mark.parametrize("base", [0, -5, 1.5, -2.5])
+def test_a_base_step_must_be_a_positive_number_of_nanoseconds(base: float) -> None:
     with pytest.raises(SspError, match="must be a positive integer"):
         FixedStepAlgorithm(base)
 
