@@ -158,7 +158,7 @@ This FMU is a pythonfmu FMU: its binary embeds no Python of its own. It runs the
 Python code in resources/ on a CPython interpreter of the process that loads it.
 
 What the host needs
-- 64-bit CPython 3.10 or newer, built with a shared libpython (python.org,
+- 64-bit CPython 3.11 or newer, built with a shared libpython (python.org,
   distribution and conda Pythons are; pyenv needs
   PYTHON_CONFIGURE_OPTS=--enable-shared), with numpy>=1.26, scipy>=1.11 and
   casadi>=3.6.5 importable. A virtual environment made with that Python is fine.

@@ -9,12 +9,11 @@ turned back into flat values here.
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from typing import Any
-
-import tomllib
 
 from .errors import ParameterError
 

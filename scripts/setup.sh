@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Create (or reuse) the project's virtual environment in .venv and install the
-# project with its development extras. Needs only python3 (3.10 or newer).
+# project with its development extras. Needs only python3 (3.11 or newer).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}

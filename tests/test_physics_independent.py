@@ -20,11 +20,11 @@ and the aerodynamic force in wind axes is ``(-D, Y, -L)``.  Moments are about th
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from microraptor import frames
 from microraptor.aero import FullEnvelopeAero

@@ -8,13 +8,12 @@ state.  Nothing else in the allocation package holds tuning numbers.
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, fields, replace
 from functools import lru_cache
 from importlib import resources
 from typing import Any
-
-import tomllib
 
 from ..errors import ParameterError
 

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = tomllib.loads((Path(__file__).with_name("paper_data.toml")).read_text())
