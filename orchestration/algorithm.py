@@ -115,6 +115,7 @@ class FixedStepAlgorithm:
             raise SspError(f"unknown algorithm {self.schedule!r} (use {' or '.join(SCHEDULES)})")
         if int(self.base_step_ns) != self.base_step_ns or self.base_step_ns <= 0:
             raise SspError(f"base step {self.base_step_ns} ns must be a positive integer")
+        self.base_step_ns = int(self.base_step_ns)  # time is integer arithmetic from here on
 
     def setup(self, ex: Execution) -> None:
         n = len(ex.slaves)

@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import pytest
 
 from orchestration.algorithm import FixedStepAlgorithm
@@ -537,6 +538,16 @@ def test_an_order_must_name_each_component_once(order: list[str]) -> None:
     ex, _, _ = chain("gauss-seidel", order=order)
     with pytest.raises(SspError, match="must name every component exactly once"):
         ex.initialize()
+
+
+@pytest.mark.parametrize("base", [10_000_000.0, np.int64(10_000_000), 10**12])
+def test_a_base_step_of_whole_nanoseconds_in_any_numeric_type_is_taken(base: float) -> None:
+    """A step computed in floats or numpy (10 ms as 1e7 ns) is a whole number of nanoseconds all the same."""
+    ex = Execution(FixedStepAlgorithm(base))
+    ex.add_slave(Trivial())
+    ex.initialize()
+    ex.simulate_until(3 * int(base))
+    assert ex.slaves[0].count == 3
 
 
 @pytest.mark.parametrize("base", [0, -5, 1.5, -2.5])
