@@ -323,3 +323,117 @@ def test_a_start_point_is_moved_into_the_thrust_cone() -> None:
     assert s1.config.stage1.yaw_balance
     assert cone(Tx, 4.0, Tz) == pytest.approx((Tx, g.d_yt * Tx / g.d_xf, Tz), rel=1e-12)
     assert cone(Tx, 0.5 * g.d_yt * Tx / g.d_xf, Tz)[1] == pytest.approx(0.5 * g.d_yt * Tx / g.d_xf, rel=1e-15)
+    Tx, Tz = 10.0, -60.0  # a strong forward thrust: the yaw balance still binds, at d_yt Tx / d_xf
+    assert cone(Tx, -1.5 * g.d_yt * Tx / g.d_xf, Tz) == pytest.approx((Tx, -g.d_yt * Tx / g.d_xf, Tz), rel=1e-12)
+
+
+def test_a_right_angle_in_the_thrust_cone_leaves_that_bound_out() -> None:
+    from microraptor.allocation.config import config_with_flat
+
+    cfg = config_with_flat(default_config(), {"stage1.coupling.nozzle": math.pi / 2,
+                                                   "stage1.coupling.vane": math.pi / 2},
+                           strategy="strategy1")
+    assert Stage1Allocator(config=cfg)._coupling() == [1.0e6, 0.0]  # no nozzle-up limit, no vane limit
+    tan_n, cot_v = Stage1Allocator()._coupling()
+    assert tan_n == pytest.approx(math.tan(math.radians(12.0)), rel=1e-15)
+    assert cot_v == pytest.approx(1.0 / math.tan(math.radians(5.0)), rel=1e-15)
+
+
+def test_the_lateral_manoeuvre_membership_follows_the_lateral_acceleration() -> None:
+    """Eq. 8's expert rules take the lateral acceleration a_k,y; a vertical one leaves that task out."""
+    s1 = Stage1Allocator()
+    state = FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0)
+    level = s1.memberships(TranslationalDemand(0.0, 0.0, 0.0), state)
+    turning = s1.memberships(TranslationalDemand(0.0, 0.3, 0.0), state)  # a_k,y = V chi_dot = 4.5 m/s^2
+    climbing = s1.memberships(TranslationalDemand(0.0, 0.0, 0.3), state)  # a_k,z only
+    assert turning[4] > level[4] and climbing[4] == level[4]
+
+
+def test_the_yaw_reserve_is_capped_by_the_forward_thrust_box_and_off_at_zero() -> None:
+    from microraptor.allocation.config import config_with_flat
+
+    s1 = Stage1Allocator()
+    V = 70.0  # a reserve above the box's Tz bound, inside its Tx bound: only Tx's bound caps it
+    lbx, ubx = s1._bounds(True, 0.0, None, V)
+    assert ubx[5] < s1.yaw_reserve(V) < ubx[3] and lbx[3] == s1.yaw_reserve(V)
+    assert s1._bounds(True, 0.0, None, 200.0)[0][3] == ubx[3]  # beyond the box: the box's end
+    off = Stage1Allocator(config=config_with_flat(default_config(), {"stage1.yaw_reserve_beta": 0.0},
+                                                  strategy="strategy1"))
+    assert off.yaw_reserve(20.0) == 0.0 and off._bounds(True, 0.0, None, 20.0)[0][3] == 0.0
+
+
+class _Failing:
+    """A stage-1 back end whose every solve fails; it records the start points it is given."""
+
+    def __init__(self, real):
+        self.real, self.name, self.definition = real, "failing", real.definition
+        self.starts: list[np.ndarray] = []
+
+    def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):
+        from microraptor.allocation.backends import NLPSolution
+
+        self.starts.append(np.array(x0, dtype=float))
+        n, m = len(x0), len(self.definition.lbg)
+        return NLPSolution(np.full(n, np.nan), np.zeros(m), np.zeros(n), np.zeros(m), math.inf, False,
+                           "Maximum_Iterations_Exceeded", 3, 0.0)
+
+
+def _failing_stage1() -> Stage1Allocator:
+    s1 = Stage1Allocator()
+    s1._solver = _Failing(s1._solver)
+    return s1
+
+
+def test_a_failed_cycle_holds_the_angles_with_the_thrust_that_meets_eq2_there() -> None:
+    from microraptor.allocation.stage1 import thrust_for_angles
+
+    s1 = _failing_stage1()
+    state, demand = FlightState(15.0, 0.0, 0.0, 0.08, 0.01, 0.02), TranslationalDemand(0.1, 0.0, 0.0)
+    r = s1.solve(demand, state)
+    assert r.info.fallback and not r.info.success and len(s1._solver.starts) == 2  # warm, then cold
+    assert (r.alpha_c, r.beta_c, r.mu_c) == (state.alpha, state.beta, state.mu)
+    T = thrust_for_angles(demand, state, state.alpha, state.beta, state.mu, s1.params, s1.aero_factory)
+    assert (r.Tx_c, r.Ty_c, r.Tz_c) == pytest.approx(T, rel=1e-12) and r.residual < RESIDUAL_TOL
+
+
+def test_a_failed_cycle_from_unknown_angles_restarts_and_holds_level_angles() -> None:
+    """Measured angles that are not numbers: the cold retry starts from level angles (alpha = beta = mu
+    = 0, within the rate window about them) and the fallback holds them."""
+    s1 = _failing_stage1()
+    nan = float("nan")
+    r = s1.solve(TranslationalDemand(0.1, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, nan, nan, nan))
+    assert r.info.fallback and (r.alpha_c, r.beta_c, r.mu_c) == (0.0, 0.0, 0.0)
+    assert np.all(s1._solver.starts[1][:3] == 0.0)
+
+
+def test_a_failed_cycle_with_a_demand_that_is_not_a_number_keeps_a_finite_command() -> None:
+    """No thrust meets a NaN demand: with no previous command, the thrust starts from zero, put in the box
+    (Tx at the yaw reserve) and the cone (no side force, no vertical thrust)."""
+    s1 = _failing_stage1()
+    V = 15.0
+    r = s1.solve(TranslationalDemand(float("nan"), 0.0, 0.0), FlightState(V, 0.0, 0.0, 0.05, 0.0, 0.0))
+    assert r.info.fallback and (r.Tx_c, r.Ty_c, r.Tz_c) == (s1.yaw_reserve(V), 0.0, 0.0)
+    assert r.residual == math.inf
+
+
+def test_the_steady_optimum_is_of_the_fan_on_problem_by_default() -> None:
+    s1 = Stage1Allocator()
+    # a turn at low speed: with the fan the vane's side force shares it, without it the bank alone
+    state, demand = FlightState(5.0, 0.0, 0.0, 0.6, 0.0, 0.0), TranslationalDemand(0.0, 0.3, 0.0)
+    on, off = s1.steady_optimum(demand, state, fan_active=True), s1.steady_optimum(demand, state, fan_active=False)
+    assert np.array_equal(s1.steady_optimum(demand, state).x, on.x) and not np.allclose(on.x[:6], off.x[:6])
+
+
+def test_self_correction_sees_the_forward_thrust_when_it_has_a_range() -> None:
+    """The self-correction checks every variable given a range in the data (none for Tx in the shipped
+    data): with Tx limited to -1..1 N, cruise at 15 m/s (about 2 N of drag) puts Tx out of range."""
+    import tomllib
+    from importlib import resources
+
+    from microraptor.allocation.config import config_from_dict
+
+    doc = tomllib.loads(resources.files("microraptor").joinpath("data/allocation.toml").read_text("utf-8"))
+    doc["stage1"]["ranges"]["Tx"] = {"lo": -1.0, "hi": 1.0, "unit": "N", "group": 2, "index": 0}
+    s1 = Stage1Allocator(config=config_from_dict(doc))
+    r = s1.solve(TranslationalDemand(0.0, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0))
+    assert r.Tx_c > 1.0 and "Tx" in r.out_of_range

@@ -165,7 +165,7 @@ class Stage1Allocator:
         out[3:6] = (Tx, Ty, Tz)
         return out
 
-    def _bounds(self, fan_active: bool, gamma_k: float = 0.0,
+    def _bounds(self, fan_active: bool, gamma_k: float,
                 window: tuple[tuple[float, float, float], float] | None = None, V: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
@@ -178,7 +178,9 @@ class Stage1Allocator:
         """
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
-        lo = (max(lo[0], min(self.yaw_reserve(V), hi[0])), lo[1], lo[2])
+        # the reserve (>= 0) lies above the box's lower Tx (<= 0: the nozzles never point backwards past
+        # their range), so it is the bound; at most the box's upper Tx
+        lo = (min(self.yaw_reserve(V), hi[0]), lo[1], lo[2])
         # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
         s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
         s_hi = [min(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
@@ -200,8 +202,8 @@ class Stage1Allocator:
         ``q S b |Cn_beta| sin(beta_r) / d_yt`` at airspeed ``V`` (m/s): the airframe's
         directional moment at that sideslip over the engines' arm (0 with the reserve off).
         """
-        vp, beta_r = self.params, self.config.stage1.yaw_reserve_beta
-        if beta_r <= 0.0 or not math.isfinite(V):
+        vp, beta_r = self.params, self.config.stage1.yaw_reserve_beta  # in [0, 90) deg: 0 is off
+        if not math.isfinite(V):
             return 0.0
         g = vp.geometry
         q = 0.5 * vp.environment.rho * V * V
