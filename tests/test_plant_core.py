@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from microraptor import frames
 from microraptor.aero import FullEnvelopeAero, mix_surfaces, unmix_surfaces
+from microraptor.ops import MATH
 from microraptor.params import default_params
 from microraptor.plant import (
     NA,
@@ -19,6 +20,7 @@ from microraptor.plant import (
     PlantState,
     actuator_update,
     body_wrench,
+    outputs,
 )
 from microraptor.propulsion import effector_wrench, effector_wrench_fan_off
 from microraptor.trim import trim
@@ -268,3 +270,71 @@ def test_bank_angle_consistent_with_frames():
         _, g2, c2 = frames.path_angles(*v_ned)
         assert (a2, b2, g2) == pytest.approx((alpha, beta, gamma), abs=1e-9)
         assert frames.bank_angle(L_gb, a2, b2, g2, c2) == pytest.approx(mu, abs=1e-9)
+
+
+def test_substeps_are_the_fewest_within_h_max() -> None:
+    """``nsub(dt)`` substeps of ``dt / nsub <= h_max``: a period that is a whole number of h_max takes
+    exactly that many (its quotient a little off an integer in floating point makes no extra one)."""
+    p = Plant(h_max=0.002)
+    assert [p.nsub(dt) for dt in (0.01, 0.002, 0.0021, 1e-4, 0.006)] == [5, 1, 2, 1, 3]
+    for dt in np.linspace(1e-4, 0.05, 97):
+        n = p.nsub(float(dt))
+        assert dt / n <= 0.002 * (1 + 1e-9) and (n == 1 or dt / (n - 1) > 0.002)
+
+
+def outputs_of(x: list[float], a: list[float]) -> list[float]:
+    return [float(v) for v in outputs(x, a, MATH)]
+
+
+@pytest.mark.parametrize("backend", ["casadi", "math"])
+def test_outputs_follow_a_state_set_from_outside(backend: str) -> None:
+    """A host may set the state between steps (an FMU's start values, fmi2SetFMUstate): the outputs are
+    those of the state now held, not of the last step's."""
+    tr = trim((20.0, 0.0, 0.0), fan_on=False)
+    plant = Plant(backend=backend, state=tr.state.copy())
+    plant.step(list(tr.commands), (0.0, 0.0, 0.0), 0.01)
+    names = list(OUTPUT_NAMES)
+    before = plant.output_dict()
+    x = list(plant.state.x)
+    x[0] += 5.0  # 5 m further north: a state that sorts after the last one
+    plant.state.x = x
+    moved = plant.output_dict()
+    changed = [n for n in names if moved[n] != before[n]]
+    assert changed and all(moved[n] == pytest.approx(v) for n, v in zip(names, outputs_of(x, plant.state.a),
+                                                                            strict=True))
+    plant.step(list(tr.commands), (0.0, 0.0, 0.0), 0.01)
+    stepped = plant.output_dict()
+    a = list(plant.state.a)
+    a[0] -= 1.0  # the left engine 1 N weaker: an actuator state that sorts before the last one
+    plant.state.a = a
+    assert plant.output_dict() != stepped
+    assert list(plant.output_dict().values()) == pytest.approx(outputs_of(plant.state.x, a))
+
+
+@pytest.mark.parametrize("backend", ["casadi", "math"])
+def test_the_attitude_quaternion_stays_unit_in_a_fast_tumble(backend: str) -> None:
+    """Each substep renormalises all four quaternion components: RK4 alone lets |q| drift by about
+    (omega h)^5 a step, some 1e-9 at 10 rad/s; renormalised, |q| = 1 to round-off."""
+    plant = Plant(backend=backend, aero_factory=lambda vp: NoAero(), state=_state(w=(10.0, -7.0, 5.0)))
+    for _ in range(100):
+        plant.step(ZERO_CMD, (0.0, 0.0, 0.0), 0.01)
+    q = plant.state.x[6:10]
+    assert abs(math.sqrt(sum(v * v for v in q)) - 1.0) < 1e-14
+
+
+def test_a_custom_aerodynamic_model_is_never_run_from_the_compiled_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The generated C of the plant step holds the default aerodynamics: a plant with another model
+    evaluates its own expressions (codegen "never"), whatever codegen mode it was given."""
+    import microraptor.plant as plant_module
+
+    asked: list[str] = []
+
+    def record(mode, what, build):  # noqa: ANN001, ANN202
+        asked.append(mode)
+        return None  # as if no compiler: the interpreted step is built
+
+    monkeypatch.setattr(plant_module._codegen, "compiled_or_none", record)
+    monkeypatch.setattr(plant_module, "_STEP_CACHE", {})
+    Plant(codegen="auto", aero_factory=lambda vp: NoAero()).step(ZERO_CMD, (0.0, 0.0, 0.0), 0.01)
+    Plant(codegen="auto").step(ZERO_CMD, (0.0, 0.0, 0.0), 0.01)
+    assert asked == ["never", "auto"]
