@@ -178,8 +178,7 @@ class Stage1Allocator:
         """
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
-        # the reserve (>= 0) lies above the box's lower Tx (<= 0: the nozzles never point backwards past
-        # their range), so it is the bound; at most the box's upper Tx
+        # Tx from the yaw reserve (>= 0, so never below the box's lower Tx, which is <= 0) up to the box's end
         lo = (min(self.yaw_reserve(V), hi[0]), lo[1], lo[2])
         # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
         s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
