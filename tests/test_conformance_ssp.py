@@ -697,3 +697,65 @@ def test_a_delay_annotation_marks_a_connection_delayed(folder: Path) -> None:
                  + connection("Cc.y", "Dd.u", ann("org.example", "<mr:Delay/>")))
     s = ssp.load(write(folder, ssd(top)))
     assert [c.delayed for c in s.connections] == [True, False, False]
+
+
+def test_5_3_2_two_parameter_connectors_of_one_system_are_not_connected(folder: Path) -> None:
+    """SSP 1.0 section 5.3.2: inside a system its own parameter connectors are sources; two of them give
+    no direction for a data flow."""
+    sub = system("Sub", component("Cc", FILTER_TAU), connection("p", "q"),
+                 conns=connectors(("p", "parameter", "Real"), ("q", "parameter", "Real")))
+    with pytest.raises(SspError, match=r"p -> q: no data can flow between a connector of kind 'parameter' of "
+                                       r"system 'Sub' and one of kind 'parameter' of system 'Sub'"):
+        ssp.load(write(folder, ssd(system("top", sub))))
+
+
+@pytest.mark.parametrize(("src", "dst"), [("Integer", "Real"), ("Real", "Integer"), ("Boolean", "Integer")])
+def test_5_3_2_connectors_of_different_types_are_refused_either_way(folder: Path, src: str, dst: str) -> None:
+    top = system("top", component("Aa", connectors(("u", "input", "Real"), ("o", "output", src)))
+                 + component("Bb", connectors(("i", "input", dst), ("y", "output", "Real"))),
+                 connection("Aa.o", "Bb.i"))
+    with pytest.raises(SspError, match=rf"Aa\.o -> Bb\.i: type mismatch {src} -> {dst}"):
+        ssp.load(write(folder, ssd(top)))
+    # into a connector of the top-level system, which leads nowhere further
+    top = system("top", component("Aa", connectors(("u", "input", "Real"), ("o", "output", src))),
+                 connection("Aa.o", "out"), conns=connectors(("out", "output", dst)))
+    with pytest.raises(SspError, match=rf"Aa\.o -> out: type mismatch {src} -> {dst}$"):
+        ssp.load(write(folder, ssd(top)))
+
+
+def test_5_3_2_unit_conversion_suppressed_or_needing_an_undefined_unit(folder: Path) -> None:
+    """``suppressUnitConversion="true"`` connects connectors of any units, as they are; without it a unit
+    that ssd:Units does not define is refused, whichever end carries it."""
+    def pair(su: str, du: str, extra: str = "") -> str:
+        return system("top", component("Src", connectors(("u", "input", "Real"), ("y", "output", "Real", su)))
+                      + component("Dst", connectors(("u", "input", "Real", du), ("y", "output", "Real"))),
+                      connection("Src.y", "Dst.u").replace("<ssd:Connection ", f"<ssd:Connection {extra}"))
+    (c,) = ssp.load(write(folder, ssd(pair("m", "s", 'suppressUnitConversion="true" '), UNIT_KINDS))).connections
+    assert c.suppress_unit_conversion and c.transform is None
+    for su, du in (("m", "ft"), ("ft", "m")):
+        with pytest.raises(SspError, match=rf"units '{su}' and '{du}' differ and are not both defined in ssd:Units"):
+            ssp.load(write(folder, ssd(pair(su, du), UNIT_KINDS)))
+
+
+def _untyped(name: str, kind: str) -> str:
+    return f'<ssd:Connectors><ssd:Connector name="{name}" kind="{kind}"/></ssd:Connectors>'
+
+
+BOOLEANS = connectors(("enable", "input", "Boolean"), ("above", "output", "Boolean"))
+
+
+def test_5_3_3_a_linear_transformation_is_refused_on_a_boolean_flow_through_untyped_connectors(
+        folder: Path) -> None:
+    """SSP 1.0 section 5.3.3: a LinearTransformation applies to Real connections only.  An untyped system
+    connector takes the type of what flows through it: a Boolean into an untyped top-level output, and a
+    Boolean carried through two untyped connectors of nested systems, are Boolean connections."""
+    top = system("top", component("Aa", BOOLEANS), connection("Aa.above", "out", linear(2.0)),
+                 conns=_untyped("out", "output"))
+    with pytest.raises(SspError, match=r"Aa\.above -> out: LinearTransformation on a Boolean connection"):
+        ssp.load(write(folder, ssd(top)))
+    inner = system("Inner", component("Bb", BOOLEANS), connection("y_in", "Bb.enable"),
+                   conns=_untyped("y_in", "input"))
+    sub = system("Sub", inner, connection("x_in", "Inner.y_in", linear(2.0)), conns=_untyped("x_in", "input"))
+    top = system("top", component("Aa", BOOLEANS) + sub, connection("Aa.above", "Sub.x_in"))
+    with pytest.raises(SspError, match=r"x_in -> Inner\.y_in: LinearTransformation on a Boolean connection"):
+        ssp.load(write(folder, ssd(top)))
