@@ -217,6 +217,11 @@ class _Scripted:
         n = len(x0)
         if what == "fail":
             x, ok, status = np.full(n, np.nan), False, "Maximum_Iterations_Exceeded"
+        elif what == "uncounted":  # an exact answer from a back end that does not count iterations
+            x, ok, status = np.clip(np.array(x0, dtype=float), lbx, ubx), True, "Solve_Succeeded"
+            x[len(x0) - 1] = 0.0
+            return NLPSolution(x, np.zeros(len(self.definition.lbg)), np.zeros(n), np.zeros(len(self.definition.lbg)),
+                               0.0, ok, status, -1, 0.25)
         elif what == "stall_in_box":
             x, ok, status = self.real.solve(x0, p, lbx, ubx).x, False, STALL_STATUSES[0]
         elif what == "stall_off_box":
@@ -270,7 +275,8 @@ def test_restarts_go_guess_previous_middle_then_rescue_and_add_their_cost() -> N
     assert wrench[:3] == pytest.approx(HOVER_DEMAND[0], abs=1e-6)  # first: the component guess
     assert starts[1][:6] == pytest.approx(prev.as_tuple()[:6], abs=1e-12)  # then the previous command
     assert np.all(starts[1][6:] == 0.0) and len(starts[1]) == n
-    assert not np.allclose(starts[2], starts[1]) and not np.allclose(starts[2], starts[0])  # the middle
+    lbx, ubx = s2._solver_on.boxes[2]
+    assert starts[2] == pytest.approx(0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx)))  # mid-window, no slack
     assert s2._solver_on_rescue.starts[0][0] == pytest.approx(starts[0])  # rescue from the guess
     assert r.info.fallback and not r.info.success
     assert r.info.iterations == 4 * 7 and r.info.solve_time == pytest.approx(4 * 0.25)
@@ -329,6 +335,12 @@ def test_a_command_within_a_relative_tolerance_of_its_bound_is_saturated() -> No
     w = Window(0.0, 20.0)
     assert _saturated(20.0 - 10.0 * SAT_TOL, w) and not _saturated(20.0 - 30.0 * SAT_TOL, w)
     assert _saturated(0.0, w) and not _saturated(0.0, Window(0.0, 0.0))  # a point window: held, not saturated
+
+
+def test_a_back_end_that_does_not_count_iterations_adds_none() -> None:
+    s2 = _scripted_stage2(["stall_off_box", "uncounted"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert len(s2._solver_on.starts) == 2 and r.info.iterations == 7  # the stall's 7, the re-solve's none
 
 
 def test_a_stall_inside_the_box_is_used_as_it_is() -> None:
