@@ -135,6 +135,22 @@ def test_non_finite_inputs_never_give_nan() -> None:
     r = s2.solve((nan, 1.0, -20.0), MomentDemand(nan, 0.0, float("inf")), nan, True,
                  EffectorState(nan, 5.0, 5.0, 0.0, nan, 0.0, 0.0, 0.0), dt=0.01)
     assert all(math.isfinite(v) for v in r.commands.as_tuple() + r.achieved.as_tuple())
+    d = r.demand  # what is not a number is no demand
+    assert (d.Tx, d.Ty, d.Tz, d.l, d.m, d.n) == (0.0, 1.0, -20.0, 0.0, 0.0, 0.0)
+
+
+def test_the_moment_ranges_come_from_each_surface_channel_window() -> None:
+    """Eq. 17: l_T's range from the aileron channel's window, m_T's from the elevator's, each about its
+    own previous position."""
+    from microraptor.allocation.limits import effector_windows, moment_range
+
+    s2 = Stage2Allocator()
+    prev = EffectorState(*_U, 0.1, -0.2)
+    r = s2.solve(_W[:3], MomentDemand(*_W[3:]), 20.0, True, prev, 0.01)
+    w = effector_windows(VP, prev.as_tuple(), 0.01, True)
+    assert w[6].lo > w[7].hi  # two windows apart, so a mix-up shows
+    k_l, k_m, _ = s2._aero.surface_gains(20.0)
+    assert r.moment_range == pytest.approx(moment_range(_W[3], _W[4], k_l, k_m, w[6], w[7]), rel=1e-15)
 
 
 def test_fan_switch_hysteresis() -> None:
@@ -338,9 +354,14 @@ def test_a_command_within_a_relative_tolerance_of_its_bound_is_saturated() -> No
 
 
 def test_a_back_end_that_does_not_count_iterations_adds_none() -> None:
+    s2 = _scripted_stage2(["uncounted"])
+    assert s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0).info.iterations == 0
     s2 = _scripted_stage2(["stall_off_box", "uncounted"])
     r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
     assert len(s2._solver_on.starts) == 2 and r.info.iterations == 7  # the stall's 7, the re-solve's none
+    s2 = _scripted_stage2(["fail"] * 3, ["uncounted"])
+    r = s2.solve(*HOVER_DEMAND, True, HOVER_PREV, 1.0)
+    assert r.info.success and r.info.iterations == 3 * 7  # the rescue's none
 
 
 def test_a_stall_inside_the_box_is_used_as_it_is() -> None:

@@ -230,24 +230,23 @@ class Stage2Allocator:
         component guess, after a cold start all of them) and the lowest cost kept.  Restarts
         cost time only when a solve fails or the demand is not met."""
         warm = self._warm.get(fan_active)
-        guess = self._component_guess(p, fan_active, nslack) if warm is None else None
+        guess: np.ndarray | None = None  # the component guess, made when the search gets to it
 
         def starts() -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]]:
             nonlocal guess
             if warm is not None:
                 yield warm
-                guess = self._component_guess(p, fan_active, nslack)
-            yield (guess if guess is not None else self._component_guess(p, fan_active, nslack)), None, None
+            guess = self._component_guess(p, fan_active, nslack)
+            yield guess, None, None
             yield np.array([prev_t[i] for i in idx] + [0.0] * nslack), None, None
             yield 0.5 * (lbx + np.where(np.isfinite(ubx), ubx, lbx)), None, None
 
         total_time, total_iter = 0.0, 0
         best: NLPSolution | None = None
-        # A warm-started inexact answer is checked against the component guess only (saturation
-        # lasts for many cycles; one more solve each); a cold start tries every start.
-        n_inexact = 2 if warm is not None else 4
         for k, (x0, lx, lg) in enumerate(starts()):
-            if best is not None and k >= n_inexact:
+            if best is not None and warm is not None and k >= 2:
+                # a warm-started inexact answer is checked against the component guess only
+                # (saturation lasts for many cycles; one more solve each); a cold start tries every start
                 break
             x0 = np.clip(np.where(np.isfinite(x0), x0, 0.0), lbx, ubx)
             sol = solver.solve(x0, p, lbx, ubx, lx, lg)
@@ -270,8 +269,8 @@ class Stage2Allocator:
             # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
-                start = guess if guess is not None else self._component_guess(p, fan_active, nslack)
-                r = rescue.solve(np.clip(start, lbx, ubx), p, lbx, ubx)
+                assert guess is not None  # the search went past the warm start, to the component guess
+                r = rescue.solve(np.clip(guess, lbx, ubx), p, lbx, ubx)
                 total_time += r.solve_time
                 total_iter += max(r.iterations, 0)
                 if best is None or (_acceptable(rescue, r, lbx, ubx) and r.f < best.f):
