@@ -286,19 +286,19 @@ def test_the_box_bounds_hold_the_pitch_limit_the_rate_window_and_the_yaw_reserve
     s1 = Stage1Allocator()
     c = s1.config.stage1
     gamma_k, dt = 0.3, 0.02
-    lbx, ubx = s1._bounds(True, gamma_k)
+    lbx, ubx = s1._bounds(True, gamma_k, None, 0.0)
     assert lbx[0] == pytest.approx(max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), rel=1e-15)
     assert ubx[0] == pytest.approx(min(c.alpha_bounds[1], c.pitch_limit - gamma_k), rel=1e-15)
     angles0 = (0.1, -0.05, 0.2)  # inside the static bounds: the window is the rate times dt
-    lbx, ubx = s1._bounds(True, 0.0, (angles0, dt))
+    lbx, ubx = s1._bounds(True, 0.0, (angles0, dt), 0.0)
     for i in range(3):
         assert (lbx[i], ubx[i]) == pytest.approx((angles0[i] - c.angle_rate[i] * dt, angles0[i] + c.angle_rate[i] * dt))
-    s_lo, s_hi = s1._bounds(True, 0.0)
+    s_lo, s_hi = s1._bounds(True, 0.0, None, 0.0)
     far_below = (s_lo[0] - 1.0, s_lo[1] - 1.0, 0.0)  # no overlap: the nearest static bound
-    lbx, ubx = s1._bounds(True, 0.0, (far_below, dt))
+    lbx, ubx = s1._bounds(True, 0.0, (far_below, dt), 0.0)
     assert lbx[0] == ubx[0] == s_lo[0] and lbx[1] == ubx[1] == s_lo[1]
     far_above = (s_hi[0] + 1.0, s_hi[1] + 1.0, 0.0)
-    lbx, ubx = s1._bounds(True, 0.0, (far_above, dt))
+    lbx, ubx = s1._bounds(True, 0.0, (far_above, dt), 0.0)
     assert lbx[0] == ubx[0] == s_hi[0] and lbx[1] == ubx[1] == s_hi[1]
     V = 15.0  # Tx starts at the yaw reserve, inside the thrust box
     lbx, ubx = s1._bounds(True, 0.0, None, V)
@@ -360,6 +360,7 @@ def test_the_yaw_reserve_is_capped_by_the_forward_thrust_box_and_off_at_zero() -
     off = Stage1Allocator(config=config_with_flat(default_config(), {"stage1.yaw_reserve_beta": 0.0},
                                                   strategy="strategy1"))
     assert off.yaw_reserve(20.0) == 0.0 and off._bounds(True, 0.0, None, 20.0)[0][3] == 0.0
+    assert s1.yaw_reserve(float("nan")) == 0.0 and s1.yaw_reserve(float("inf")) == 0.0  # no airspeed known
 
 
 class _Failing:
@@ -422,6 +423,42 @@ def test_the_steady_optimum_is_of_the_fan_on_problem_by_default() -> None:
     state, demand = FlightState(5.0, 0.0, 0.0, 0.6, 0.0, 0.0), TranslationalDemand(0.0, 0.3, 0.0)
     on, off = s1.steady_optimum(demand, state, fan_active=True), s1.steady_optimum(demand, state, fan_active=False)
     assert np.array_equal(s1.steady_optimum(demand, state).x, on.x) and not np.allclose(on.x[:6], off.x[:6])
+
+
+def test_the_steady_optimum_is_a_fixed_point_of_the_cycle_in_a_turn() -> None:
+    """Started from the steady optimum's own angles, a cycle with the full Eq. 7 weights (the change
+    term S1 included) stays there: the bank it needs for the turn as well as alpha and beta."""
+    s1 = Stage1Allocator()
+    state, demand = FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0), TranslationalDemand(0.0, 0.3, 0.0)
+    star = s1.steady_optimum(demand, state)
+    assert abs(star.x[2]) > 0.2  # a real bank
+    w = s1.weights(s1.memberships(demand, state))
+    again = s1.solve_raw(demand, state, w, tuple(star.x[:3]), True, star.x[:6])
+    assert again.success and again.x[:6] == pytest.approx(star.x[:6], abs=1e-6)
+
+
+def test_the_cold_retry_may_end_in_a_stall() -> None:
+    """A warm-started solve must converge; the cold retry from the previous angles may stall at a
+    feasible point, which is used (no fallback), though not reported a success."""
+    from microraptor.allocation._common import STALL_STATUSES
+
+    s1 = Stage1Allocator()
+    real = s1._solver
+    calls: list[str] = []
+
+    class WarmFailsColdStalls:
+        name, definition = "scripted", real.definition
+
+        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
+            sol = real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+            calls.append("warm" if not calls else "cold")
+            if len(calls) == 1:
+                return replace(sol, success=False, status="Maximum_Iterations_Exceeded")
+            return replace(sol, success=False, status=STALL_STATUSES[0])
+
+    s1._solver = WarmFailsColdStalls()
+    r = s1.solve(TranslationalDemand(0.1, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.08, 0.0, 0.0))
+    assert calls == ["warm", "cold"] and not r.info.fallback and not r.info.success
 
 
 def test_self_correction_sees_the_forward_thrust_when_it_has_a_range() -> None:

@@ -165,9 +165,8 @@ class Stage1Allocator:
         out[3:6] = (Tx, Ty, Tz)
         return out
 
-    def _bounds(self, fan_active: bool, gamma_k: float,
-                window: tuple[tuple[float, float, float], float] | None = None, V: float = 0.0
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, fan_active: bool, gamma_k: float, window: tuple[tuple[float, float, float], float] | None,
+                V: float) -> tuple[np.ndarray, np.ndarray]:
         """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
 
         ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
