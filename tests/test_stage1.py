@@ -280,6 +280,8 @@ def test_the_thrust_box_is_what_the_nozzle_range_allows() -> None:
     assert thrust_box(vp, False)[0][2] == pytest.approx(-2 * e.T_max * math.sin(-e.delta_min), rel=1e-15)
     down_only = replace(vp, engines=replace(e, delta_min=math.radians(-90.0), delta_max=math.radians(-10.0)))
     assert thrust_box(down_only, False)[1][2] == 0.0
+    short = replace(vp, engines=replace(e, delta_min=math.radians(-60.0)))  # nozzles short of straight down
+    assert thrust_box(short, False)[0][2] == pytest.approx(-2 * e.T_max * math.sin(math.radians(60.0)), rel=1e-15)
 
 
 def test_the_box_bounds_hold_the_pitch_limit_the_rate_window_and_the_yaw_reserve() -> None:
@@ -297,6 +299,10 @@ def test_the_box_bounds_hold_the_pitch_limit_the_rate_window_and_the_yaw_reserve
     far_below = (s_lo[0] - 1.0, s_lo[1] - 1.0, 0.0)  # no overlap: the nearest static bound
     lbx, ubx = s1._bounds(True, 0.0, (far_below, dt), 0.0)
     assert lbx[0] == ubx[0] == s_lo[0] and lbx[1] == ubx[1] == s_lo[1]
+    touching = (s_lo[0] - c.angle_rate[0] * dt, 0.0, 0.0)  # the window ends on the lower bound: that point
+    assert touching[0] + c.angle_rate[0] * dt == s_lo[0]
+    lbx, ubx = s1._bounds(True, 0.0, (touching, dt), 0.0)
+    assert lbx[0] == ubx[0] == s_lo[0]
     far_above = (s_hi[0] + 1.0, s_hi[1] + 1.0, 0.0)
     lbx, ubx = s1._bounds(True, 0.0, (far_above, dt), 0.0)
     assert lbx[0] == ubx[0] == s_hi[0] and lbx[1] == ubx[1] == s_hi[1]
@@ -369,11 +375,13 @@ class _Failing:
     def __init__(self, real):
         self.real, self.name, self.definition = real, "failing", real.definition
         self.starts: list[np.ndarray] = []
+        self.boxes: list[tuple[np.ndarray, np.ndarray]] = []
 
     def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):
         from microraptor.allocation.backends import NLPSolution
 
         self.starts.append(np.array(x0, dtype=float))
+        self.boxes.append((np.array(lbx), np.array(ubx)))
         n, m = len(x0), len(self.definition.lbg)
         return NLPSolution(np.full(n, np.nan), np.zeros(m), np.zeros(n), np.zeros(m), math.inf, False,
                            "Maximum_Iterations_Exceeded", 3, 0.0)
@@ -405,6 +413,9 @@ def test_a_failed_cycle_from_unknown_angles_restarts_and_holds_level_angles() ->
     r = s1.solve(TranslationalDemand(0.1, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, nan, nan, nan))
     assert r.info.fallback and (r.alpha_c, r.beta_c, r.mu_c) == (0.0, 0.0, 0.0)
     assert np.all(s1._solver.starts[1][:3] == 0.0)
+    lbx, ubx = s1._solver.boxes[1]  # the rate window about the level angles
+    step = np.array(s1.config.stage1.angle_rate) * 0.01
+    assert lbx[:3] == pytest.approx(-step, rel=1e-12) and ubx[:3] == pytest.approx(step, rel=1e-12)
 
 
 def test_a_failed_cycle_with_a_demand_that_is_not_a_number_keeps_a_finite_command() -> None:
@@ -435,6 +446,65 @@ def test_the_steady_optimum_is_a_fixed_point_of_the_cycle_in_a_turn() -> None:
     w = s1.weights(s1.memberships(demand, state))
     again = s1.solve_raw(demand, state, w, tuple(star.x[:3]), True, star.x[:6])
     assert again.success and again.x[:6] == pytest.approx(star.x[:6], abs=1e-6)
+
+
+def test_a_solve_starts_with_the_slacks_at_the_eq2_residual() -> None:
+    """The start handed to the solver is feasible: the six allocation variables in the box and the
+    cone, and each Eq. 2 row's slack pair (positive part, negative part) equal to its residual there."""
+    s1 = Stage1Allocator()
+    real, seen = s1._solver, []
+
+    class Recording:
+        name, definition = "recording", real.definition
+
+        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
+            seen.append(np.array(x0))
+            return real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+
+    s1._solver = Recording()
+    state, demand = FlightState(12.0, 0.0, 0.0, 0.3, 0.0, 0.0), TranslationalDemand(0.6, 0.1, -0.05)
+    s1.solve(demand, state)
+    x0 = seen[0]
+    r = np.array(s1.eq2_miss(demand, state, x0[:6]))
+    assert np.all(x0[6:] >= 0.0) and np.any(r != 0.0)
+    assert x0[6:9] - x0[9:12] == pytest.approx(r, abs=1e-12) and np.all(np.minimum(x0[6:9], x0[9:12]) == 0.0)
+
+
+def test_without_the_pitch_reference_the_window_follows_alpha() -> None:
+    """``stage1.pitch_referenced`` off: when the frame's gamma_k jumps, alpha_c stays within its rate window
+    of the last alpha_c (the pitch attitude jumps with the frame)."""
+    from microraptor.allocation.config import config_with_flat
+
+    cfg = config_with_flat(default_config(), {"stage1.pitch_referenced": 0.0}, strategy="strategy2")
+    s1 = Stage1Allocator(config=cfg)
+    dt, demand = 0.01, TranslationalDemand(0.0, 0.0, 0.0)
+    g0, g1 = 0.0, math.radians(5.0)  # cruise, far from the pitch limit
+    s0 = FlightState(15.0, g0, 0.0, 0.1, 0.0, 0.0)
+    for _ in range(500):
+        r0 = s1.solve(demand, s0, dt=dt)
+    r1 = s1.solve(demand, FlightState(15.0, g1, 0.0, s0.alpha, 0.0, 0.0), dt=dt)
+    assert abs(r1.alpha_c - r0.alpha_c) <= s1.config.stage1.angle_rate[0] * dt + RATE_TOL
+    assert abs((g1 + r1.alpha_c) - (g0 + r0.alpha_c)) > s1.config.stage1.angle_rate[0] * dt
+
+
+def test_the_self_correction_checks_each_wind_angle_against_its_own_range() -> None:
+    """A converged answer beyond the ranges (alpha 100 deg, mu 70 deg; beta inside) raises the weights of
+    alpha and mu, each by its own range (Eq. 10-11)."""
+    s1 = Stage1Allocator()
+    real = s1._solver
+
+    class Steep:
+        name, definition = "steep", real.definition
+
+        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
+            sol = real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
+            x = np.array(sol.x)
+            x[:3] = (math.radians(100.0), math.radians(5.0), math.radians(70.0))
+            return replace(sol, x=x)
+
+    s1._solver = Steep()
+    r = s1.solve(TranslationalDemand(0.0, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0))
+    assert sorted(r.out_of_range) == ["alpha", "mu"]
 
 
 def test_the_cold_retry_may_end_in_a_stall() -> None:

@@ -208,7 +208,7 @@ class Stage1Allocator:
         return q * g.S * g.b * abs(vp.aero.Cn_beta) * math.sin(beta_r) / g.d_yt
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
-                  angles0: tuple[float, float, float], fan_active: bool = True,
+                  angles0: tuple[float, float, float], fan_active: bool,
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None, *,
                   bounds: tuple[np.ndarray, np.ndarray] | None = None,
@@ -331,8 +331,7 @@ class Stage1Allocator:
             T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
             if not all(math.isfinite(v) for v in T):
                 T = prev_T(prev)
-            x = self._into_cone(np.clip(np.array([a, b, m, T[0], T[1] if fan_active else 0.0, T[2]]),
-                                        lbx[:6], ubx[:6]))
+            x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]))  # fan off: the box's Ty is 0
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
