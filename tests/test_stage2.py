@@ -215,8 +215,9 @@ class _Scripted:
     Each script entry maps (x0, lam_x0) to an answer: ``"real"`` forwards to the real solver,
     ``"fail"`` gives a non-finite failure, a number gives a converged answer with that much
     elastic slack (an inexact answer) and cost, ``"stall_off_box"`` a stall a little past the
-    upper bound of the first variable.  Past the script's end every call forwards to the real
-    solver.
+    upper bound of the first variable, ``"stall_in_box"`` the real answer reported as a stall,
+    ``"uncounted"`` an exact answer without an iteration count.  Past the script's end every call
+    forwards to the real solver.
     """
 
     def __init__(self, real, script):
