@@ -531,9 +531,10 @@ def test_the_cold_retry_may_end_in_a_stall() -> None:
     assert calls == ["warm", "cold"] and not r.info.fallback and not r.info.success
 
 
-def test_self_correction_sees_the_forward_thrust_when_it_has_a_range() -> None:
-    """The self-correction checks every variable given a range in the data (none for Tx in the shipped
-    data): with Tx limited to -1..1 N, cruise at 15 m/s (about 2 N of drag) puts Tx out of range."""
+def test_self_correction_sees_the_forward_and_vertical_thrust_when_they_have_ranges() -> None:
+    """The self-correction checks every variable given a range in the data (none for Tx and Tz in the
+    shipped data): with Tx and Tz limited to -1..1 N, cruise at 15 m/s (some 5 N forward, 27 N up in the
+    first cycle) puts both out of range."""
     import tomllib
     from importlib import resources
 
@@ -541,6 +542,7 @@ def test_self_correction_sees_the_forward_thrust_when_it_has_a_range() -> None:
 
     doc = tomllib.loads(resources.files("microraptor").joinpath("data/allocation.toml").read_text("utf-8"))
     doc["stage1"]["ranges"]["Tx"] = {"lo": -1.0, "hi": 1.0, "unit": "N", "group": 2, "index": 0}
+    doc["stage1"]["ranges"]["Tz"] = {"lo": -1.0, "hi": 1.0, "unit": "N", "group": 2, "index": 2}
     s1 = Stage1Allocator(config=config_from_dict(doc))
     r = s1.solve(TranslationalDemand(0.0, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0))
-    assert r.Tx_c > 1.0 and "Tx" in r.out_of_range
+    assert r.Tx_c > 1.0 and r.Tz_c < -1.0 and abs(r.Ty_c) < 1.0 and sorted(r.out_of_range) == ["Tx", "Tz"]
