@@ -25,6 +25,7 @@ marks, so that a later run takes every mutant).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import random
@@ -75,6 +76,18 @@ def _config(module_file: str, tests: tuple[str, ...]) -> str:
             '[cosmic-ray.distributor]\nname = "local"\n\n'
             '[cosmic-ray.filters.operators-filter]\nexclude-operators = [' + ", ".join(
                 json.dumps(r) for r in TRIVIAL_OPERATORS) + ']\n')
+
+
+def _fresh_if_changed(name: str) -> None:
+    """Drop a session made on another version of its module: cosmic-ray finds a mutant as the n-th place
+    its operator applies, so an edited module would get mutants meant for the old text."""
+    module_file, _ = MODULES[name]
+    session, stamp = OUT / f"{name}.sqlite", OUT / f"{name}.sha256"
+    digest = hashlib.sha256((ROOT / module_file).read_bytes()).hexdigest()
+    if session.exists() and stamp.exists() and stamp.read_text().strip() != digest:
+        print(f"{name}: {module_file} changed since its session was made; drawing it afresh", flush=True)
+        session.unlink()
+    stamp.write_text(digest + "\n")
 
 
 def _run(name: str, sample: int | None = None) -> str:
@@ -201,6 +214,8 @@ def main() -> int:
     a = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     for name in a.modules:
+        if not a.report:
+            _fresh_if_changed(name)
         if a.sample is not None:  # before the rerun, so that known survivors count as run and stay in
             _sample(name, a.sample)
         if a.rerun_survivors:
