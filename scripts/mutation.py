@@ -3,7 +3,8 @@
 Each module is mutated in a copy of this checkout of its own (cosmic-ray edits the file on disk),
 against the fast tests that cover it, with the interpreted back end (``MICRORAPTOR_CODEGEN=never``,
 so no mutant recompiles C).  Modules run side by side, ``--jobs`` at a time; a module's session
-(``build/mutation/<module>.sqlite``) is kept, so a second run resumes where the first stopped.
+(``build/mutation/<module>.sqlite``) is kept, so a second run resumes where the first stopped
+(a module edited since is drawn afresh).
 
     python scripts/mutation.py                    # every module of MODULES
     python scripts/mutation.py --modules aero ahp # some
