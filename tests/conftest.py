@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,24 @@ for sub in ("fmus", "fmus/plant", "fmus/controller", "fmus/allocator", "fmus/sce
     p = str(ROOT / sub)
     if p not in sys.path:
         sys.path.insert(0, p)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _temporary_folders_of_the_suites_own(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Every temporary folder made while the suite runs - by a test, an FMU, fmpy, Dask or a process
+    any of them starts - goes under this session's pytest folder (``TMPDIR`` and ``tempfile``'s
+    default), not into the system's: a folder a failed run leaves behind is pytest's to clean up."""
+    import tempfile
+
+    base = tmp_path_factory.mktemp("tmp")
+    old_env, old_default = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"], tempfile.tempdir = str(base), str(base)
+    yield base
+    tempfile.tempdir = old_default
+    if old_env is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = old_env
 
 
 @pytest.fixture(scope="session")

@@ -9,6 +9,7 @@ the host at any point, exit included, fails the test).
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import pickle
@@ -89,6 +90,7 @@ def probe(fmu: str, bad_values: list[float], h: float, bad_parameters: dict[str,
 
     md = read_model_description(fmu)
     unzip = extract(fmu, unzipdir=tempfile.mkdtemp(prefix="probe_"))
+    atexit.register(shutil.rmtree, unzip, True)  # abandoned instances keep it in use until the process ends
     inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
     outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
     t_start = time.monotonic()
@@ -157,8 +159,7 @@ def probe(fmu: str, bad_values: list[float], h: float, bad_parameters: dict[str,
             p.fmu.terminate()
             p.fmu.freeInstance()
         params.append(rec)
-    return {"inputs": inputs, "cases": cases, "params": params, "unzip": unzip,
-            "elapsed": time.monotonic() - t_start}
+    return {"inputs": inputs, "cases": cases, "params": params, "elapsed": time.monotonic() - t_start}
 
 
 _BOOT = """
