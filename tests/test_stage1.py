@@ -369,28 +369,38 @@ def test_the_yaw_reserve_is_capped_by_the_forward_thrust_box_and_off_at_zero() -
     assert s1.yaw_reserve(float("nan")) == 0.0 and s1.yaw_reserve(float("inf")) == 0.0  # no airspeed known
 
 
-class _Failing:
-    """A stage-1 back end whose every solve fails; it records the start points it is given."""
+class _Wrapped:
+    """A stage-1 back end around the real one: ``answer(real, n_call, x0, p, lbx, ubx, lam_x0, lam_g0)``
+    gives each answer (``n_call`` counts from 0); every start and box handed to it is recorded."""
 
-    def __init__(self, real):
-        self.real, self.name, self.definition = real, "failing", real.definition
+    def __init__(self, real, answer):  # noqa: ANN001
+        self.real, self.answer, self.name, self.definition = real, answer, "wrapped", real.definition
         self.starts: list[np.ndarray] = []
         self.boxes: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):
-        from microraptor.allocation.backends import NLPSolution
-
+    def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN201
         self.starts.append(np.array(x0, dtype=float))
         self.boxes.append((np.array(lbx), np.array(ubx)))
-        n, m = len(x0), len(self.definition.lbg)
-        return NLPSolution(np.full(n, np.nan), np.zeros(m), np.zeros(n), np.zeros(m), math.inf, False,
-                           "Maximum_Iterations_Exceeded", 3, 0.0)
+        return self.answer(self.real, len(self.starts) - 1, x0, p, lbx, ubx, lam_x0, lam_g0)
+
+
+def _wrapped_stage1(answer) -> Stage1Allocator:  # noqa: ANN001
+    s1 = Stage1Allocator()
+    s1._solver = _Wrapped(s1._solver, answer)
+    return s1
+
+
+def _fail(real, k, x0, p, lbx, ubx, lam_x0, lam_g0):  # noqa: ANN001, ANN202
+    from microraptor.allocation.backends import NLPSolution
+
+    n, m = len(x0), len(real.definition.lbg)
+    return NLPSolution(np.full(n, np.nan), np.zeros(m), np.zeros(n), np.zeros(m), math.inf, False,
+                       "Maximum_Iterations_Exceeded", 3, 0.0)
 
 
 def _failing_stage1() -> Stage1Allocator:
-    s1 = Stage1Allocator()
-    s1._solver = _Failing(s1._solver)
-    return s1
+    """Every solve fails (a non-finite answer)."""
+    return _wrapped_stage1(_fail)
 
 
 def test_a_failed_cycle_holds_the_angles_with_the_thrust_that_meets_eq2_there() -> None:
@@ -451,20 +461,10 @@ def test_the_steady_optimum_is_a_fixed_point_of_the_cycle_in_a_turn() -> None:
 def test_a_solve_starts_with_the_slacks_at_the_eq2_residual() -> None:
     """The start handed to the solver is feasible: the six allocation variables in the box and the
     cone, and each Eq. 2 row's slack pair (positive part, negative part) equal to its residual there."""
-    s1 = Stage1Allocator()
-    real, seen = s1._solver, []
-
-    class Recording:
-        name, definition = "recording", real.definition
-
-        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
-            seen.append(np.array(x0))
-            return real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
-
-    s1._solver = Recording()
+    s1 = _wrapped_stage1(lambda real, k, *args: real.solve(*args))
     state, demand = FlightState(12.0, 0.0, 0.0, 0.3, 0.0, 0.0), TranslationalDemand(0.6, 0.1, -0.05)
     s1.solve(demand, state)
-    x0 = seen[0]
+    x0 = s1._solver.starts[0]
     r = np.array(s1.eq2_miss(demand, state, x0[:6]))
     assert np.all(x0[6:] >= 0.0) and np.any(r != 0.0)
     assert x0[6:9] - x0[9:12] == pytest.approx(r, abs=1e-12) and np.all(np.minimum(x0[6:9], x0[9:12]) == 0.0)
@@ -490,19 +490,13 @@ def test_without_the_pitch_reference_the_window_follows_alpha() -> None:
 def test_the_self_correction_checks_each_wind_angle_against_its_own_range() -> None:
     """A converged answer beyond the ranges (alpha 100 deg, mu 70 deg; beta inside) raises the weights of
     alpha and mu, each by its own range (Eq. 10-11)."""
-    s1 = Stage1Allocator()
-    real = s1._solver
+    def steep(real, k, *args):  # noqa: ANN001, ANN202
+        sol = real.solve(*args)
+        x = np.array(sol.x)
+        x[:3] = (math.radians(100.0), math.radians(5.0), math.radians(70.0))
+        return replace(sol, x=x)
 
-    class Steep:
-        name, definition = "steep", real.definition
-
-        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
-            sol = real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
-            x = np.array(sol.x)
-            x[:3] = (math.radians(100.0), math.radians(5.0), math.radians(70.0))
-            return replace(sol, x=x)
-
-    s1._solver = Steep()
+    s1 = _wrapped_stage1(steep)
     r = s1.solve(TranslationalDemand(0.0, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0))
     assert sorted(r.out_of_range) == ["alpha", "mu"]
 
@@ -512,23 +506,13 @@ def test_the_cold_retry_may_end_in_a_stall() -> None:
     feasible point, which is used (no fallback), though not reported a success."""
     from microraptor.allocation._common import STALL_STATUSES
 
-    s1 = Stage1Allocator()
-    real = s1._solver
-    calls: list[str] = []
+    def warm_fails_cold_stalls(real, k, *args):  # noqa: ANN001, ANN202
+        status = "Maximum_Iterations_Exceeded" if k == 0 else STALL_STATUSES[0]
+        return replace(real.solve(*args), success=False, status=status)
 
-    class WarmFailsColdStalls:
-        name, definition = "scripted", real.definition
-
-        def solve(self, x0, p, lbx, ubx, lam_x0=None, lam_g0=None):  # noqa: ANN001, ANN202
-            sol = real.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
-            calls.append("warm" if not calls else "cold")
-            if len(calls) == 1:
-                return replace(sol, success=False, status="Maximum_Iterations_Exceeded")
-            return replace(sol, success=False, status=STALL_STATUSES[0])
-
-    s1._solver = WarmFailsColdStalls()
+    s1 = _wrapped_stage1(warm_fails_cold_stalls)
     r = s1.solve(TranslationalDemand(0.1, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.08, 0.0, 0.0))
-    assert calls == ["warm", "cold"] and not r.info.fallback and not r.info.success
+    assert len(s1._solver.starts) == 2 and not r.info.fallback and not r.info.success  # warm, then cold
 
 
 def test_self_correction_sees_the_forward_and_vertical_thrust_when_they_have_ranges() -> None:
