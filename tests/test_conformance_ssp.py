@@ -609,10 +609,13 @@ UNIT_KINDS = ('<ssd:Units><ssc:Unit name="m"><ssc:BaseUnit m="1"/></ssc:Unit>'
               '<ssc:Unit name="degC"><ssc:BaseUnit K="1" offset="273.15"/></ssc:Unit></ssd:Units>')
 
 
-def _unit_pair(folder: Path, su: str, du: str) -> ssp.SystemStructure:
+def _unit_pair(folder: Path, su: str, du: str, suppress: bool = False) -> ssp.SystemStructure:
+    """Src.y [su] -> Dst.u [du], loaded; ``suppress`` sets the connection's suppressUnitConversion."""
+    conn = connection("Src.y", "Dst.u")
+    if suppress:
+        conn = conn.replace("<ssd:Connection ", '<ssd:Connection suppressUnitConversion="true" ')
     top = system("top", component("Src", connectors(("u", "input", "Real"), ("y", "output", "Real", su)))
-                 + component("Dst", connectors(("u", "input", "Real", du), ("y", "output", "Real"))),
-                 connection("Src.y", "Dst.u"))
+                 + component("Dst", connectors(("u", "input", "Real", du), ("y", "output", "Real"))), conn)
     return ssp.load(write(folder, ssd(top, UNIT_KINDS)))
 
 
@@ -726,15 +729,11 @@ def test_5_3_2_connectors_of_different_types_are_refused_either_way(folder: Path
 def test_5_3_2_unit_conversion_suppressed_or_needing_an_undefined_unit(folder: Path) -> None:
     """``suppressUnitConversion="true"`` connects connectors of any units, as they are; without it a unit
     that ssd:Units does not define is refused, whichever end carries it."""
-    def pair(su: str, du: str, extra: str = "") -> str:
-        return system("top", component("Src", connectors(("u", "input", "Real"), ("y", "output", "Real", su)))
-                      + component("Dst", connectors(("u", "input", "Real", du), ("y", "output", "Real"))),
-                      connection("Src.y", "Dst.u").replace("<ssd:Connection ", f"<ssd:Connection {extra}"))
-    (c,) = ssp.load(write(folder, ssd(pair("m", "s", 'suppressUnitConversion="true" '), UNIT_KINDS))).connections
+    (c,) = _unit_pair(folder, "m", "s", suppress=True).connections
     assert c.suppress_unit_conversion and c.transform is None
     for su, du in (("m", "ft"), ("ft", "m")):
         with pytest.raises(SspError, match=rf"units '{su}' and '{du}' differ and are not both defined in ssd:Units"):
-            ssp.load(write(folder, ssd(pair(su, du), UNIT_KINDS)))
+            _unit_pair(folder, su, du)
 
 
 def _untyped(name: str, kind: str) -> str:
