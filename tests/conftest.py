@@ -37,14 +37,10 @@ def _temporary_folders_of_the_suites_own(tmp_path_factory: pytest.TempPathFactor
     import tempfile
 
     base = tmp_path_factory.mktemp("tmp")
-    old_env, old_default = os.environ.get("TMPDIR"), tempfile.tempdir
-    os.environ["TMPDIR"], tempfile.tempdir = str(base), str(base)
-    yield base
-    tempfile.tempdir = old_default
-    if old_env is None:
-        os.environ.pop("TMPDIR", None)
-    else:
-        os.environ["TMPDIR"] = old_env
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("TMPDIR", str(base))
+        mp.setattr(tempfile, "tempdir", str(base))
+        yield base
 
 
 @pytest.fixture(scope="session")
