@@ -30,11 +30,13 @@ from microraptor import frames
 from microraptor.aero import FullEnvelopeAero
 from microraptor.allocation import EffectorState, FlightState, MomentDemand, Stage1Allocator, Stage2Allocator
 from microraptor.allocation import TranslationalDemand as Demand
+from microraptor.allocation.config import default_config
 from microraptor.allocation.limits import effector_windows
 from microraptor.params import default_params
 from microraptor.propulsion import effector_wrench
 
 VP = default_params()
+CFG2 = default_config().stage2
 AERO = FullEnvelopeAero(VP.aero, VP.geometry, VP.environment)
 GEO, M_KG, G = VP.geometry, VP.mass.m, VP.environment.g
 Fn = Callable[[np.ndarray], float]
@@ -102,10 +104,17 @@ class Stage1Problem:
         self.alpha_bal = 0.0 if steady else -self.gk  # docs/readings.md: zero pitch attitude in the S2 term
         if steady:
             self.w[:3] = 0.0
-        n, v = s1.config.stage1.coupling_angles
-        self.tan_n, self.cot_v = math.tan(n), 1.0 / math.tan(v)
+        c1 = s1.config.stage1
+        n, v = c1.coupling_angles
+        self.tan_n, self.k_yaw, self.floor = math.tan(n), c1.yaw_balance, s1.config.stage2.fan_floor
+        self.T2 = 2.0 * (s1.params.engines.T_max - c1.engine_reserve)  # N: the engines' planned forward thrust
         lb, ub = s1._bounds(True, self.gk, None, self.V)
         self.lb, self.ub = lb[:6], ub[:6]
+        # the vane's reach: tan(vane) times the fan's lift beyond its floor, the fan carrying d_xt / (d_xt + d_xf)
+        # of -Tz (Eq. 14's pitch row with no pitching moment) at the Tz that meets Eq. 2 at the start angles
+        Tz0 = self.thrust_for(*angles0)[2]
+        reach = math.tan(v) * max(-GEO.d_xt * Tz0 / (GEO.d_xt + GEO.d_xf) - c1.vane_lift_floor, 0.0)
+        self.lb[4], self.ub[4] = max(self.lb[4], -reach), min(self.ub[4], reach)
 
     def J(self, x: np.ndarray) -> float:
         w, (a, b, m, Tx, Ty, Tz) = self.w, x
@@ -130,10 +139,13 @@ class Stage1Problem:
         return np.array(frames.matvec(frames.transpose(frames.L_kb(a, b, m)), -self._forces_but_thrust(a, b, m)))
 
     def cone(self, x: np.ndarray) -> list[float]:
-        """The coupling cone and the vane's yaw balance (each <= 0)."""
+        """The nozzles' coupling (less the running fan's least lift) and the vane's yaw balance against
+        the engines' forward thrust and their room to the planned thrust (each <= 0)."""
         Tx, Ty, Tz = x[3:]
-        return [Tz + self.cot_v * Ty - self.tan_n * Tx, Tz - self.cot_v * Ty - self.tan_n * Tx,
-                GEO.d_xf * Ty - GEO.d_yt * Tx, -GEO.d_xf * Ty - GEO.d_yt * Tx]
+        k = self.k_yaw
+        return [Tz - self.tan_n * Tx + self.floor,
+                k * GEO.d_xf * Ty - GEO.d_yt * Tx, -k * GEO.d_xf * Ty - GEO.d_yt * Tx,
+                k * GEO.d_xf * Ty - GEO.d_yt * (self.T2 - Tx), -k * GEO.d_xf * Ty - GEO.d_yt * (self.T2 - Tx)]
 
     def feasible(self, x: np.ndarray, tol: float = 1e-9) -> bool:
         return bool(np.all(x >= self.lb - tol) and np.all(x <= self.ub + tol) and max(self.cone(x)) <= tol)
@@ -155,7 +167,7 @@ def test_stage1_answer_meets_the_first_order_conditions_of_eq7(case: str) -> Non
     assert abs(pb.w[6] - pb.w[8]) > 0.1 * max(pb.w[6], pb.w[8])  # Tx and Tz priced apart: a swap would show
     assert np.abs(pb.eq2(x)).max() < 1e-7
     eqs = [lambda z, i=i: float(pb.eq2(z)[i]) for i in range(3)]
-    ineqs = [lambda z, i=i: float(pb.cone(z)[i]) for i in range(4)]
+    ineqs = [lambda z, i=i: float(pb.cone(z)[i]) for i in range(len(pb.cone(x)))]
     resid, worst_sign, _ = kkt_residual(pb.J, eqs, ineqs, pb.lb, pb.ub, x)
     assert resid < 1e-4, f"stationarity of Eq. 7's Lagrangian off by {resid:.2e} of |grad J|"
     assert worst_sign > -1e-6
@@ -231,7 +243,7 @@ S2_CASES = {
 
 
 def _demand(fan: bool, where: Sequence[float]) -> tuple[tuple[float, float, float], MomentDemand]:
-    wins = effector_windows(VP, PREV[fan].as_tuple(), DT, fan)
+    wins = effector_windows(VP, PREV[fan].as_tuple(), DT, fan, CFG2.fan_floor)
     u = [w.lo + f * (w.hi - w.lo) for w, f in zip(wins[:6], where, strict=True)]
     Tx, Ty, Tz, l_T, m_T, n_T = effector_wrench(*u, GEO)
     return (Tx, Ty, Tz), MomentDemand(l_T, m_T, n_T)
@@ -248,7 +260,7 @@ class Stage2Problem:
         self.k_pair = s2.pairing(prev.as_tuple())
         self.ratio = VP.aero.Cn_da / VP.aero.Cl_da  # the aileron's yaw per roll (it takes l's residual)
         self.l_lo, self.l_hi, self.m_lo, self.m_hi = moment_range
-        wins = effector_windows(VP, prev.as_tuple(), dt, fan)
+        wins = effector_windows(VP, prev.as_tuple(), dt, fan, CFG2.fan_floor)
         self.idx = (0, 1, 2, 3, 4, 5) if fan else (0, 1, 3, 4)
         self.lb = np.array([wins[i].lo for i in self.idx])
         self.ub = np.array([wins[i].hi for i in self.idx])

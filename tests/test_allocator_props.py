@@ -29,6 +29,7 @@ from microraptor.allocation import (
     Stage2Allocator,
     TranslationalDemand,
 )
+from microraptor.allocation.config import default_config
 from microraptor.allocation.limits import effector_windows, rate_window
 from microraptor.params import default_params
 from microraptor.propulsion import effector_wrench
@@ -36,6 +37,7 @@ from microraptor.propulsion import effector_wrench
 VP = default_params()
 AERO = FullEnvelopeAero(VP.aero, VP.geometry, VP.environment)
 E, F, S = VP.engines, VP.fan, VP.surfaces
+FAN_FLOOR = default_config().stage2.fan_floor  # N: least fan thrust of the Eq. 14 model
 ATTAIN_TOL = 1e-5  # N and N m: achieved against an attainable demand
 MIN_CONVERGED = 0.99  # share of attainable cold-start demands met exactly
 BOUND_TOL = 1e-9  # relative slack on the limits (round-off of the clamps)
@@ -57,7 +59,7 @@ def previous_commands(draw: st.DrawFn) -> EffectorState:
 def _attainable_case(prev: EffectorState, target: list[float], fan_active: bool, V: float, dt: float
                      ) -> tuple[tuple[float, float, float], MomentDemand]:
     """The wrench of effector commands drawn inside this period's Eq. 19 windows (attainable)."""
-    wins = effector_windows(VP, prev.as_tuple(), dt, fan_active)
+    wins = effector_windows(VP, prev.as_tuple(), dt, fan_active, FAN_FLOOR)
     u = [w.lo + f * (w.hi - w.lo) for w, f in zip(wins, target, strict=True)]
     Tx, Ty, Tz, l_T, m_T, n_T = effector_wrench(*u[:6], VP.geometry)
     k_l, k_m, k_n = AERO.surface_gains(V)
@@ -73,7 +75,7 @@ def _check_limits(cmd: EffectorState, prev: EffectorState, dt: float, fan_active
         if math.isfinite(RATE[i]):
             assert abs(c[i] - p[i]) <= RATE[i] * dt * (1.0 + BOUND_TOL) + 1e-15, f"rate of command {i}"
     if fan_active:
-        assert c[2] >= F.T_idle - BOUND_TOL
+        assert c[2] >= max(F.T_idle, FAN_FLOOR) - BOUND_TOL
     else:
         assert c[2] == 0.0
 

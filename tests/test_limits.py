@@ -75,6 +75,26 @@ def test_fan_switch_turns_on_at_its_threshold_and_off_below_the_other() -> None:
     assert sw.update(True, math.nan)  # none, not less than none: a zero threshold keeps it on
 
 
+def test_the_allocation_engages_a_fan_at_rest_and_holds_it_while_its_thrust_builds_up() -> None:
+    sw = FanSwitch(on=0.4, off=0.2, hold=0.05)
+    assert not sw.update(True, 0.0)  # at rest and not needed: the engines alone (Eq. 15)
+    assert sw.update(True, 0.0, needed=True, dt=0.02)  # the engines missed: on from zero thrust
+    assert sw.update(True, 0.0, dt=0.02) and sw.update(True, 0.1, dt=0.02)  # held 0.05 s, below off
+    assert not sw.update(True, 0.1, dt=0.02)  # the hold over, still below off: the fan was not needed
+    assert sw.update(True, 0.0, needed=True, dt=0.02)
+    assert sw.update(True, 0.3, dt=0.02) and sw.update(True, 0.3, dt=0.02)  # thrust up: the hysteresis holds it
+    assert sw.update(True, 0.3, needed=True, dt=0.02) and sw.held == 0.0  # a need while on starts no new hold
+    assert not sw.update(False, 0.3, needed=True, dt=0.02) and sw.held == 0.0  # disabled: off, the hold dropped
+    assert not FanSwitch(on=0.4, off=0.2).update(True, 0.0, needed=True, dt=0.02)  # no hold: thresholds only
+
+
+def test_the_fan_model_starts_at_its_floor() -> None:
+    floor = 0.1
+    w = effector_windows(VP, (5.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), DT, True, floor)
+    assert (w[2].lo, w[2].hi) == (max(F.T_idle, floor), F.T_max)
+    assert effector_windows(VP, (5.0, 5.0, 9.0, 0.0, 0.0, 0.0, 0.0, 0.0), DT, False, floor)[2] == Window(0.0, 0.0)
+
+
 def test_a_previous_command_that_is_not_a_number_gives_a_window_about_zero() -> None:
     w = effector_windows(VP, (math.nan,) * 8, DT, True)
     assert (w[3].lo, w[3].hi) == pytest.approx((-E.delta_rate * DT, E.delta_rate * DT))

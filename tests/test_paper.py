@@ -212,6 +212,24 @@ def test_strategy2_raises_alpha_and_keeps_the_fan_off(paper, base):
     assert np.max(np.abs(np.asarray(s2["Plant.delta_F"])[off])) < 1e-9
 
 
+FAN_AT_REST = 0.05  # N: the fan at the cruise rows (both tables print 0)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+@pytest.mark.parametrize(("base", "restart"), [("example1_strategy1", 153.0), ("example1_strategy2", 153.0)])
+def test_the_fan_rests_in_cruise_and_restarts_for_the_deceleration(paper, base, restart):
+    """Tables 2 and 3 at 117 s and 260.2 s: T_F = 0.  The fan restarts from rest when the engines alone
+    miss their demand: at 153 s (10 m/s, decelerating into hover) it carries part of the weight."""
+    res = paper[base]
+    for t in (117.0, 260.2):
+        assert at(res, "Plant.T_F", t) <= FAN_AT_REST, (base, t)
+    assert at(res, "Plant.T_F", restart) > 1.0
+    t = np.asarray(res["time"])
+    cruise = (t > 100.0) & (t < 118.0)
+    assert np.max(np.asarray(res["Plant.T_F"])[cruise]) <= FAN_AT_REST
+
+
 SPLIT_TOL = 1.0  # N: largest |T_L - T_R| where nothing asks for a split (Table 3 at 117 s: 0.04 N)
 BETA_STD_DEG = 0.5  # deg
 

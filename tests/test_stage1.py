@@ -13,11 +13,12 @@ from microraptor.aero import default_aero
 from microraptor.allocation import FlightState, Stage1Allocator, TranslationalDemand
 from microraptor.allocation.config import AllocationConfig, default_config
 from microraptor.allocation.records import Stage1Result
+from microraptor.allocation.stage1 import thrust_for_angles
 from microraptor.params import default_params
 from microraptor.plant import body_wrench, rigid_body_derivative
 
 BALANCE_TOL = 1e-6  # m/s^2: Eq. 2 against the plant's own rigid-body equations
-WIDE_VANE = (math.radians(12.0), math.radians(10.0))  # rad: a thrust cone with a 10 deg vane reach
+WIDE_VANE = (math.radians(12.0), math.radians(20.0))  # rad: a vane reach beyond Ty's 7.8 N range in hover
 RESIDUAL_TOL = 1e-7  # N: Eq. 2 miss of an exact (zero-slack) answer
 SETTLE_CYCLES = 300  # stage-1 cycles for the wind angles to ramp to a new demand
 VP = default_params()
@@ -50,7 +51,8 @@ def _plant_acceleration(state: FlightState, alpha: float, beta: float, mu: float
 )
 def test_eq2_against_plant(V: float, gamma: float, chi: float, Vd: float, chid: float, gd: float,
                            fan_active: bool) -> None:
-    s1 = Stage1Allocator(strategy="strategy1")
+    # the engines may be planned to their full thrust: the fan-off climb at 2.5 m/s needs 50 of their 51 N
+    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(engine_reserve=0.0))
     state = FlightState(V, gamma, chi, 0.0, 0.0, 0.0)
     demand = TranslationalDemand(Vd, chid, gd)
     # the wind angles ramp from the measured ones within their rate window (a bank for a
@@ -126,14 +128,15 @@ def test_vane_side_force_within_the_engines_yaw_balance(V: float) -> None:
     g = VP.geometry
     on, off = Stage1Allocator(strategy="strategy1"), Stage1Allocator(strategy="strategy1",
                                                                      config=_with_stage1(yaw_balance=0.0))
-    assert on.config.stage1.yaw_balance == 1.0  # the data's default
+    k = on.config.stage1.yaw_balance
+    assert k == 2.0  # the data's default: the vane takes at most half the engines' differential
+    T2 = 2.0 * (VP.engines.T_max - on.config.stage1.engine_reserve)
     for _ in range(300):  # 3 s: the bank ramps in at its rate window
         r_on, r_off = on.solve(demand, state), off.solve(demand, state)
-        assert g.d_xf * abs(r_on.Ty_c) <= g.d_yt * r_on.Tx_c + YAW_TOL
+        assert k * g.d_xf * abs(r_on.Ty_c) <= g.d_yt * min(r_on.Tx_c, T2 - r_on.Tx_c) + YAW_TOL
     assert r_on.info.success and r_on.residual <= RESIDUAL_TOL  # still met (bank and sideslip)
-    # without the bound: a side force the engines cannot hold in yaw (by 10 % at 12 m/s, where the
-    # drag needs forward thrust, by far more at low speed)
-    assert g.d_xf * abs(r_off.Ty_c) > 1.05 * g.d_yt * r_off.Tx_c
+    # without the bound: a side force beyond that share of the engines' differential
+    assert k * g.d_xf * abs(r_off.Ty_c) > 1.05 * g.d_yt * r_off.Tx_c
 
 
 def test_yaw_reserve_keeps_forward_thrust_in_a_drag_deceleration() -> None:
@@ -197,10 +200,21 @@ def test_window_follows_the_pitch_attitude_not_alpha() -> None:
 CONE_TOL = 1e-6  # N: the thrust-coupling rows at a converged answer
 
 
-def _cone_excess(s1: Stage1Allocator, r) -> float:  # noqa: ANN001
-    """Largest excess (N) of Tz -+ Ty / tan(vane) over Tx tan(nozzle) (positive: outside the cone)."""
-    nozzle, vane = s1.config.stage1.coupling_angles
-    return r.Tz_c + abs(r.Ty_c) / math.tan(vane) - r.Tx_c * math.tan(nozzle)
+def _cone_excess(s1: Stage1Allocator, r, Tz_prev: float) -> float:  # noqa: ANN001
+    """Largest excess (N) of the thrust coupling (positive: outside), written from Eq. 14.
+
+    The nozzles: Tz <= Tx tan(nozzle) less the running fan's least lift.  The vane: |Ty| <= tan(vane)
+    times the fan's lift beyond the vane's floor, the fan's lift being d_xt / (d_xt + d_xf) of -Tz
+    (the pitch row of Eq. 14 with no pitching moment of the thrust), of the previous cycle's Tz.
+    The yaw balance: k d_xf |Ty| <= d_yt min(Tx, 2 (T_max - reserve) - Tx).
+    """
+    c1, g = s1.config.stage1, s1.params.geometry
+    nozzle, vane = c1.coupling_angles
+    lift = max(-g.d_xt * Tz_prev / (g.d_xt + g.d_xf) - c1.vane_lift_floor, 0.0)
+    T2 = 2.0 * (s1.params.engines.T_max - c1.engine_reserve)
+    return max(r.Tz_c - r.Tx_c * math.tan(nozzle) + s1.config.stage2.fan_floor,
+               abs(r.Ty_c) - lift * math.tan(vane),
+               c1.yaw_balance * g.d_xf * abs(r.Ty_c) - g.d_yt * min(r.Tx_c, T2 - r.Tx_c))
 
 
 @pytest.mark.parametrize(("V", "chid"), [(28.0, 0.0), (20.0, 0.12)])
@@ -214,15 +228,20 @@ def test_thrust_coupling_cone(V: float, chid: float) -> None:
     demand = TranslationalDemand(0.0, chid, 0.0)
     coupled = Stage1Allocator(strategy="strategy1")
     cfg = coupled.config
-    uncoupled = replace(cfg.stage1, coupling_angles=(math.pi / 2,) * 2)
+    uncoupled = replace(cfg.stage1, coupling_angles=(math.pi / 2,) * 2, yaw_balance=0.0)
     free = Stage1Allocator(strategy="strategy1", config=replace(cfg, stage1=uncoupled))
     worst_free = -math.inf
+    Tz_prev = Tz_free = thrust_for_angles(demand, state, 0.0, 0.0, 0.0, coupled.params)[2]
     for _ in range(SETTLE_CYCLES // 3):
         r = coupled.solve(demand, state)
+        excess = _cone_excess(coupled, r, Tz_prev)
         # the first cycles may ramp towards a bank the window cannot reach yet (fallback)
-        assert r.info.fallback or _cone_excess(coupled, r) <= CONE_TOL
-        worst_free = max(worst_free, _cone_excess(coupled, free.solve(demand, state)))
-    assert not r.info.fallback and _cone_excess(coupled, r) <= CONE_TOL
+        assert r.info.fallback or excess <= CONE_TOL
+        Tz_prev = r.Tz_c
+        rf = free.solve(demand, state)
+        worst_free = max(worst_free, _cone_excess(coupled, rf, Tz_free))
+        Tz_free = rf.Tz_c
+    assert not r.info.fallback and excess <= CONE_TOL
     assert worst_free > CONE_TOL
 
 
@@ -235,7 +254,7 @@ LARGE_ANGLE_DEG = 30.0  # sideslip or bank an over-priced miss buys
 
 def _decelerate(w_slack: float | None, **more: float) -> list[Stage1Result]:
     extra = ({} if w_slack is None else {"w_slack": w_slack}) | more
-    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(coupling_angles=WIDE_VANE, **extra))
+    s1 = Stage1Allocator(strategy="strategy1", config=_with_stage1(**({"coupling_angles": WIDE_VANE} | extra)))
     state = FlightState(DECEL_V, 0.0, 0.0, math.radians(5.0), math.radians(2.0), 0.0)
     demand = TranslationalDemand(DECEL_VD, 0.0, 0.0)
     return [s1.solve(demand, state) for _ in range(DECEL_CYCLES)]
@@ -247,9 +266,10 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     Every cycle is an optimiser answer inside the thrust box (no fallback), reported inexact;
     the wind angles stay small; the force is missed by less than doing nothing (m |Vdot|) and
     is really missed (the demand is not attainable at small angles).  The same demand with the
-    miss priced at 1 per N and the yaw balance off buys it back with a large sideslip and bank
-    held by the vane's side force: the price decides.  With the yaw balance on, that side force
-    (with no forward thrust to hold its yawing moment, the yaw reserve off) is not on offer at any price.
+    miss priced at 1 per N, the yaw balance and the vane's reach off, buys it back with a large
+    sideslip and bank held by the vane's side force: the price decides.  With the yaw balance on,
+    that side force (with no forward thrust to hold its yawing moment, the yaw reserve off) is not
+    on offer at any price.
     """
     rs = _decelerate(None)
     assert all(not r.info.fallback and not r.info.success for r in rs)  # usable, and inexact
@@ -259,7 +279,7 @@ def test_unattainable_deceleration_degrades_gracefully() -> None:
     miss = rs[-1].residual
     assert RESIDUAL_TOL < miss < VP.mass.m * abs(DECEL_VD)
     assert miss <= rs[0].residual + RESIDUAL_TOL  # the flare only reduces the miss
-    dear = _decelerate(1.0, yaw_balance=0.0)[-1]
+    dear = _decelerate(1.0, yaw_balance=0.0, coupling_angles=(WIDE_VANE[0], math.pi / 2))[-1]
     assert math.degrees(max(abs(dear.beta_c), abs(dear.mu_c))) > LARGE_ANGLE_DEG
     held = _decelerate(1.0, yaw_reserve_beta=0.0)[-1]  # no forward thrust kept: no side force at all
     assert math.degrees(max(abs(held.beta_c), abs(held.mu_c))) < SMALL_ANGLE_DEG
@@ -312,25 +332,28 @@ def test_the_box_bounds_hold_the_pitch_limit_the_rate_window_and_the_yaw_reserve
 
 
 def test_a_start_point_is_moved_into_the_thrust_cone() -> None:
-    """Tz above the cone (Tz > Tx tan(nozzle)): Ty = 0 and Tz = Tx tan(nozzle); |Ty| beyond the
-    room the cone leaves: Ty = room / cot(vane) with its sign; with the yaw balance, |Ty| at most
-    d_yt Tx / d_xf (the engines' differential thrust can hold the fan's yawing moment)."""
+    """A start outside the coupling rows is moved onto them: Tz above Tx tan(nozzle) less the running
+    fan's floor drops to it; with the yaw balance, |Ty| at most d_yt Tx / (k d_xf), and at most
+    d_yt (T2 - Tx) / (k d_xf) near the engines' plan T2, with its sign; Tx within T2.  (The vane's reach is
+    Ty's box bound, which the start is clipped into before.)"""
     s1 = Stage1Allocator()
-    tan_n, cot_v = s1._coupling()
-    g = s1.params.geometry
+    tan_n = s1._coupling()[0]
+    g, floor, k = s1.params.geometry, s1.config.stage2.fan_floor, s1.config.stage1.yaw_balance
+    T2 = s1.engines_thrust()
+    assert T2 == 2.0 * (s1.params.engines.T_max - s1.config.stage1.engine_reserve)
 
-    def cone(Tx: float, Ty: float, Tz: float) -> tuple[float, float, float]:
-        return tuple(float(v) for v in s1._into_cone(np.array([0.1, 0.2, 0.3, Tx, Ty, Tz]))[3:6])
+    def moved(Tx: float, Ty: float, Tz: float, fan: bool = True) -> tuple[float, float, float]:
+        return tuple(float(v) for v in s1._into_cone(np.array([0.1, 0.2, 0.3, Tx, Ty, Tz]), fan)[3:6])
 
-    assert cone(10.0, 1.0, 10.0 * tan_n + 1.0) == pytest.approx((10.0, 0.0, 10.0 * tan_n), rel=1e-15)
-    Tx, Tz = 10.0, 10.0 * tan_n - 0.01  # room 0.01 N: Ty at most 0.01 / cot_v
-    assert cone(Tx, -3.0, Tz) == pytest.approx((Tx, -0.01 / cot_v, Tz), rel=1e-9)
-    Tx, Tz = 0.5, -20.0  # room enough, but the yaw balance limits |Ty| to d_yt Tx / d_xf
-    assert s1.config.stage1.yaw_balance
-    assert cone(Tx, 4.0, Tz) == pytest.approx((Tx, g.d_yt * Tx / g.d_xf, Tz), rel=1e-12)
-    assert cone(Tx, 0.5 * g.d_yt * Tx / g.d_xf, Tz)[1] == pytest.approx(0.5 * g.d_yt * Tx / g.d_xf, rel=1e-15)
-    Tx, Tz = 10.0, -60.0  # a strong forward thrust: the yaw balance still binds, at d_yt Tx / d_xf
-    assert cone(Tx, -1.5 * g.d_yt * Tx / g.d_xf, Tz) == pytest.approx((Tx, -g.d_yt * Tx / g.d_xf, Tz), rel=1e-12)
+    assert moved(10.0, 0.0, 10.0 * tan_n + 1.0) == pytest.approx((10.0, 0.0, 10.0 * tan_n - floor), rel=1e-15)
+    assert moved(10.0, 0.0, 10.0 * tan_n + 1.0, fan=False) == pytest.approx((10.0, 0.0, 10.0 * tan_n), rel=1e-15)
+    Tx, Tz = 0.5, -20.0  # the yaw balance limits |Ty| to d_yt Tx / (k d_xf)
+    assert moved(Tx, 4.0, Tz) == pytest.approx((Tx, g.d_yt * Tx / (k * g.d_xf), Tz), rel=1e-12)
+    inside = 0.5 * g.d_yt * Tx / (k * g.d_xf)
+    assert moved(Tx, inside, Tz)[1] == pytest.approx(inside, rel=1e-15)
+    Tx = T2 - 0.5  # near the engines' plan: the differential left is T2 - Tx
+    assert moved(Tx, -4.0, Tz) == pytest.approx((Tx, -g.d_yt * 0.5 / (k * g.d_xf), Tz), rel=1e-9)
+    assert moved(T2 + 5.0, 0.0, Tz)[0] == T2
 
 
 def test_a_right_angle_in_the_thrust_cone_leaves_that_bound_out() -> None:
@@ -342,7 +365,7 @@ def test_a_right_angle_in_the_thrust_cone_leaves_that_bound_out() -> None:
     assert Stage1Allocator(config=cfg)._coupling() == [1.0e6, 0.0]  # no nozzle-up limit, no vane limit
     tan_n, cot_v = Stage1Allocator()._coupling()
     assert tan_n == pytest.approx(math.tan(math.radians(12.0)), rel=1e-15)
-    assert cot_v == pytest.approx(1.0 / math.tan(math.radians(5.0)), rel=1e-15)
+    assert cot_v == pytest.approx(1.0 / math.tan(math.radians(9.0)), rel=1e-15)
 
 
 def test_the_lateral_manoeuvre_membership_follows_the_lateral_acceleration() -> None:

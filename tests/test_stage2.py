@@ -415,3 +415,36 @@ def test_moment_channels_flag_what_the_surfaces_cannot_give(fan_active: bool) ->
     r = s2.solve(forces, MomentDemand(50.0, -50.0, 0.0), 20.0, fan_active, prev, dt=1.0)
     assert r.saturated[6:] == (True, True)
     assert r.achieved.l < 50.0 and r.achieved.m > -50.0
+
+
+def test_a_fan_at_rest_restarts_when_the_engines_alone_miss_the_demand() -> None:
+    """The fan idles at zero thrust (fan.T_idle = 0), so its thrust never reaches the switch's
+    threshold by itself: the allocation engages Eq. 14 when Eq. 15 missed the last demand."""
+    from microraptor.allocation import FlightState, TranslationalDemand, TwoStageAllocator
+
+    alloc = TwoStageAllocator(strategy="strategy1")
+    cfg = alloc.config.stage2
+    assert VP.fan.T_idle == 0.0 and cfg.fan_engage_hold > 0.0
+    state = FlightState(V=2.0, gamma=0.0, chi=0.0, alpha=0.0, beta=0.0, mu=0.0)
+    at_rest = EffectorState(6.0, 6.0, 0.0, -1.2, -1.2, 0.0, 0.0, 0.0)
+    demand = TranslationalDemand(0.0, 0.0, 0.0)
+    # a nose-up moment at 2 m/s: the elevator has no authority and Eq. 15 fixes m_T = d_xt Tz
+    nose_up = MomentDemand(0.0, 3.0, 0.0)
+    r1 = alloc.stage1(demand, state, True, at_rest, 0.01)
+    assert not r1.fan_active
+    r2 = alloc.stage2(nose_up)
+    assert r2.commands.T_F == 0.0 and r2.miss() > 0.5  # the engines alone cannot
+    r1 = alloc.stage1(demand, state, True, at_rest, 0.01)  # the fan still at rest
+    assert r1.fan_active
+    r2 = alloc.stage2(nose_up)
+    assert r2.commands.T_F > cfg.fan_floor and r2.achieved.m == pytest.approx(3.0, abs=1e-6)
+    # in cruise, where the wing and the elevator carry it, a fan left at rest goes back to Eq. 15 once
+    # the hold is over (its measured thrust below the off threshold)
+    cruise, quiet = replace(state, V=25.0), MomentDemand(0.0, 0.0, 0.0)
+    held = 2  # cycles of the hold so far (the engagement and the one above)
+    while alloc.stage1(demand, cruise, True, at_rest, 0.01).fan_active:
+        held += 1
+        alloc.stage2(quiet)
+    assert held == pytest.approx(cfg.fan_engage_hold / 0.01, abs=1)
+    r2 = alloc.stage2(quiet)
+    assert not r2.fan_active and r2.miss() <= 1e-7

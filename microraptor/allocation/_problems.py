@@ -23,7 +23,8 @@ from .backends import NLPDefinition
 # Stage 1 parameters before the vehicle data.
 STAGE1_P = ("V", "gamma", "chi", "a_kx", "a_ky", "a_kz", "alpha0", "beta0", "mu0",
             "alpha_balance", "w_alpha1", "w_beta1", "w_mu1", "w_alpha2", "w_beta2", "w_mu2",
-            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "cot_vane", "w_slack", "yaw_balance")
+            "w_Tx", "w_Ty", "w_Tz", "tan_nozzle", "w_slack", "yaw_balance", "fan_on", "T_engines",
+            "fan_floor")
 STAGE1_X = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
 STAGE1_NSLACK = 2 * 3
 
@@ -56,6 +57,16 @@ def eq2_residual(x: Any, prm: Any, vp: Any, aero: Any, ops: Any) -> tuple[Any, A
     return tuple(FT[i] + FA[i] + m * G[i] - m * lhs[i] for i in range(3))  # type: ignore[return-value]
 
 
+def fan_share(geo: Any) -> Any:
+    """The fan's share of the body thrust's lift -Tz (1) where the thrust makes no pitching moment.
+
+    The pitch row of Eq. 14, ``d_xt Z_e + d_xf W = 0`` with ``Tz = Z_e - W`` (engines' and fan's
+    shares), gives ``W = -d_xt Tz / (d_xt + d_xf)``: in hover, where the elevator has no authority,
+    the fan carries this much and the engines the rest (Table 2 at 193.3 s: 24.4 of 48.8 N).
+    """
+    return geo.d_xt / (geo.d_xt + geo.d_xf)
+
+
 @lru_cache(maxsize=8)
 def eq2_function(aero_factory: AeroFactory) -> Any:
     """:func:`eq2_residual` as one CasADi Function ``(x[6], prm[6], vehicle[...]) -> r[3]`` (N).
@@ -80,14 +91,23 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     ``w_slack`` per N: the problem is feasible for every demand inside the box and
     rate window, its answer is the exact one (zero slack) whenever the demand is
     attainable and ``w_slack`` exceeds the Eq. 2 multipliers, and the attainable
-    force with the least L1 miss otherwise.  Two more rows (hard) keep the thrust
-    inside the cone Eq. 14 can make with the nozzles up to ``atan(tan_nozzle)`` and
-    the vane within ``atan(1 / cot_vane)``: ``Tz -+ cot_vane Ty - tan_nozzle Tx <= 0`` (N).
-    Two more (hard, with ``yaw_balance`` = 1) keep the vane's side force within what the
-    engines can hold in yaw: the side force acts ``d_xf`` ahead of the centre of mass and
-    only the engines' forward components, ``d_yt`` out, can oppose it (both are >= 0 with the
-    nozzles in [-90, +15] deg), so ``d_xf |Ty| <= d_yt Tx``.  ``yaw_balance`` = 0 leaves
-    ``Tx >= 0``, which the box holds anyway.
+    force with the least L1 miss otherwise.  Hard rows keep the thrust where Eq. 14
+    can make it (each ``<= 0``, N):
+
+    * the nozzles up to ``atan(tan_nozzle)``: the engines push down only by tilting their
+      forward thrust, less the running fan's least lift ``fan_floor`` (``fan_on`` = 1),
+      ``Tz - tan_nozzle Tx + fan_on fan_floor``;
+    * with ``yaw_balance`` = k >= 1, the vane's side force within 1 / k of what the engines can
+      hold in yaw: it acts ``d_xf`` ahead of the centre of mass and only the engines' forward
+      components ``X_L, X_R`` (each >= 0 with the nozzles in [-90, +15] deg, and together at most
+      ``T_engines``, N: 2 T_max less a reserve), ``d_yt`` out, can oppose it, so
+      ``k d_xf |Ty| <= d_yt Tx`` and ``k d_xf |Ty| <= d_yt (T_engines - Tx)``: near full forward
+      thrust (the strategy-2 hover) the engines have no differential left.  ``yaw_balance`` = 0
+      leaves ``0 <= Tx <= T_engines``.
+
+    The vane's reach, ``|Ty| <= tan(vane) W`` with ``W`` the fan's lift, is not a row: a bound that
+    needs lift to exist is not convex, and the SQP stalled on it; stage 1 sets it as Ty's box bound
+    from the fan's lift of the previous cycle's Tz (:meth:`Stage1Allocator.vane_reach`).
     """
     import casadi as ca
 
@@ -102,19 +122,20 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
     alpha, beta, mu, Tx, Ty, Tz = x
     a0, b0, m0, abal = pr[6:10]
     w = pr[10:19]
-    tan_n, cot_v, w_slack, yaw_bal = pr[19:23]
+    tan_n, w_slack, yaw_bal, fan_on, T2, fan_floor = pr[19:25]
     ep, en = [E[i] for i in range(3)], [E[3 + i] for i in range(3)]
     f = (w[0] * (alpha - a0) ** 2 + w[1] * (beta - b0) ** 2 + w[2] * (mu - m0) ** 2
          + w[3] * (alpha - abal) ** 2 + w[4] * beta ** 2 + w[5] * mu ** 2
          + w[6] * Tx ** 2 + w[7] * Ty ** 2 + w[8] * Tz ** 2
          + w_slack * sum(ep[i] + en[i] for i in range(3)))
     geo = vp.geometry
-    cone = [Tz + cot_v * Ty - tan_n * Tx, Tz - cot_v * Ty - tan_n * Tx,
-            yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx, -yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx]
+    rows = [Tz - tan_n * Tx + fan_on * fan_floor,
+            yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx, -yaw_bal * geo.d_xf * Ty - geo.d_yt * Tx,
+            yaw_bal * geo.d_xf * Ty - geo.d_yt * (T2 - Tx), -yaw_bal * geo.d_xf * Ty - geo.d_yt * (T2 - Tx)]
     eq2 = [r - a + b for r, a, b in zip(eq2_residual(x, pr, vp, aero, ops), ep, en, strict=True)]
-    g = ca.vertcat(*eq2, *cone)
+    g = ca.vertcat(*eq2, *rows)
     return NLPDefinition("stage1", ca.vertcat(X, E), ca.vertcat(P, *psyms), f, g,
-                         (0.0,) * 3 + (-INF,) * 4, (0.0,) * 7)
+                         (0.0,) * 3 + (-INF,) * len(rows), (0.0,) * (3 + len(rows)))
 
 
 def _stage2_common(ca: Any) -> tuple[Any, list[Any], Any, list[Any]]:

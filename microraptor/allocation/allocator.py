@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 from ..aero import AeroFactory, default_aero
 from ..errors import InputError
 from ..params import VehicleParams, default_params
+from ._common import EXACT_TOL
 from .config import AllocationConfig, default_config
 from .limits import FanSwitch
 from .records import (
@@ -72,14 +73,16 @@ class TwoStageAllocator:
                                   self.alpha_balance, self.aero_factory)
         self.s2 = Stage2Allocator(self.params, self.config, self.strategy, self.backend, self.aero_factory)
         c = self.config.stage2
-        self.fan = FanSwitch(c.fan_on_threshold, c.fan_off_threshold)
+        self.fan = FanSwitch(c.fan_on_threshold, c.fan_off_threshold, c.fan_engage_hold)
+        self._engines_short = False  # the last cycle's Eq. 15 answer missed its demand
         self._pending: tuple[Stage1Result, FlightState, EffectorState, float] | None = None
 
     def reset(self) -> None:
         """Forget every previous command, warm start and self-correction."""
         self.s1.reset()
         self.s2.reset()
-        self.fan.active = False
+        self.fan.active, self.fan.held = False, 0.0
+        self._engines_short = False
         self._pending = None
 
     def solver_summary(self) -> str:
@@ -100,9 +103,10 @@ class TwoStageAllocator:
 
     def stage1(self, demand: TranslationalDemand, state: FlightState, fan_enable: bool,
                measured: EffectorState, dt: float) -> Stage1Result:
-        """First half of a cycle: the fan-model switch (hysteresis) and the stage-1 solve."""
+        """First half of a cycle: the fan-model switch (hysteresis, and the engines' last miss) and
+        the stage-1 solve."""
         _check_dt(dt)
-        active = self.fan.update(bool(fan_enable), measured.T_F)
+        active = self.fan.update(bool(fan_enable), measured.T_F, self._engines_short, dt)
         r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt)
         self._pending = (r1, state, measured, dt)
         return r1
@@ -113,8 +117,10 @@ class TwoStageAllocator:
             raise InputError("TwoStageAllocator.stage2 called before stage1 in this cycle")
         r1, state, measured, dt = self._pending
         self._pending = None
-        return self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
-                             r1.memberships)
+        r2 = self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
+                           r1.memberships)
+        self._engines_short = not r2.fan_active and r2.miss() > EXACT_TOL
+        return r2
 
     def step(self, demand: TranslationalDemand, moments: MomentDemand, state: FlightState,
              fan_enable: bool, measured: EffectorState, dt: float) -> AllocationResult:

@@ -100,19 +100,24 @@ class Stage1Config:
     # gamma_k + alpha (alpha_0 shifted by the frame's change of gamma_k); 0: to alpha itself.
     pitch_referenced: float = 0.0
     # Usable nozzle-up and vane angles (rad) of the stage-1 thrust coupling: with the engines
-    # within [delta_min, nozzle] and the fan vane within +-vane, Tz + |Ty| / tan(vane) <=
-    # Tx tan(nozzle) (Eq. 14: the engines push down only as much as they push forward, the fan
-    # pushes sideways only as much as it lifts).  pi/2 for either leaves that bound out.
+    # within [delta_min, nozzle] and the fan vane within +-vane, Tz <= Tx tan(nozzle) and
+    # |Ty| <= tan(vane) (W - vane_lift_floor), W the fan's lift (Eq. 14: the engines push down only
+    # as much as they push forward, the fan pushes sideways only as much as it lifts).  pi/2 for
+    # either leaves that bound out.
     coupling_angles: tuple[float, float] = (math.pi / 2, math.pi / 2)
     # Exact L1 penalty (per N) on the elastic slacks of Eq. 2: the missed force of an
     # unattainable demand; zero slack whenever the demand is attainable (larger than the multipliers).
     w_slack: float = 1.0
-    # 1: the vane's side force is limited to what the engines' forward thrust holds in yaw,
-    # d_xf |Ty| <= d_yt Tx; 0: no such bound.
+    # k >= 1: the vane's side force is limited to 1 / k of what the engines' forward thrust holds in
+    # yaw, k d_xf |Ty| <= d_yt Tx (the rest is left for the moments); 0: no such bound.
     yaw_balance: float = 0.0
     # Yaw reserve (rad): stage 1 keeps Tx >= q S b |Cn_beta| beta / d_yt, the forward thrust whose
     # differential holds this much sideslip against the airframe's directional moment; 0: none.
     yaw_reserve_beta: float = 0.0
+    # Thrust (N) each engine keeps free of stage 1's plan, for the differential the moments need.
+    engine_reserve: float = 0.0
+    # Fan lift (N) the vane's side force leaves out: stage 1 asks |Ty| <= tan(vane) (W - floor).
+    vane_lift_floor: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,13 @@ class Stage2Config:
     # low thrust; it falls as 1 / (1 + (T / nozzle_pairing_thrust)^2) with the mean engine thrust T.
     nozzle_pairing: float = 0.0
     nozzle_pairing_thrust: float = 8.0
+    # Time (s) the fan model stays on once the allocation has engaged it (the engines alone missed
+    # their demand), while the fan's thrust builds up from rest; 0: only the thresholds switch it.
+    fan_engage_hold: float = 0.0
+    # Least fan thrust (N) of the Eq. 14 model: at zero thrust the fan's columns of the Eq. 14
+    # Jacobian vanish with the vane's, and the SQP stalls there; below ``fan_off_threshold``,
+    # so a fan the allocation leaves at this floor still switches to Eq. 15.
+    fan_floor: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -245,8 +257,12 @@ TUNABLES: tuple[Tunable, ...] = (
     _t("stage1.yaw_reserve_beta", "yaw_reserve_beta", None, "rad",
        "sideslip the engines' forward-thrust reserve holds in yaw (0: no reserve)", toml="yaw_reserve_beta_deg",
        **_DEG_KW),
+    _t("stage1.engine_reserve", "engine_reserve", None, "N",
+       "thrust each engine keeps free of stage 1's plan, for the moments"),
+    _t("stage1.vane_lift_floor", "vane_lift_floor", None, "N",
+       "fan lift the vane's side force leaves out in stage 1's vane bound"),
     _t("stage1.yaw_balance", "yaw_balance", None, "1",
-       "1: vane side force within the engines' yaw balance, d_xf |Ty| <= d_yt Tx", switch=True),
+       "vane side force within 1 / yaw_balance of the engines' yaw balance, d_xf |Ty| <= d_yt Tx (0: none)"),
     *(_t(f"stage1.correction.S{i + 1}", "correction", i, "1", f"Eq. 11 correction factor of group S{i + 1}")
       for i in range(3)),
     *(_t(f"stage2.correction.{g}", "correction", i, "1", f"stage-2 correction factor of group {i + 1}")
@@ -264,6 +280,9 @@ TUNABLES: tuple[Tunable, ...] = (
        "price of a moment slack (per N m) over a force slack (per N)"),
     _t("stage2.fan_on_threshold", "fan_on_threshold", None, "N", "fan model on above this thrust"),
     _t("stage2.fan_off_threshold", "fan_off_threshold", None, "N", "fan model off below this"),
+    _t("stage2.fan_engage_hold", "fan_engage_hold", None, "s",
+       "fan model held on this long once the engines alone missed their demand"),
+    _t("stage2.fan_floor", "fan_floor", None, "N", "least fan thrust of the fan-on (Eq. 14) model"),
     _t("stage2.gain_eps", "gain_eps", None, "N.m", "Eq. 20 regularisation near V = 0 (per rad)"),
     _t("stage2.nozzle_pairing", "nozzle_pairing", None, "1",
        "weight of (delta_L - delta_R)^2 over the nozzle weights (0: Eq. 18 alone)"),
@@ -358,10 +377,20 @@ def _validate(cfg: AllocationConfig) -> None:
         raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
     if any(not 0.0 < a <= math.pi / 2 for a in stage1.coupling_angles):
         raise ParameterError("stage1.coupling_angles: need two angles in (0, 90] deg")
+    if not (stage1.yaw_balance == 0.0 or 1.0 <= stage1.yaw_balance < math.inf):
+        raise ParameterError("stage1.yaw_balance must be 0 (no bound) or a finite factor >= 1")
+    if not (math.isfinite(stage1.vane_lift_floor) and stage1.vane_lift_floor >= 0.0):
+        raise ParameterError("stage1.vane_lift_floor must be a finite thrust >= 0 N")
+    if not (math.isfinite(stage1.engine_reserve) and stage1.engine_reserve >= 0.0):
+        raise ParameterError("stage1.engine_reserve must be a finite thrust >= 0 N")
     if stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
         raise ParameterError("stage2: need 0 <= fan_off_threshold <= fan_on_threshold")
+    if not (0.0 <= stage2.fan_floor < stage2.fan_off_threshold or stage2.fan_floor == stage2.fan_off_threshold == 0.0):
+        raise ParameterError("stage2: need 0 <= fan_floor < fan_off_threshold (or both 0)")
+    if not (math.isfinite(stage2.fan_engage_hold) and stage2.fan_engage_hold >= 0.0):
+        raise ParameterError("stage2.fan_engage_hold must be a finite time >= 0 s")
     if not (cfg.self_correction.factor >= 1.0 and cfg.self_correction.cap >= 1.0
             and cfg.self_correction.tau > 0.0):
         raise ParameterError("self_correction: need factor >= 1, cap >= 1, tau > 0")

@@ -43,11 +43,12 @@ def rate_window(prev: float, lo: float, hi: float, rate: float, dt: float) -> Wi
     return Window(a, b)
 
 
-def effector_windows(vp: VehicleParams, prev: tuple[float, ...], dt: float, fan_active: bool
-                     ) -> tuple[Window, ...]:
+def effector_windows(vp: VehicleParams, prev: tuple[float, ...], dt: float, fan_active: bool,
+                     fan_floor: float = 0.0) -> tuple[Window, ...]:
     """Position-and-rate windows of the eight commands (order of ``EFFECTOR_NAMES``).
 
     Thrusts have no rate limit (the actuator lag is not a limit); with the fan
+    active its thrust starts at ``max(fan.T_idle, fan_floor)`` (N), with the fan
     inactive its thrust window is {0} and its vane is driven toward 0.  The
     aileron and elevator channels each get half the surface rate, so every mix
     of the two keeps each of the four surfaces inside its own rate limit.
@@ -55,7 +56,7 @@ def effector_windows(vp: VehicleParams, prev: tuple[float, ...], dt: float, fan_
     e, f, s = vp.engines, vp.fan, vp.surfaces
     inf = math.inf
     if fan_active:
-        wF = rate_window(prev[2], f.T_idle, f.T_max, inf, dt)
+        wF = rate_window(prev[2], min(max(f.T_idle, fan_floor), f.T_max), f.T_max, inf, dt)
         wdF = rate_window(prev[5], -f.vane_max, f.vane_max, f.vane_rate, dt)
     else:
         wF = Window(0.0, 0.0)
@@ -103,18 +104,29 @@ def surface_handoff(l_res: float, m_res: float, k_l: float, k_m: float, w_a: Win
 class FanSwitch:
     """Hysteretic choice between the Eq. 14 (fan on) and Eq. 15 (fan off) models.
 
-    Active once the fan is enabled and its measured thrust reaches ``on`` (N);
-    inactive as soon as it is disabled or its thrust drops below ``off`` (N).
+    Active once the fan is enabled and its measured thrust reaches ``on`` (N), or as soon as
+    the allocation needs it: the engines alone (Eq. 15) missed the last cycle's demand.  A fan
+    idling at zero thrust so re-engages from rest, and the engagement holds for ``hold`` (s)
+    while its thrust builds up.  Inactive as soon as it is disabled, or once its thrust is
+    below ``off`` (N) after the hold.
     """
 
     on: float
     off: float
+    hold: float = 0.0
     active: bool = False
+    held: float = 0.0  # s of the engagement hold still to run
 
-    def update(self, enabled: bool, T_F_measured: float) -> bool:
+    def update(self, enabled: bool, T_F_measured: float, needed: bool = False, dt: float = 0.0) -> bool:
         T = T_F_measured if math.isfinite(T_F_measured) else 0.0
         if not enabled:
-            self.active = False
+            self.active, self.held = False, 0.0
+            return False
+        if needed and not self.active:
+            self.held = self.hold
+        if self.held > 0.0:
+            self.held = max(self.held - dt, 0.0)
+            self.active = True
         elif self.active:
             self.active = T >= self.off
         else:

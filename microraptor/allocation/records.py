@@ -145,6 +145,13 @@ class Stage1Result:
     info: SolveInfo
 
 
+def wrench_miss(achieved: Wrench, demand: Wrench, forces: bool | None = None) -> float:
+    """Largest component of ``achieved - demand`` in magnitude: among the forces (N, ``forces=True``),
+    the moments (N m, ``False``) or all six (None)."""
+    pick = slice(0, 6) if forces is None else (slice(0, 3) if forces else slice(3, 6))
+    return max(abs(a - b) for a, b in zip(achieved.as_tuple()[pick], demand.as_tuple()[pick], strict=True))
+
+
 @dataclass(frozen=True)
 class Stage2Result:
     """Stage 2 output: effector commands and what they achieve (Eq. 14/15, 17-20)."""
@@ -162,6 +169,11 @@ class Stage2Result:
     @property
     def any_saturated(self) -> bool:
         return any(self.saturated)
+
+    def miss(self, forces: bool | None = None) -> float:
+        """Largest difference between the achieved and the demanded wrench: of its forces (N,
+        ``forces=True``), of its moments (N m, ``False``) or of either (None)."""
+        return wrench_miss(self.achieved, self.demand, forces)
 
 
 @dataclass(frozen=True)
@@ -182,5 +194,5 @@ def field_names(cls: type) -> tuple[str, ...]:
 
 __all__ = [
     "EFFECTOR_NAMES", "TranslationalDemand", "MomentDemand", "FlightState", "EffectorState", "Wrench",
-    "SolveInfo", "Stage1Result", "Stage2Result", "AllocationResult", "field_names",
+    "SolveInfo", "Stage1Result", "Stage2Result", "AllocationResult", "field_names", "wrench_miss",
 ]

@@ -25,12 +25,13 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from . import ahp
 from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
-from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, stage1_nlp
+from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, fan_share, stage1_nlp
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
 
 INF = math.inf
+STEADY_REACH_ROUNDS = 8  # rounds of the vane's reach in the steady optimum (2-3 suffice)
 
 
 def thrust_for_angles(demand: TranslationalDemand, state: FlightState, alpha: float, beta: float,
@@ -141,44 +142,72 @@ class Stage1Allocator:
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
     def _coupling(self) -> list[float]:
-        """``tan_nozzle, cot_vane`` of the thrust cone (a right angle leaves its bound out)."""
+        """``tan_nozzle, cot_vane`` of the thrust coupling (a right angle leaves its bound out)."""
         big = 1.0e6  # N per N: a bound that never binds
         n, v = self.config.stage1.coupling_angles
         return [big if n >= math.pi / 2 else math.tan(n), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
 
-    def _into_cone(self, x: np.ndarray) -> np.ndarray:
-        """``x`` with its thrust moved into the coupling cone (a feasible start, N).
+    def engines_thrust(self) -> float:
+        """Forward thrust (N) of both engines the yaw balance counts up to: ``2 (T_max - stage1.engine_reserve)``.
 
-        |Ty| shrinks first; if Tz alone is outside, Ty = 0 and Tz drops to ``Tx tan(nozzle)``.
+        The reserve keeps each engine's differential for the yawing moments the attitude asks
+        (the strategy-2 hover, where the engines carry the weight; Table 3: 24.5 and 24.2 of 25.5 N).
         """
-        tan_n, cot_v = self._coupling()
+        e = self.params.engines
+        return 2.0 * max(e.T_max - self.config.stage1.engine_reserve, 0.0)
+
+    def vane_reach(self, Tz: float, fan_active: bool) -> float:
+        """Largest |Ty| (N) stage 1 asks of the vane with the body thrust ``Tz`` (N, down positive).
+
+        ``tan(vane) max(W - stage1.vane_lift_floor, 0)`` with ``W = -fan_share Tz`` the fan's lift
+        (:func:`~._problems.fan_share`): the vane tilts only the lift the fan carries, and at a few
+        tenths of a newton of it its angle ``asin(Ty / T_F)`` swings stop to stop for a few
+        hundredths of a newton.  0 with the fan inactive; unbounded with the vane's angle at 90 deg.
+        """
+        vane = self.config.stage1.coupling_angles[1]
+        if not fan_active:
+            return 0.0
+        if vane >= math.pi / 2:
+            return math.inf
+        W = -fan_share(self.params.geometry) * Tz
+        return math.tan(vane) * max(W - self.config.stage1.vane_lift_floor, 0.0) if math.isfinite(W) else 0.0
+
+    def _into_cone(self, x: np.ndarray, fan_active: bool = True) -> np.ndarray:
+        """``x`` with its thrust moved inside the coupling rows of :func:`stage1_nlp` (a start, N).
+
+        Tx comes within the engines' plan, Tz drops to what the nozzles allow, then |Ty| shrinks
+        to the yaw balance.
+        """
+        tan_n = self._coupling()[0]
+        g, T2 = self.params.geometry, self.engines_thrust()
         Tx, Ty, Tz = (float(v) for v in x[3:6])
-        room = tan_n * Tx - Tz
-        if room < 0.0:
-            Ty, Tz = 0.0, tan_n * Tx
-        elif cot_v * abs(Ty) > room:
-            Ty = math.copysign(room / cot_v, Ty)
-        g = self.params.geometry
-        if self.config.stage1.yaw_balance and g.d_xf * abs(Ty) > g.d_yt * Tx:
-            Ty = math.copysign(g.d_yt * max(Tx, 0.0) / g.d_xf, Ty)
+        Tx = min(Tx, T2)
+        Tz = min(Tz, tan_n * Tx - (self.config.stage2.fan_floor if fan_active else 0.0))
+        k = self.config.stage1.yaw_balance
+        hold = g.d_yt * max(min(Tx, T2 - Tx), 0.0) / (g.d_xf * k) if k else math.inf  # N: held in yaw
+        if abs(Ty) > hold:
+            Ty = math.copysign(hold, Ty)
         out = x.copy()
         out[3:6] = (Tx, Ty, Tz)
         return out
 
     def _bounds(self, fan_active: bool, gamma_k: float, window: tuple[tuple[float, float, float], float] | None,
-                V: float) -> tuple[np.ndarray, np.ndarray]:
+                V: float, Tz_ref: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
 
         ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
         about the previous command (rad, s).  Where the window and the static bounds
         (pitch limit) do not meet, the static bound wins and the window collapses
         onto its nearest end.  At airspeed ``V`` (m/s) Tx starts at :meth:`yaw_reserve`
-        (within the thrust box).
+        (within the thrust box).  With ``Tz_ref`` (N, the previous command's Tz) |Ty| is
+        within :meth:`vane_reach` of it.
         """
         c = self.config.stage1
         lo, hi = thrust_box(self.params, fan_active)
+        reach = self.vane_reach(Tz_ref, fan_active) if Tz_ref is not None else math.inf
         # Tx from the yaw reserve (>= 0, so never below the box's lower Tx, which is <= 0) up to the box's end
-        lo = (min(self.yaw_reserve(V), hi[0]), lo[1], lo[2])
+        lo = (min(self.yaw_reserve(V), hi[0]), max(lo[1], -reach), lo[2])
+        hi = (hi[0], min(hi[1], reach), hi[2])
         # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
         s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
         s_hi = [min(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
@@ -227,17 +256,18 @@ class Stage1Allocator:
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
-                            self._coupling(), [self.config.stage1.w_slack, self.config.stage1.yaw_balance],
-                            self._pvec])
+                            self._coupling()[:1], [self.config.stage1.w_slack, self.config.stage1.yaw_balance,
+                                                   1.0 if fan_active else 0.0, self.engines_thrust(),
+                                                   self.config.stage2.fan_floor], self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
-        lbx, ubx = bounds if bounds is not None else self._bounds(
-            fan_active, gk, None if dt is None else (angles0, dt), state.V)
         if x0 is None:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
                                                         self.aero_factory)])
         x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
-        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]))
+        lbx, ubx = bounds if bounds is not None else self._bounds(
+            fan_active, gk, None if dt is None else (angles0, dt), state.V, float(x0[5]))
+        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]), fan_active)
         r = self._eq2(x0, demand_p)
         x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
         if lam_x0 is not None and lam_x0.size != x0.size:
@@ -274,18 +304,28 @@ class Stage1Allocator:
         """Fixed point of the cycle-to-cycle iteration: Eq. 7 without the S1 (change) term.
 
         At a fixed point alpha = alpha_0 (and so on), so the S1 term and its
-        gradient vanish and the KKT conditions are those of the problem without it.
+        gradient vanish and the KKT conditions are those of the problem without it;
+        the vane's reach is that of the answer's own Tz (a few rounds of the reach).
         """
         mem = self.memberships(demand, state) if memberships is None else memberships
         w = self.weights(mem).copy()
         w[:3] = 0.0
+        gk = self.eq2_parameters(demand, state)[1]
+        Tz_ref: float | None = None
         best: NLPSolution | None = None
-        for a0 in (state.alpha, 0.0, 0.35, 0.7, 1.05, 1.4):
-            sol = self.solve_raw(demand, state, w, (a0, state.beta, state.mu), fan_active)
-            if sol.success and (best is None or sol.f < best.f):
-                best = sol
-        if best is None:
-            raise RuntimeError("stage 1 steady optimum: no start converged")
+        for _ in range(STEADY_REACH_ROUNDS):
+            best = None
+            for a0 in (state.alpha, 0.0, 0.35, 0.7, 1.05, 1.4):
+                bounds = None if Tz_ref is None else self._bounds(fan_active, gk, None, state.V, Tz_ref)
+                sol = self.solve_raw(demand, state, w, (a0, state.beta, state.mu), fan_active, bounds=bounds)
+                if sol.success and (best is None or sol.f < best.f):
+                    best = sol
+            if best is None:
+                raise RuntimeError("stage 1 steady optimum: no start converged")
+            if Tz_ref is not None and abs(float(best.x[5]) - Tz_ref) <= 1e-9 * (1.0 + abs(Tz_ref)):
+                break
+            Tz_ref = float(best.x[5])
+        assert best is not None
         return best
 
     def solve(self, demand: TranslationalDemand, state: FlightState, fan_active: bool = True,
@@ -308,7 +348,9 @@ class Stage1Allocator:
             # alpha_0 of the same pitch attitude in this cycle's frame
             angles0 = (angles0[0] + self._gk_prev - gk, angles0[1], angles0[2])
         self._gk_prev = gk
-        window = self._bounds(fan_active, gk, (angles0, dt), state.V)
+        # the vane's reach from the last command's Tz (the first cycle: the thrust that meets Eq. 2 at angles0)
+        Tz_ref = prev.Tz_c if prev else thrust_for_angles(demand, state, *angles0, self.params, self.aero_factory)[2]
+        window = self._bounds(fan_active, gk, (angles0, dt), state.V, Tz_ref)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
                              bounds=window, demand_p=dp)
         ok = self._acceptable(sol, *window, allow_stall=False)
@@ -331,7 +373,7 @@ class Stage1Allocator:
             T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
             if not all(math.isfinite(v) for v in T):
                 T = prev_T(prev)
-            x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]))  # fan off: the box's Ty is 0
+            x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]), fan_active)  # fan off: Ty = 0
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)

@@ -35,7 +35,7 @@ from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Strategy, default_config
 from .limits import Window, effector_windows, moment_range, surface_handoff
-from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench
+from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench, wrench_miss
 
 INF = math.inf
 SAT_TOL = 1e-9
@@ -122,7 +122,7 @@ class Stage2Allocator:
         vp, cfg = self.params, self.config.stage2
         prev = self.previous or measured or EffectorState()
         prev_t = prev.as_tuple()
-        wins = effector_windows(vp, prev_t, dt, fan_active)
+        wins = effector_windows(vp, prev_t, dt, fan_active, cfg.fan_floor)
         Vs = V if math.isfinite(V) else 0.0
         k_l, k_m, k_n = self._aero.surface_gains(Vs)
         l_c, m_c, n_c = (v if math.isfinite(v) else 0.0 for v in (moments.l_c, moments.m_c, moments.n_c))
@@ -171,8 +171,7 @@ class Stage2Allocator:
         # reach, or an idle-thrust corner where a nozzle's multiplier exceeds w_slack) is a usable
         # command, not a success
         demand = Wrench(Txd, Tyd, Tzd, l_c, m_c, n_c)
-        miss = max(abs(a - b) for a, b in zip(achieved.as_tuple(), demand.as_tuple(), strict=True))
-        exact = ok and bool(sol.success) and miss <= EXACT_TOL
+        exact = ok and bool(sol.success) and wrench_miss(achieved, demand) <= EXACT_TOL
         info = SolveInfo(self.backend, exact, sol.status, sol.iterations, sol.solve_time, not ok)
         return Stage2Result(commands, demand, achieved, sat, mr,
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
