@@ -179,6 +179,8 @@ ALLOCATOR_DIAGNOSTICS: tuple[Signal, ...] = (
     _s("l_ach", "N.m", "rolling moment achieved by the commands (thrust vector + surfaces), body"),
     _s("m_ach", "N.m", "pitching moment achieved by the commands (thrust vector + surfaces), body"),
     _s("n_ach", "N.m", "yawing moment achieved by the commands (thrust vector + surfaces), body"),
+    _s("stage2_force_miss", "N", "largest |achieved - demanded| of the stage-2 force components (0: met)"),
+    _s("stage2_moment_miss", "N.m", "largest |achieved - demanded| of the stage-2 moment components (0: met)"),
 )
 
 

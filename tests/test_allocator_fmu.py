@@ -70,7 +70,8 @@ def _core(n: int = N) -> np.ndarray:
         c = r2.commands.as_tuple()
         mask = sum(1 << i for i, s in enumerate(r2.saturated) if s)
         diag = [r1.info.success, r1.info.fallback, r1.info.iterations, r2.info.success, r2.info.fallback,
-                r2.info.iterations, r2.fan_active, mask, *r2.achieved.as_tuple()]
+                r2.info.iterations, r2.fan_active, mask, *r2.achieved.as_tuple(), r2.miss(forces=True),
+                r2.miss(forces=False)]
         rows.append([r1.alpha_c, r1.beta_c, r1.mu_c, r1.Tx_c, r1.Ty_c, r1.Tz_c, *c, *diag])
     return np.array(rows, dtype=float)
 

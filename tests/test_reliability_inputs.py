@@ -345,13 +345,31 @@ def test_100000_connections_load_in_seconds(tmp_path: Path) -> None:
     assert "(2 components, 100000 connections)" in proc.stdout
 
 
+def _output_columns(ssp: Path, scratch: Path) -> int:
+    """Time and every output of the archive's FMUs: what a run records by default."""
+    import zipfile
+
+    from fmpy import read_model_description
+
+    n = 1
+    with zipfile.ZipFile(ssp) as z:
+        for name in z.namelist():
+            if name.endswith(".fmu"):
+                fmu = Path(z.extract(name, scratch))
+                n += sum(v.causality == "output" for v in read_model_description(str(fmu)).modelVariables)
+    return n
+
+
 @pytest.mark.parametrize(("args", "reason"), [
     (["--stop-time", "1e9", "--step-size", "1e-6"], "the run would take 1e+15 steps of 1e-06 s (more than 1e+08)"),
-    (["--stop-time", "9e5"], "the run would record about 181 GB (9e+07 rows of 84 columns"),
+    # 9e7 rows of time and every output, 24 bytes each as CSV text
+    (["--stop-time", "9e5"], "the run would record about {gb:.3g} GB (9e+07 rows of {n} columns"),
 ])
 def test_a_run_too_large_is_refused_with_its_numbers(scenario_ssp: Path, tmp_path: Path, args: list[str],
                                                       reason: str) -> None:
     line = one_error_line(cli(["run", str(scenario_ssp), *args, "--no-progress"], tmp_path, RUN))
+    n = _output_columns(scenario_ssp, tmp_path / "fmus") if "{n}" in reason else 0
+    reason = reason.format(gb=(9e7 + 1) * n * 24 / 1e9, n=n)
     assert reason in line and "--force" in line, line
 
 

@@ -78,6 +78,7 @@ def allocator_outputs(result: AllocationResult) -> dict[str, float | int | bool]
         "stage2_iterations": int(r2.info.iterations), "stage2_solve_time": float(r2.info.solve_time),
         "fan_model_on": bool(r2.fan_active), "saturation_mask": int(mask),
         "Tx_ach": a.Tx, "Ty_ach": a.Ty, "Tz_ach": a.Tz, "l_ach": a.l, "m_ach": a.m, "n_ach": a.n,
+        "stage2_force_miss": r2.miss(forces=True), "stage2_moment_miss": r2.miss(forces=False),
     }
 
 

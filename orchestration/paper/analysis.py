@@ -123,10 +123,15 @@ def compare_table(res: np.ndarray, key: str) -> tuple[str, list[dict[str, Any]]]
 VANE_STOP_MARGIN = 0.1 / DEG  # rad: the vane is "on its stop" within 0.1 deg of it
 
 
+MET_TOL = 1e-7  # N, N m: a stage-2 demand met (the allocator's own tolerance of an exact answer)
+
+
 def allocation_health(res: np.ndarray) -> dict[str, float]:
-    """Shares of the run's cycles (%): the vane on its stop, stage 2 missing its demand, a solver
-    that failed (a stage that fell back to its last feasible command), and stage 1 asking for more
-    side force than the vane makes at the fan's measured thrust."""
+    """Shares of the run's cycles (%): the vane on its stop; stage 2 missing its demand (the achieved
+    wrench off the demanded one by more than ``MET_TOL``); a solver status not OK (a stage that fell
+    back to its last feasible command, or a stage-2 solve that stalled short of convergence at a point
+    that meets the demand); and stage 1 asking for more side force than the vane makes at the fan's
+    measured thrust."""
     n = max(len(res), 1)
     lim = _limits()
     vane = np.abs(np.asarray(res["Plant.delta_F"])) >= lim.vane - VANE_STOP_MARGIN
@@ -135,9 +140,14 @@ def allocation_health(res: np.ndarray) -> dict[str, float]:
         return 100.0 * float(np.count_nonzero(mask)) / n
 
     names = res.dtype.names or ()
-    unmet = (~np.asarray(res["Allocator.stage2_success"], bool) if "Allocator.stage2_success" in names
-             else np.zeros(n, bool))
-    failed = np.zeros(n, bool)
+    converged = (np.asarray(res["Allocator.stage2_success"], bool) if "Allocator.stage2_success" in names
+                 else np.ones(n, bool))
+    if "Allocator.stage2_force_miss" in names:
+        unmet = ((np.asarray(res["Allocator.stage2_force_miss"]) > MET_TOL)
+                 | (np.asarray(res["Allocator.stage2_moment_miss"]) > MET_TOL))
+    else:  # results of an allocator without the miss outputs: its success flag says both
+        unmet = ~converged
+    failed = ~converged & ~unmet
     for col in ("Allocator.stage1_fallback", "Allocator.stage2_fallback"):
         if col in names:
             failed |= np.asarray(res[col], bool)

@@ -44,7 +44,7 @@ def report(results: dict[str, np.ndarray], summaries: dict[str, dict[str, Any]],
                      f"{s.get('wall', float('nan')):.1f} s" if s else "-", status])
     lines += [md_table(["variant", "what", "position error RMS (m)", "max (m)", "at t (s)",
                          "commands beyond a limit", "vane on its stop (%)", "stage 2 unmet (%)",
-                         "solver failed (%)", "wall time", "run"], rows), ""]
+                         "solver status not OK (%)", "wall time", "run"], rows), ""]
     for key, base, title in (("table2", "example1_strategy1", "Table 2: strategy 1"),
                              ("table3", "example1_strategy2", "Table 3: strategy 2")):
         lines += _example1_table_section(results, a, key, base, title)
