@@ -553,3 +553,32 @@ def test_self_correction_sees_the_forward_and_vertical_thrust_when_they_have_ran
     s1 = Stage1Allocator(config=config_from_dict(doc))
     r = s1.solve(TranslationalDemand(0.0, 0.0, 0.0), FlightState(15.0, 0.0, 0.0, 0.05, 0.0, 0.0))
     assert r.Tx_c > 1.0 and r.Tz_c < -1.0 and abs(r.Ty_c) < 1.0 and sorted(r.out_of_range) == ["Tx", "Tz"]
+
+
+def test_the_nozzle_coupling_follows_the_nozzles_reach_this_cycle() -> None:
+    """A dive at 25 m/s asks for a downward thrust (Tz > 0) the nozzles make by swinging up: with them
+    able to reach 2 deg this cycle (their rate window), stage 1 asks at most Tx tan(2 deg) less the running
+    fan's floor and meets the rest of Eq. 2 otherwise; the allocator takes the reach from stage 2's window."""
+    from microraptor.allocation import EffectorState, MomentDemand, TwoStageAllocator
+
+    state, demand = FlightState(25.0, 0.0, 0.0, 0.05, 0.0, 0.0), TranslationalDemand(0.5, 0.0, -0.3)
+    free, held = Stage1Allocator(strategy="strategy1"), Stage1Allocator(strategy="strategy1")
+    reach, floor = math.radians(2.0), held.config.stage2.fan_floor
+    assert held._coupling(reach)[0] == pytest.approx(math.tan(reach), rel=1e-15)
+    assert held._coupling(math.radians(40.0))[0] == pytest.approx(math.tan(held.config.stage1.coupling_angles[0]))
+    for _ in range(SETTLE_CYCLES):
+        r_free, r_held = free.solve(demand, state), held.solve(demand, state, nozzle_reach=reach)
+    assert r_free.Tz_c > r_free.Tx_c * math.tan(reach)  # the dive wants more than the nozzles reach
+    assert r_held.Tz_c <= r_held.Tx_c * math.tan(reach) - floor + CONE_TOL
+    assert r_held.info.success  # the wing and the attitude make the rest of the dive
+    alloc = TwoStageAllocator(strategy="strategy1")
+    level = EffectorState(6.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # nozzles at 0 deg
+    seen = []
+    real = alloc.s1.solve
+    alloc.s1.solve = lambda *a, **k: (seen.append(k["nozzle_reach"]), real(*a, **k))[1]
+    alloc.stage1(demand, state, False, level, 0.01)
+    alloc.stage2(MomentDemand(0.0, 0.0, 0.0))
+    alloc.stage1(demand, state, False, level, 0.01)
+    e, last = alloc.params.engines, alloc.s2.previous
+    assert seen[0] == pytest.approx(e.delta_rate * 0.01, rel=1e-12)  # from the measured nozzles
+    assert seen[1] == pytest.approx(min(max(last.delta_L, last.delta_R) + e.delta_rate * 0.01, e.delta_max))

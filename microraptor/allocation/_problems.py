@@ -96,7 +96,8 @@ def stage1_nlp(aero_factory: AeroFactory) -> NLPDefinition:
 
     * the nozzles up to ``atan(tan_nozzle)``: the engines push down only by tilting their
       forward thrust, less the running fan's least lift ``fan_floor`` (``fan_on`` = 1),
-      ``Tz - tan_nozzle Tx + fan_on fan_floor``;
+      ``Tz - tan_nozzle Tx + fan_on fan_floor``, ``tan_nozzle`` of the nozzle-up angle they reach
+      this cycle (their rate window) where that is the smaller;
     * with ``yaw_balance`` = k >= 1, the vane's side force within 1 / k of what the engines can
       hold in yaw: it acts ``d_xf`` ahead of the centre of mass and only the engines' forward
       components ``X_L, X_R`` (each >= 0 with the nozzles in [-90, +15] deg, and together at most

@@ -22,7 +22,7 @@ from ..errors import InputError
 from ..params import VehicleParams, default_params
 from ._common import EXACT_TOL
 from .config import AllocationConfig, default_config
-from .limits import FanSwitch
+from .limits import FanSwitch, effector_windows
 from .records import (
     AllocationResult,
     EffectorState,
@@ -107,7 +107,11 @@ class TwoStageAllocator:
         the stage-1 solve."""
         _check_dt(dt)
         active = self.fan.update(bool(fan_enable), measured.T_F, self._engines_short, dt)
-        r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt)
+        # the nozzles reach this cycle what stage 2's Eq. 19 windows about its last command allow
+        prev = self.s2.previous or measured
+        wins = effector_windows(self.params, prev.as_tuple(), dt, active, self.config.stage2.fan_floor)
+        r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt,
+                           nozzle_reach=max(wins[3].hi, wins[4].hi))
         self._pending = (r1, state, measured, dt)
         return r1
 

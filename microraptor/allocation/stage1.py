@@ -141,10 +141,18 @@ class Stage1Allocator:
         a_lat = (demand_p or self.eq2_parameters(demand, state))[4]
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
-    def _coupling(self) -> list[float]:
-        """``tan_nozzle, cot_vane`` of the thrust coupling (a right angle leaves its bound out)."""
+    def _coupling(self, nozzle_reach: float | None = None) -> list[float]:
+        """``tan_nozzle, cot_vane`` of the thrust coupling (a right angle leaves its bound out).
+
+        ``nozzle_reach`` (rad): the largest nozzle-up angle the engines reach this cycle (their rate
+        window about the last command), when it is below the coupling's nozzle angle; never below
+        0: nozzles still pointing down bound the downward thrust to none, but the lift they cannot
+        shed this cycle is not asked for (a hard lift row broke the strategy-2 hover's symmetry).
+        """
         big = 1.0e6  # N per N: a bound that never binds
         n, v = self.config.stage1.coupling_angles
+        if n < math.pi / 2 and nozzle_reach is not None and math.isfinite(nozzle_reach):
+            n = max(min(n, nozzle_reach), 0.0)
         return [big if n >= math.pi / 2 else math.tan(n), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
 
     def engines_thrust(self) -> float:
@@ -172,13 +180,13 @@ class Stage1Allocator:
         W = -fan_share(self.params.geometry) * Tz
         return math.tan(vane) * max(W - self.config.stage1.vane_lift_floor, 0.0) if math.isfinite(W) else 0.0
 
-    def _into_cone(self, x: np.ndarray, fan_active: bool = True) -> np.ndarray:
+    def _into_cone(self, x: np.ndarray, fan_active: bool = True, nozzle_reach: float | None = None) -> np.ndarray:
         """``x`` with its thrust moved inside the coupling rows of :func:`stage1_nlp` (a start, N).
 
         Tx comes within the engines' plan, Tz drops to what the nozzles allow, then |Ty| shrinks
         to the yaw balance.
         """
-        tan_n = self._coupling()[0]
+        tan_n = self._coupling(nozzle_reach)[0]
         g, T2 = self.params.geometry, self.engines_thrust()
         Tx, Ty, Tz = (float(v) for v in x[3:6])
         Tx = min(Tx, T2)
@@ -241,7 +249,7 @@ class Stage1Allocator:
                   x0: np.ndarray | None = None, lam_x0: np.ndarray | None = None,
                   lam_g0: np.ndarray | None = None, dt: float | None = None, *,
                   bounds: tuple[np.ndarray, np.ndarray] | None = None,
-                  demand_p: tuple[float, ...] | None = None) -> NLPSolution:
+                  demand_p: tuple[float, ...] | None = None, nozzle_reach: float | None = None) -> NLPSolution:
         """One solve of Eq. 7 s.t. elastic Eq. 2 with explicit weights and alpha_0, beta_0, mu_0.
 
         No state change.  With ``dt`` (s) the wind angles stay within their rate window
@@ -250,13 +258,13 @@ class Stage1Allocator:
         only; the slacks then start at the Eq. 2 residual there (a feasible start).
         ``bounds``: these box bounds, when the caller already has them (:meth:`_bounds`
         of the same ``fan_active``, frame, ``angles0`` and ``dt``); ``demand_p``: the
-        cycle's :meth:`eq2_parameters`, likewise.
+        cycle's :meth:`eq2_parameters`, likewise.  ``nozzle_reach``: see :meth:`_coupling`.
         """
         demand_p = demand_p or self.eq2_parameters(demand, state)
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
         p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
-                            self._coupling()[:1], [self.config.stage1.w_slack, self.config.stage1.yaw_balance,
+                            self._coupling(nozzle_reach)[:1], [self.config.stage1.w_slack, self.config.stage1.yaw_balance,
                                                    1.0 if fan_active else 0.0, self.engines_thrust(),
                                                    self.config.stage2.fan_floor], self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
@@ -267,7 +275,7 @@ class Stage1Allocator:
         x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
         lbx, ubx = bounds if bounds is not None else self._bounds(
             fan_active, gk, None if dt is None else (angles0, dt), state.V, float(x0[5]))
-        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]), fan_active)
+        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]), fan_active, nozzle_reach)
         r = self._eq2(x0, demand_p)
         x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
         if lam_x0 is not None and lam_x0.size != x0.size:
@@ -329,7 +337,7 @@ class Stage1Allocator:
         return best
 
     def solve(self, demand: TranslationalDemand, state: FlightState, fan_active: bool = True,
-              dt: float = 0.01) -> Stage1Result:
+              dt: float = 0.01, nozzle_reach: float | None = None) -> Stage1Result:
         """One control cycle: weights, solve (warm-started), fallback, self-correction update.
 
         ``info.success`` reports an exact answer (converged, Eq. 2 met to ``EXACT_TOL``);
@@ -337,6 +345,8 @@ class Stage1Allocator:
         previous angles are held with the box-clipped thrust that meets Eq. 2 there;
         ``residual`` is the Eq. 2 miss (N) of the command in every case.  With
         ``stage1.yaw_reserve_beta`` > 0, Tx stays at or above :meth:`yaw_reserve`.
+        ``nozzle_reach`` (rad): the largest nozzle-up angle the engines reach this cycle
+        (:meth:`_coupling`; none: the coupling's own angle).
         """
         dp = self.eq2_parameters(demand, state)  # once a cycle, handed to every step below
         mem = self.memberships(demand, state, dp)
@@ -352,14 +362,15 @@ class Stage1Allocator:
         Tz_ref = prev.Tz_c if prev else thrust_for_angles(demand, state, *angles0, self.params, self.aero_factory)[2]
         window = self._bounds(fan_active, gk, (angles0, dt), state.V, Tz_ref)
         sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
-                             bounds=window, demand_p=dp)
+                             bounds=window, demand_p=dp, nozzle_reach=nozzle_reach)
         ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
             # The elastic problem is feasible inside the window whatever the demand, so a failed
             # warm-started solve is retried cold from the previous command (no multipliers).
             a, b, m = angles0 if all(math.isfinite(v) for v in angles0) else (0.0, 0.0, 0.0)
             sol = self.solve_raw(demand, state, w, (a, b, m), fan_active, None, None, None, dt,
-                                 bounds=window if (a, b, m) == angles0 else None, demand_p=dp)
+                                 bounds=window if (a, b, m) == angles0 else None, demand_p=dp,
+                                 nozzle_reach=nozzle_reach)
             ok = self._acceptable(sol, *window)
         if ok:
             x = sol.x[:6].copy()
@@ -373,7 +384,8 @@ class Stage1Allocator:
             T = thrust_for_angles(demand, state, a, b, m, self.params, self.aero_factory)
             if not all(math.isfinite(v) for v in T):
                 T = prev_T(prev)
-            x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]), fan_active)  # fan off: Ty = 0
+            x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]), fan_active,  # fan off: Ty = 0
+                                nozzle_reach)
             self._x, self._lam_x, self._lam_g = None, None, None
         values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
         bad = self.sc.update(values, dt)
