@@ -263,10 +263,10 @@ class Stage1Allocator:
         demand_p = demand_p or self.eq2_parameters(demand, state)
         gk = demand_p[1]
         abal = -gk if self._balance == "minus_gamma" else 0.0
-        p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float),
-                            self._coupling(nozzle_reach)[:1], [self.config.stage1.w_slack, self.config.stage1.yaw_balance,
-                                                   1.0 if fan_active else 0.0, self.engines_thrust(),
-                                                   self.config.stage2.fan_floor], self._pvec])
+        c1 = self.config.stage1
+        tail = [self._coupling(nozzle_reach)[0], c1.w_slack, c1.yaw_balance, 1.0 if fan_active else 0.0,
+                self.engines_thrust(), self.config.stage2.fan_floor]  # STAGE1_P after the weights
+        p = np.concatenate([demand_p, [*angles0, abal], np.asarray(weights, float), tail, self._pvec])
         assert p.size - self._pvec.size == len(STAGE1_P)
         if x0 is None:
             a, b, m = angles0
