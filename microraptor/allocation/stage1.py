@@ -323,8 +323,8 @@ class Stage1Allocator:
         best: NLPSolution | None = None
         for _ in range(STEADY_REACH_ROUNDS):
             best = None
+            bounds = None if Tz_ref is None else self._bounds(fan_active, gk, None, state.V, Tz_ref)
             for a0 in (state.alpha, 0.0, 0.35, 0.7, 1.05, 1.4):
-                bounds = None if Tz_ref is None else self._bounds(fan_active, gk, None, state.V, Tz_ref)
                 sol = self.solve_raw(demand, state, w, (a0, state.beta, state.mu), fan_active, bounds=bounds)
                 if sol.success and (best is None or sol.f < best.f):
                     best = sol
