@@ -16,9 +16,10 @@ acceleration in m/s^2, time in s from the start of the run):
 3. Hover hold at rest above the origin.
 
 The disturbance (Eq. 22, body FRD axes) is ``F_id = amp_i U_i sin(omega t)`` with
-``U_i ~ Uniform[0, 1]`` drawn per axis from a seeded generator and zero-order
-held over each ``hold`` = 3 s interval ``[k hold, (k + 1) hold)``: the same seed
-gives the same forces for any query order.
+``U_i ~ Uniform[0, 1]`` drawn per axis and zero-order held over each ``hold`` = 3 s
+interval ``[k hold, (k + 1) hold)``: ``U_i`` of interval ``k`` is draw ``3 k + i`` of the
+SplitMix64 generator seeded with ``seed`` (:mod:`.splitmix64`, the same in the native
+twins' C), so the same seed gives the same forces for any query order.
 
 The lift-fan schedule (strategy 2): ``fan_on`` is false for ``t_off <= t < t_on``
 (60 s to 130 s) when the schedule is enabled, true otherwise.
@@ -33,11 +34,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numpy as np
-
 from .data_tables import flat_of, read_data_table, records_from_flat
 from .errors import ParameterError
 from .params import ParamInfo
+from .splitmix64 import uniform
 
 Vec3 = tuple[float, float, float]
 
@@ -229,8 +229,6 @@ class Eq22Disturbance:
     def __init__(self, d: DisturbanceData, seed: int) -> None:
         self.d = d
         self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
-        self._factors: list[Vec3] = []
 
     def hold_index(self, t: float) -> int:
         """Index k of the hold interval [k hold, (k + 1) hold) containing t (s)."""
@@ -239,9 +237,7 @@ class Eq22Disturbance:
     def factors(self, t: float) -> Vec3:
         """The held (U_x, U_y, U_z) in [0, 1) at time t (s)."""
         k = self.hold_index(t)
-        while len(self._factors) <= k:
-            self._factors.append(tuple(float(u) for u in self._rng.random(3)))  # type: ignore[arg-type]
-        return self._factors[k]
+        return (uniform(self.seed, 3 * k), uniform(self.seed, 3 * k + 1), uniform(self.seed, 3 * k + 2))
 
     def force(self, t: float) -> Vec3:
         """(F_xd, F_yd, F_zd) in N, body FRD axes."""
