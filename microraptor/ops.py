@@ -17,11 +17,17 @@ def _clip(x: Any, lo: Any, hi: Any) -> Any:
     return min(max(x, lo), hi)
 
 
+def _if_else(cond: Any, a: Any, b: Any) -> Any:
+    return a if cond else b
+
+
 MATH = SimpleNamespace(
     sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
     asin=math.asin, exp=math.exp, fabs=abs, fmin=min, fmax=max, clip=_clip,
-    name="math",
+    floor=lambda x: float(math.floor(x)), if_else=_if_else, name="math",
 )
+"""Floats.  ``if_else(cond, a, b)`` is ``a`` where ``cond`` holds, else ``b`` (both evaluated
+on symbols, so a branch must stay finite, or be selected away, where it is not taken)."""
 
 
 def casadi_ops() -> SimpleNamespace:
@@ -33,5 +39,6 @@ def casadi_ops() -> SimpleNamespace:
 
     return SimpleNamespace(
         sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, asin=ca.asin,
-        exp=ca.exp, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, name="casadi",
+        exp=ca.exp, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, floor=ca.floor,
+        if_else=ca.if_else, name="casadi",
     )

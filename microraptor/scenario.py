@@ -33,9 +33,11 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 from .data_tables import flat_of, read_data_table, records_from_flat
 from .errors import ParameterError
+from .ops import MATH
 from .params import ParamInfo
 from .splitmix64 import uniform
 
@@ -119,17 +121,36 @@ class ScenarioData:
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> ScenarioData:
         d = ScenarioData(**records_from_flat(_GROUPS, flat, "scenario"))
-        for key in ("example1.T_x", "example1.duration", "example2.t_1", "example2.duration",
-                    "hover.duration", "disturbance.hold"):
-            if flat[key] <= 0.0:
-                raise ParameterError(f"scenario parameter '{key}' = {flat[key]} must be > 0")
-        if d.example2.a_x <= 0.0 or d.example2.V_x_max < d.example2.V_x0:
-            raise ParameterError("example2 needs a_x > 0 and V_x_max >= V_x0")
-        if d.example2.t_2 <= d.example2.t_1:
-            raise ParameterError("example2 needs t_2 > t_1 (the two extremes of the lateral acceleration)")
-        if d.fan.t_on < d.fan.t_off:
-            raise ParameterError("fan.t_on must not be before fan.t_off")
+        for violated, message, about in data_checks(d):
+            if violated:
+                raise ParameterError(message.format(value=flat[about]) if about else message)
         return d
+
+
+_POSITIVE = ("example1.T_x", "example1.duration", "example2.t_1", "example2.duration", "hover.duration",
+             "disturbance.hold")
+
+
+def data_checks(d: ScenarioData) -> list[tuple[Any, str, str | None]]:
+    """The conditions scenario data must meet: ``(violated, message, about)``, in checking order.
+
+    ``violated`` is true (nonzero) where the data are refused; ``about`` names the flat
+    parameter whose value the message's ``{value}`` shows (or is None).  Built from floats or
+    CasADi symbols alike, so the native Scenario refuses the same data with the same words.
+    """
+    def value(key: str) -> Any:
+        group, name = key.split(".")
+        return getattr(getattr(d, group), name)
+
+    checks: list[tuple[Any, str, str | None]] = [
+        (value(k) <= 0.0, f"scenario parameter '{k}' = {{value}} must be > 0", k) for k in _POSITIVE]
+    e2 = d.example2
+    checks += [
+        ((e2.a_x <= 0.0) + (e2.V_x_max < e2.V_x0), "example2 needs a_x > 0 and V_x_max >= V_x0", None),
+        (e2.t_2 <= e2.t_1, "example2 needs t_2 > t_1 (the two extremes of the lateral acceleration)", None),
+        (d.fan.t_on < d.fan.t_off, "fan.t_on must not be before fan.t_off", None),
+    ]
+    return checks
 
 
 @lru_cache(maxsize=1)
@@ -154,20 +175,19 @@ class ReferenceSample:
     acc: Vec3
 
 
-def example1(t: float, d: Example1Data) -> ReferenceSample:
+def example1(t: Any, d: Example1Data, ops: Any = MATH) -> ReferenceSample:
     """Eq. 21 and its integral from the origin."""
     ph = t / d.T_x - 0.5 * math.pi
-    x = d.V_mean * t - d.V_amp * d.T_x * (math.cos(ph) - math.cos(-0.5 * math.pi))
-    vx = d.V_amp * math.sin(ph) + d.V_mean
-    ax = d.V_amp / d.T_x * math.cos(ph)
-    if t <= d.t_climb:
-        z, vz = -d.climb_rate * t, -d.climb_rate
-    else:
-        z, vz = -d.climb_rate * d.t_climb, 0.0
+    x = d.V_mean * t - d.V_amp * d.T_x * (ops.cos(ph) - math.cos(-0.5 * math.pi))
+    vx = d.V_amp * ops.sin(ph) + d.V_mean
+    ax = d.V_amp / d.T_x * ops.cos(ph)
+    climbing = t <= d.t_climb
+    z = ops.if_else(climbing, -d.climb_rate * t, -d.climb_rate * d.t_climb)
+    vz = ops.if_else(climbing, -d.climb_rate, 0.0)
     return ReferenceSample(t, (x, 0.0, z), (vx, 0.0, vz), (ax, 0.0, 0.0))
 
 
-def _lateral_terms(d: Example2Data) -> list[tuple[float, tuple[tuple[float, float, float], ...]]]:
+def _lateral_terms(d: Example2Data) -> list[tuple[Any, tuple[tuple[Any, Any, Any], ...]]]:
     """Example 2's ``V_cy`` as sums of sines ``a sin(f t + p)``, piece by piece: ``[(start, terms)]``.
 
     ``V_cy = A(t) sin(w t + phi)``, ``w = pi / (t_2 - t_1)`` and ``phi`` such that ``V_cy``
@@ -188,36 +208,44 @@ def _lateral_terms(d: Example2Data) -> list[tuple[float, tuple[tuple[float, floa
     return pieces
 
 
-def _sines(terms: tuple[tuple[float, float, float], ...], t0: float, t: float) -> tuple[float, float, float]:
+def _sines(terms: tuple[tuple[Any, Any, Any], ...], t0: Any, t: Any, ops: Any = MATH) -> tuple[Any, Any, Any]:
     """Integral from ``t0``, value and derivative at ``t`` of a sum of ``a sin(f t + p)``."""
     y = v = acc = 0.0
     for a, f, p in terms:
-        v += a * math.sin(f * t + p)
-        acc += a * f * math.cos(f * t + p)
-        y += a * math.sin(p) * (t - t0) if abs(f) < 1e-12 else -a / f * (math.cos(f * t + p) - math.cos(f * t0 + p))
+        v += a * ops.sin(f * t + p)
+        acc += a * f * ops.cos(f * t + p)
+        flat = ops.fabs(f) < 1e-12  # a term of frequency 0 (w = W) integrates to a ramp
+        y += ops.if_else(flat, a * ops.sin(p) * (t - t0),
+                         -a / ops.if_else(flat, 1.0, f) * (ops.cos(f * t + p) - ops.cos(f * t0 + p)))
     return y, v, acc
 
 
-def example2(t: float, d: Example2Data) -> ReferenceSample:
+def example2(t: Any, d: Example2Data, ops: Any = MATH) -> ReferenceSample:
     """The lateral manoeuvre (docs/readings.md, Example 2), from (0, 0, -altitude); see :func:`_lateral_terms`."""
     t_cap = (d.V_x_max - d.V_x0) / d.a_x
-    if t <= t_cap:
-        x, vx, ax = d.V_x0 * t + 0.5 * d.a_x * t * t, d.V_x0 + d.a_x * t, d.a_x
-    else:
-        x = d.V_x0 * t_cap + 0.5 * d.a_x * t_cap * t_cap + d.V_x_max * (t - t_cap)
-        vx, ax = d.V_x_max, 0.0
+    accelerating = t <= t_cap
+    x = ops.if_else(accelerating, d.V_x0 * t + 0.5 * d.a_x * t * t,
+                    d.V_x0 * t_cap + 0.5 * d.a_x * t_cap * t_cap + d.V_x_max * (t - t_cap))
+    vx = ops.if_else(accelerating, d.V_x0 + d.a_x * t, d.V_x_max)
+    ax = ops.if_else(accelerating, d.a_x, 0.0)
+    # each piece from its start, on the lateral position where the pieces before it ended;
+    # the last piece that has begun is the answer
     pieces = _lateral_terms(d)
-    y = 0.0
+    y0: Any = 0.0
+    lateral = []
     for k, (start, terms) in enumerate(pieces):
-        end = pieces[k + 1][0] if k + 1 < len(pieces) else math.inf
-        if t <= end:
-            dy, vy, ay = _sines(terms, start, t)
-            return ReferenceSample(t, (x, y + dy, -d.altitude), (vx, vy, 0.0), (ax, ay, 0.0))
-        y += _sines(terms, start, end)[0]
-    raise AssertionError("unreachable: the last piece has no end")
+        dy, vy, ay = _sines(terms, start, t, ops)
+        lateral.append((y0 + dy, vy, ay))
+        if k + 1 < len(pieces):
+            y0 = y0 + _sines(terms, start, pieces[k + 1][0], ops)[0]
+    y, vy, ay = lateral[-1]
+    for k in reversed(range(len(pieces) - 1)):
+        now = t <= pieces[k + 1][0]
+        y, vy, ay = (ops.if_else(now, a, b) for a, b in zip(lateral[k], (y, vy, ay), strict=True))
+    return ReferenceSample(t, (x, y, -d.altitude), (vx, vy, 0.0), (ax, ay, 0.0))
 
 
-def hover(t: float, d: HoverData) -> ReferenceSample:
+def hover(t: Any, d: HoverData) -> ReferenceSample:
     """At rest at (0, 0, -altitude)."""
     return ReferenceSample(t, (0.0, 0.0, -d.altitude), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
@@ -232,7 +260,7 @@ class Eq22Disturbance:
 
     def hold_index(self, t: float) -> int:
         """Index k of the hold interval [k hold, (k + 1) hold) containing t (s)."""
-        return max(0, int(math.floor(t / self.d.hold + 1e-9)))
+        return int(hold_index(t, self.d))
 
     def factors(self, t: float) -> Vec3:
         """The held (U_x, U_y, U_z) in [0, 1) at time t (s)."""
@@ -241,9 +269,18 @@ class Eq22Disturbance:
 
     def force(self, t: float) -> Vec3:
         """(F_xd, F_yd, F_zd) in N, body FRD axes."""
-        u = self.factors(t)
-        s = math.sin(self.d.omega * t)
-        return (self.d.amp_x * u[0] * s, self.d.amp_y * u[1] * s, self.d.amp_z * u[2] * s)
+        return eq22_force(t, self.factors(t), self.d)
+
+
+def hold_index(t: Any, d: DisturbanceData, ops: Any = MATH) -> Any:
+    """Index k (a whole number) of the hold interval [k hold, (k + 1) hold) containing t (s)."""
+    return ops.fmax(0.0, ops.floor(t / d.hold + 1e-9))
+
+
+def eq22_force(t: Any, u: tuple[Any, Any, Any], d: DisturbanceData, ops: Any = MATH) -> tuple[Any, Any, Any]:
+    """Eq. 22: (F_xd, F_yd, F_zd) in N, body FRD axes, with the held factors ``u``."""
+    s = ops.sin(d.omega * t)
+    return (d.amp_x * u[0] * s, d.amp_y * u[1] * s, d.amp_z * u[2] * s)
 
 
 @dataclass(frozen=True)
@@ -255,7 +292,7 @@ class FanSchedule:
     t_on: float
 
     def fan_on(self, t: float) -> bool:
-        return not (self.enabled and self.t_off <= t < self.t_on)
+        return bool(fan_on(t, self.enabled, self.t_off, self.t_on))
 
     def event_times(self) -> tuple[float, ...]:
         """Times (s) at which ``fan_on`` changes."""
@@ -300,12 +337,7 @@ class Scenario:
         """The reference path at time t (s)."""
         if not math.isfinite(t):
             raise ParameterError(f"scenario time t = {t} is not finite")
-        t = max(t, 0.0)
-        if self.scenario == EXAMPLE_1:
-            return example1(t, self.data.example1)
-        if self.scenario == EXAMPLE_2:
-            return example2(t, self.data.example2)
-        return hover(t, self.data.hover)
+        return reference(t, self.scenario, self.data)
 
     def disturbance_force(self, t: float) -> Vec3:
         """(F_xd, F_yd, F_zd) in N, body axes; zero when the disturbance is off."""
@@ -313,19 +345,87 @@ class Scenario:
 
     def outputs(self, t: float) -> dict[str, float]:
         """Every output of ``signals.SCENARIO_OUTPUTS`` at time t (s); ``fan_on`` as 0.0 / 1.0."""
-        r = self.reference(t)
-        F = self.disturbance_force(t)
-        return {
-            "x_c": r.pos[0], "y_c": r.pos[1], "z_c": r.pos[2],
-            "vx_c": r.vel[0], "vy_c": r.vel[1], "vz_c": r.vel[2],
-            "ax_c": r.acc[0], "ay_c": r.acc[1], "az_c": r.acc[2],
-            "fan_on": 1.0 if self.fan.fan_on(t) else 0.0,
-            "F_xd": F[0], "F_yd": F[1], "F_zd": F[2],
-        }
+        if not math.isfinite(t):
+            raise ParameterError(f"scenario time t = {t} is not finite")
+        u = self.disturbance.factors(t)
+        values = scenario_outputs(t, u, self.scenario, self.disturbance_on, self.fan.enabled, self.data)
+        return dict(zip(OUTPUT_NAMES, (float(v) for v in values), strict=True))
+
+
+OUTPUT_NAMES = ("x_c", "y_c", "z_c", "vx_c", "vy_c", "vz_c", "ax_c", "ay_c", "az_c", "fan_on",
+                "F_xd", "F_yd", "F_zd")
+"""The scenario's outputs, in the order of ``signals.SCENARIO_OUTPUTS``."""
+
+
+def fan_on(t: Any, enabled: Any, t_off: Any, t_on: Any, ops: Any = MATH) -> Any:
+    """1 where the lift fan may run at time t (s), 0 inside ``[t_off, t_on)`` when the schedule is enabled."""
+    off = ops.if_else(t >= t_off, ops.if_else(t < t_on, 1.0, 0.0), 0.0)
+    return ops.if_else(enabled, 1.0 - off, 1.0)
+
+
+def reference(t: Any, scenario: Any, data: ScenarioData, ops: Any = MATH) -> ReferenceSample:
+    """The reference path ``scenario`` (1, 2 or 3) at time t (s, times before 0 read as 0)."""
+    t = ops.fmax(t, 0.0)
+    if ops is MATH:  # floats: the one path asked for
+        path = {EXAMPLE_1: lambda: example1(t, data.example1), EXAMPLE_2: lambda: example2(t, data.example2)}
+        return path.get(int(scenario), lambda: hover(t, data.hover))()
+    one, two, three = example1(t, data.example1, ops), example2(t, data.example2, ops), hover(t, data.hover)
+
+    def pick(a: tuple[Any, ...], b: tuple[Any, ...], c: tuple[Any, ...]) -> tuple[Any, ...]:
+        return tuple(ops.if_else(scenario == EXAMPLE_1, x, ops.if_else(scenario == EXAMPLE_2, y, z))
+                     for x, y, z in zip(a, b, c, strict=True))
+
+    return ReferenceSample(t, pick(one.pos, two.pos, three.pos), pick(one.vel, two.vel, three.vel),  # type: ignore[arg-type]
+                           pick(one.acc, two.acc, three.acc))
+
+
+def scenario_outputs(t: Any, u: tuple[Any, Any, Any], scenario: Any, disturbance_on: Any, fan_schedule: Any,
+                     data: ScenarioData, ops: Any = MATH) -> list[Any]:
+    """The outputs of :data:`OUTPUT_NAMES` at time t (s), with the disturbance's held factors ``u``.
+
+    The native Scenario evaluates this very function, compiled from CasADi symbols; only the
+    factors ``u`` come from outside (the seeded draws of :mod:`.splitmix64`, at :func:`hold_index`).
+    """
+    r = reference(t, scenario, data, ops)
+    F = eq22_force(t, u, data.disturbance, ops)
+    F = tuple(ops.if_else(disturbance_on, f, 0.0) for f in F)
+    return [*r.pos, *r.vel, *r.acc, fan_on(t, fan_schedule, data.fan.t_off, data.fan.t_on, ops), *F]
 
 
 __all__ = [
     "EXAMPLE_1", "EXAMPLE_2", "HOVER_HOLD", "SCENARIO_NAMES", "ScenarioData", "default_scenario_data",
     "scenario_param_table", "ReferenceSample", "example1", "example2", "hover", "Eq22Disturbance",
-    "FanSchedule", "Scenario",
+    "FanSchedule", "Scenario", "OUTPUT_NAMES", "fan_on", "hold_index", "eq22_force", "reference",
+    "scenario_outputs",
 ]
+
+
+def symbolic_data(sym: Any) -> tuple[ScenarioData, list[Any]]:
+    """A ScenarioData of symbols ``sym(flat_name)``, and the symbols in :func:`scenario_param_table` order."""
+    made = {p.name: sym(p.name) for p in scenario_param_table()}
+    groups = {g: t(**{f: made[f"{g}.{f}"] for f in t.__dataclass_fields__}) for g, t in _GROUPS.items()}
+    return ScenarioData(**groups), [made[p.name] for p in scenario_param_table()]
+
+
+def scenario_functions() -> tuple[Any, Any]:
+    """The scenario's laws as CasADi functions, for the native Scenario's generated C.
+
+    ``scenario_step(t, u[3], choice[3], data) -> (y[13], k)``: :func:`scenario_outputs` with
+    ``choice = (scenario, disturbance_on, fan_schedule)``, and the :func:`hold_index` whose
+    draws ``u`` are at time t; ``scenario_checks(data) -> violated``: :func:`data_checks`.
+    ``data`` is in :func:`scenario_param_table` order.
+    """
+    import casadi as ca
+
+    from .ops import casadi_ops
+
+    ops = casadi_ops()
+    data, syms = symbolic_data(ca.SX.sym)
+    T, U, C = ca.SX.sym("t"), ca.SX.sym("u", 3), ca.SX.sym("choice", 3)
+    P = ca.vertcat(*syms)
+    y = scenario_outputs(T, (U[0], U[1], U[2]), C[0], C[1], C[2], data, ops)
+    k = hold_index(T, data.disturbance, ops)
+    step = ca.Function("scenario_step", [T, U, C, P], [ca.vertcat(*y), k], ["t", "u", "choice", "data"], ["y", "k"])
+    checks = ca.Function("scenario_checks", [P], [ca.vertcat(*(c[0] for c in data_checks(data)))],
+                         ["data"], ["violated"])
+    return step, checks
