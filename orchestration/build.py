@@ -1,6 +1,8 @@
 """``microraptor build``: every FMU of the checkout, then the SSP archives of the paper's variants.
 
-The FMU build (:mod:`fmus.build`) makes FMUs and nothing else; packing them with
+The FMU build (:mod:`fmus.build`) makes FMUs and nothing else, then their native twins
+(:mod:`fmus.build_native`, into ``<fmu-out>/native``; skipped with one warning line where no C
+compiler exists); packing them with
 the SSDs and SSV files of ``ssp/`` into ``build/ssp/<variant>.ssp`` (and an
 unpacked copy beside each) is the orchestration's (:func:`orchestration.variants.pack`).
 
@@ -21,8 +23,10 @@ def build(fmu_out: Path = ROOT / "build" / "fmus", ssp_out: Path = ROOT / "build
           quiet: bool = False) -> tuple[list[Path], list[Path]]:
     """Build every FMU into ``fmu_out``, then pack the archives into ``ssp_out``; return both lists."""
     from fmus.build import build_all  # stages the core in processes of its own: none is imported here
+    from fmus.build_native import build_twins
 
     fmus = build_all(fmu_out, quiet=quiet)
+    fmus += build_twins(fmu_out, fmu_out / "native", quiet=quiet)
     archives = pack(fmu_out, ssp_out)
     if not quiet:
         for a in archives:

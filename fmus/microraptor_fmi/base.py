@@ -442,6 +442,14 @@ class MicroraptorSlave(Fmi2Slave):
             if real is not None and unit:
                 real.set("unit", unit)
                 used.add(unit)
+            # a parameter's admitted range, as check_parameters enforces it, declared for the host
+            p = self._params.get(name)
+            kind = sv.find("Real") if real is not None else sv.find("Integer")
+            if p is not None and kind is not None:
+                fmt = (lambda x: repr(float(x))) if real is not None else (lambda x: str(int(x)))
+                for attr in ("min", "max"):
+                    if getattr(p, attr) is not None:
+                        kind.set(attr, fmt(getattr(p, attr)))
         cosim = root.find("CoSimulation")
         root.insert(list(root).index(cosim) + 1 if cosim is not None else 0, unit_definitions(sorted(used)))
         # ModelStructure: outputs change only in fmi2DoStep, so none depends directly on an input.
