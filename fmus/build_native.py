@@ -68,24 +68,55 @@ def _scenario_functions() -> list[Any]:
     return list(scenario_functions())
 
 
+def _checks_table(checks: list[tuple[Any, str, str | None]], vr: dict[str, int]) -> list[str]:
+    """The refusals' messages (printf formats) and the variable each one shows."""
+    messages = [_c_string(m.replace("%", "%%").replace("{value}", "%g")) for _, m, _ in checks]
+    about = [str(vr[a]) if a else "-1" for _, _, a in checks]
+    return [
+        f"#define N_CHECKS {len(checks)}",
+        f"static const char *const CHECK_MESSAGES[N_CHECKS] = {{{', '.join(messages)}}};",
+        f"static const int CHECK_ABOUT[N_CHECKS] = {{{', '.join(about)}}};",
+    ]
+
+
 def _scenario_table(vr: dict[str, int]) -> str:
     from microraptor.scenario import OUTPUT_NAMES, data_checks, default_scenario_data, scenario_param_table
 
-    checks = data_checks(default_scenario_data())
-    messages = [_c_string(m.replace("%", "%%").replace("{value}", "%g")) for _, m, _ in checks]
-    about = [str(vr[a]) if a else "-1" for _, _, a in checks]
     return "\n".join([
         _vr_list("DATA_VRS", [p.name for p in scenario_param_table()], vr),
         _vr_list("OUTPUT_VRS", list(OUTPUT_NAMES), vr),
         f"#define N_OUTPUTS {len(OUTPUT_NAMES)}",
-        f"#define N_CHECKS {len(checks)}",
-        f"static const char *const CHECK_MESSAGES[N_CHECKS] = {{{', '.join(messages)}}};",
-        f"static const int CHECK_ABOUT[N_CHECKS] = {{{', '.join(about)}}};",
+        *_checks_table(data_checks(default_scenario_data()), vr),
+    ])
+
+
+def _plant_functions() -> list[Any]:
+    from microraptor.ports.plant import plant_functions
+
+    return plant_functions()
+
+
+def _plant_table(vr: dict[str, int]) -> str:
+    from microraptor.params import default_params, vehicle_checks
+    from microraptor.plant import CMD_NAMES, DIST_NAMES, NA, ND, NU, NX, OUTPUT_NAMES
+    from microraptor.trim import EXCESS_LIMIT, RESIDUAL_LIMIT
+
+    return "\n".join([
+        f"#define NX {NX}", f"#define NA {NA}", f"#define NU {NU}", f"#define ND {ND}",
+        _vr_list("PARAM_VRS", list(default_params().to_flat()), vr),  # the order of the laws' p
+        _vr_list("CMD_VRS", list(CMD_NAMES[:NU - 1]), vr),
+        _vr_list("DIST_VRS", list(DIST_NAMES), vr),
+        _vr_list("OUTPUT_VRS", list(OUTPUT_NAMES), vr),
+        f"#define N_OUTPUTS {len(OUTPUT_NAMES)}",
+        f"#define TRIM_RESIDUAL_LIMIT {_c_double(RESIDUAL_LIMIT)}",
+        f"#define TRIM_EXCESS_LIMIT {_c_double(EXCESS_LIMIT)}",
+        *_checks_table(vehicle_checks(default_params()), vr),
     ])
 
 
 MODELS: tuple[NativeModel, ...] = (
     NativeModel("Scenario", "scenario_model.c", _scenario_functions, _scenario_table),
+    NativeModel("Plant", "plant_model.c", _plant_functions, _plant_table, nstate=23),
 )
 
 
@@ -177,7 +208,7 @@ def variable_table(md: ET.Element, model: NativeModel) -> str:
         f"#define MODEL_GUID {_c_string(md.get('guid', ''))}",
         f"#define MODEL_NVARS {len(rows)}",
         f"#define MODEL_NSTATE {model.nstate}",
-        f"static const VarInfo MODEL_VARS[MODEL_NVARS] = {{\n" + "\n".join(rows[r] for r in sorted(rows)) + "\n};",
+        "static const VarInfo MODEL_VARS[MODEL_NVARS] = {\n" + "\n".join(rows[r] for r in sorted(rows)) + "\n};",
         *named,
         model.table(vr),
         "",

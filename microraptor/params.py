@@ -8,8 +8,9 @@ also its FMU parameter name, so an SSV file can override it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import lru_cache
+from typing import Any
 
 from .data_tables import ParamInfo, flat_of, read_data_table, read_document, records_from_flat
 from .errors import ParameterError
@@ -137,23 +138,34 @@ class VehicleParams:
 
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> VehicleParams:
-        p = VehicleParams(**records_from_flat(_GROUPS, flat, "vehicle", _POSITIVE))
-        _check_consistency(p)
+        p = VehicleParams(**records_from_flat(_GROUPS, flat, "vehicle"))
+        for violated, message, about in vehicle_checks(p):
+            if violated:
+                raise ParameterError(message.format(value=flat[about]) if about else message)
         return p
 
 
-def _check_consistency(p: VehicleParams) -> None:
-    e, m = p.engines, p.mass
-    if not e.delta_min < e.delta_max:
-        raise ParameterError("engines.delta_min must be below engines.delta_max")
-    if not 0.0 <= e.T_min < e.T_max:
-        raise ParameterError("engines.T_min must be in [0, engines.T_max)")
-    if not 0.0 <= p.fan.T_idle < p.fan.T_max:
-        raise ParameterError("fan.T_idle must be in [0, fan.T_max)")
-    if p.surfaces.channel_max * 2.0 > p.surfaces.delta_max * (1.0 + 1e-12):
-        raise ParameterError("surfaces.channel_max must be at most half of surfaces.delta_max")
-    if m.Ixz**2 >= m.Ixx * m.Izz:
-        raise ParameterError("inertia tensor is not positive definite (Ixz^2 >= Ixx Izz)")
+def vehicle_checks(p: VehicleParams) -> list[tuple[Any, str, str | None]]:
+    """The conditions vehicle data must meet: ``(violated, message, about)``, in checking order.
+
+    ``violated`` is true (nonzero) where the data are refused; ``about`` names the flat
+    parameter whose value the message's ``{value}`` shows (or is None).  Built from floats or
+    CasADi symbols alike, so the native plant refuses the same data with the same words.
+    """
+    e, m, f, s = p.engines, p.mass, p.fan, p.surfaces
+    checks: list[tuple[Any, str, str | None]] = [
+        (getattr(getattr(p, group), g.name) <= 0.0, f"vehicle parameter '{group}.{g.name}' = {{value}} must be > 0",
+         f"{group}.{g.name}")
+        for group, cls in _GROUPS.items() for g in fields(cls) if f"{group}.{g.name}" in _POSITIVE]
+    checks += [
+        (e.delta_min >= e.delta_max, "engines.delta_min must be below engines.delta_max", None),
+        ((e.T_min < 0.0) + (e.T_min >= e.T_max), "engines.T_min must be in [0, engines.T_max)", None),
+        ((f.T_idle < 0.0) + (f.T_idle >= f.T_max), "fan.T_idle must be in [0, fan.T_max)", None),
+        (s.channel_max * 2.0 > s.delta_max * (1.0 + 1e-12),
+         "surfaces.channel_max must be at most half of surfaces.delta_max", None),
+        (m.Ixz**2 >= m.Ixx * m.Izz, "inertia tensor is not positive definite (Ixz^2 >= Ixx Izz)", None),
+    ]
+    return checks
 
 
 @lru_cache(maxsize=1)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "native_host"))
@@ -91,17 +92,68 @@ def test_scenario_twin_flies_the_python_scenario(twins, built_fmus, start):
     assert (np.ptp(runs[1]["F_zd"]) > 0) == bool(start.get("disturbance_on"))
 
 
-def test_scenario_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_path):
+PLANT_CASES = (
+    {},  # trimmed cruise at 20 m/s, fan off
+    {"vx0": 0.0, "trim_fan_on": True},  # trimmed hover on the fan
+    {"vx0": 12.0, "vz0": -1.0, "trim_fan_on": True, "mass.m": 5.5},  # climbing, another vehicle
+    {"trim_initial": False, "theta0": 0.1, "vx0": 15.0},  # untrimmed, under the commands below
+)
+
+
+def _plant_commands() -> np.ndarray:
+    t = np.linspace(0.0, 20.0, 201)
+    names = ("T_L_cmd", "T_R_cmd", "T_F_cmd", "delta_L_cmd", "delta_R_cmd", "delta_F_cmd", "delta_a_cmd",
+             "delta_e_cmd", "fan_on", "F_xd", "F_yd", "F_zd")
+    rows = [(ti, 8 + 2 * np.sin(ti), 8 + 2 * np.cos(ti), 4 + 3 * np.sin(0.5 * ti), -0.1, -0.12,
+             0.1 * np.sin(2 * ti), 0.02 * np.sin(3 * ti), 0.05, float(ti > 5), 0.3, -0.2, 0.1) for ti in t]
+    return np.array(rows, dtype=[("time", float)] + [(n, float) for n in names])
+
+
+@pytest.mark.parametrize("start", PLANT_CASES, ids=("cruise", "hover", "climb-heavier", "untrimmed-driven"))
+def test_plant_twin_flies_the_python_plant(twins, built_fmus, start):
+    """Trim (two SQP starts and the polish) and 20 s of steps, as the Python plant: to round-off."""
+    driven = start.get("trim_initial") is False
+    runs = [simulate_fmu(str(f), stop_time=20.0, step_size=0.01, output_interval=0.01, start_values=start,
+                         input=_plant_commands() if driven else None)
+            for f in (built_fmus["Plant"], twins["Plant"])]
+    assert len(runs[0]) == len(runs[1]) == 2001
+    for n in runs[0].dtype.names:
+        a, b = (r[n].astype(float) for r in runs)
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12, err_msg=n)
+    if driven:  # the commands moved the vehicle: the comparison is not of two constants
+        assert np.ptp(runs[1]["phi"]) > 0.1 and np.ptp(runs[1]["delta_F"]) > 0.01
+
+
+@pytest.mark.parametrize(("name", "seconds"), [("Scenario", 30.0), ("Plant", 10.0)])
+def test_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_path, name, seconds):
     host = compile_host(tmp_path)
     env = {"PATH": "/usr/bin:/bin"}  # no PYTHONPATH, PYTHONHOME, LD_PRELOAD, VIRTUAL_ENV: nothing of Python
-    run = run_native(host, twins["Scenario"], tmp_path, env, steps=3000, h=0.01)
+    run = run_native(host, twins[name], tmp_path, env, steps=round(seconds / 0.01), h=0.01)
     assert run.returncode == 0, run.log
-    md = read_model_description(str(built_fmus["Scenario"]))
-    ref = simulate_fmu(str(built_fmus["Scenario"]), stop_time=30.0, step_size=0.01, output_interval=0.01)
-    assert run.table.shape == (3001, 1 + len([v for v in md.modelVariables if v.causality == "output"]))
+    md = read_model_description(str(built_fmus[name]))
+    ref = simulate_fmu(str(built_fmus[name]), stop_time=seconds, step_size=0.01, output_interval=0.01)
+    assert run.table.shape == (round(seconds / 0.01) + 1,
+                               1 + len([v for v in md.modelVariables if v.causality == "output"]))
     for j, name in enumerate(run.columns[1:], start=1):
         np.testing.assert_allclose(run.table[:, j], ref[name].astype(float), rtol=1e-12, atol=1e-12,
                                    err_msg=name)
+
+
+def test_plant_twin_loads_many_times_in_one_process(twins):
+    speeds = (10.0, 15.0, 20.0)
+    runners = [FmuRunner(twins["Plant"], f"p{k}", {"vx0": v, "trim_fan_on": True}) for k, v in enumerate(speeds)]
+    alone = FmuRunner(twins["Plant"], "alone", {"vx0": 15.0, "trim_fan_on": True})
+    try:
+        for k in range(500):  # interleaved, each pushed by a roll command of its own
+            for r in (*runners, alone):
+                r.set({"delta_a_cmd": 0.05 * np.sin(0.01 * k)})
+                r.step(0.01)
+        states = [r.get(["x", "z", "phi", "V"]) for r in runners]
+        assert states[1] == alone.get(["x", "z", "phi", "V"])
+        assert states[0] != states[1] != states[2]
+    finally:
+        for r in (*runners, alone):
+            r.close()
 
 
 def test_scenario_twin_loads_many_times_in_one_process(twins):
@@ -121,10 +173,16 @@ def test_scenario_twin_loads_many_times_in_one_process(twins):
             r.close()
 
 
-def test_scenario_twin_state_saved_serialised_and_replayed_bit_for_bit(twins):
-    r = FmuRunner(twins["Scenario"], "s", {"scenario": 2, "disturbance_on": True, "seed": 5})
-    names = ["x_c", "y_c", "vy_c", "ay_c", "F_xd", "F_yd", "F_zd"]
+@pytest.mark.parametrize(("name", "start", "push", "names"), [
+    ("Scenario", {"scenario": 2, "disturbance_on": True, "seed": 5}, {},
+     ["x_c", "y_c", "vy_c", "ay_c", "F_xd", "F_yd", "F_zd"]),
+    ("Plant", {"vx0": 15.0, "trim_fan_on": True}, {"delta_a_cmd": 0.01, "F_yd": 0.2},
+     ["x", "y", "z", "phi", "theta", "psi", "V", "T_F", "delta_a"]),
+])
+def test_twin_state_saved_serialised_and_replayed_bit_for_bit(twins, name, start, push, names):
+    r = FmuRunner(twins[name], "s", start)
     try:
+        r.set(push)
         for _ in range(1000):
             r.step(0.01)
         t_saved = r.t
@@ -144,7 +202,7 @@ def test_scenario_twin_state_saved_serialised_and_replayed_bit_for_bit(twins):
             r.step(0.01)
             again.append(r.get(names))
         assert again == first
-        with pytest.raises(Exception):  # FMI 2.0 section 2.1.8: a state of another FMU is refused
+        with pytest.raises(FMICallException):  # FMI 2.0 section 2.1.8: a state of another FMU is refused
             r.fmu.deSerializeFMUstate(bytes(blob[:-1]))
     finally:
         r.close()
@@ -157,7 +215,27 @@ def test_scenario_twin_state_saved_serialised_and_replayed_bit_for_bit(twins):
     ({"example1.V_mean": float("nan")}, "parameter 'example1.V_mean' = nan is not finite"),
 ])
 def test_scenario_twin_refuses_bad_parameters_naming_them(twins, start, words):
+    _refused(twins["Scenario"], start, words)
+
+
+@pytest.mark.parametrize(("start", "words"), [
+    ({"mass.m": -1.0}, "vehicle parameter 'mass.m' = -1 must be > 0"),
+    ({"engines.T_min": 30.0}, "engines.T_min must be in [0, engines.T_max)"),
+    ({"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
+    ({"h_max": 1.0}, "parameter 'h_max' = 1 is above its maximum 0.1"),
+    ({"engines.T_max": 0.5, "engines.T_min": 0.0}, "no trim found at v_ned = (20, 0, 0) m/s within the limits"),
+])
+def test_plant_twin_refuses_bad_parameters_naming_them(twins, built_fmus, start, words):
+    """The words of the Python plant's refusals (the same checks, from the same expressions)."""
+    _refused(twins["Plant"], start, words)
+    python_log: list[tuple[int, str]] = []
+    with pytest.raises(FMICallException):
+        FmuRunner(built_fmus["Plant"], "bad", start, log=python_log)
+    assert any(words.split(" = ")[0] in m for _, m in python_log), python_log
+
+
+def _refused(fmu: Path, start: dict, words: str) -> None:
     log: list[tuple[int, str]] = []
-    with pytest.raises(Exception):
-        FmuRunner(twins["Scenario"], "bad", start, log=log)
+    with pytest.raises(FMICallException):
+        FmuRunner(fmu, "bad", start, log=log)
     assert any(words in m for _, m in log), log

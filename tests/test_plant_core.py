@@ -338,3 +338,25 @@ def test_a_custom_aerodynamic_model_is_never_run_from_the_compiled_default(monke
     Plant(codegen="auto", aero_factory=lambda vp: NoAero()).step(ZERO_CMD, (0.0, 0.0, 0.0), 0.01)
     Plant(codegen="auto").step(ZERO_CMD, (0.0, 0.0, 0.0), 0.01)
     assert asked == ["never", "auto"]
+
+
+@pytest.mark.parametrize("fan_on", [False, True])
+def test_every_trim_lies_within_the_limits_of_attitude_and_effectors(fan_on):
+    """The polish solves for theta, T and delta_e without their bounds: what it returns must keep them."""
+    vp = default_params()
+    e, f, s = vp.engines, vp.fan, vp.surfaces
+    for speed in (0.0, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0):
+        tr = trim((speed, 0.0, 0.0), params=vp, fan_on=fan_on)
+        T, _, T_F, delta, _, _, _, de, _ = tr.commands
+        assert abs(tr.theta) <= math.pi / 2 and e.T_min <= T <= e.T_max, speed
+        assert e.delta_min <= delta <= e.delta_max and abs(de) <= s.channel_max, speed
+        assert (f.T_idle <= T_F <= f.T_max) if fan_on else T_F == 0.0, speed
+
+
+def test_a_trim_beyond_the_engines_limit_is_refused():
+    # 0.5 N of engine thrust cannot hold 20 m/s against drag: Newton's answer is -28 N, refused
+    from microraptor.errors import MicroraptorError
+
+    vp = default_params().replace({"engines.T_max": 0.5, "engines.T_min": 0.0})
+    with pytest.raises(MicroraptorError, match=r"no trim found at v_ned = \(20, 0, 0\) m/s within the limits"):
+        trim((20.0, 0.0, 0.0), params=vp, fan_on=False)

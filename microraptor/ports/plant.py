@@ -66,3 +66,34 @@ def plant_initial_state(values: Mapping[str, Any], vp: VehicleParams,
     return state, held
 
 
+
+
+def plant_functions() -> list[Any]:
+    """The plant's laws as CasADi functions, for the native plant (the C of these same expressions).
+
+    ``plant_step_1`` (one substep, packed as :func:`~.plant.build_step_function`; the Python
+    plant's n-substep step is this one unrolled, the same operations), ``plant_outputs``,
+    ``trim`` (:func:`~.trim.trim_function`), ``plant_attitude`` (the untrimmed start's
+    quaternion) and ``vehicle_checks`` (:func:`~.params.vehicle_checks`, 1 where violated).
+    """
+    import casadi as ca
+
+    from ..ops import casadi_ops
+    from ..params import vehicle_checks
+    from ..plant import NA, NX, build_step_function, outputs, symbolic_params
+    from ..trim import trim_function
+
+    ops = casadi_ops()
+    X, A = ca.SX.sym("x", NX), ca.SX.sym("a", NA)
+    y = outputs([X[i] for i in range(NX)], [A[i] for i in range(NA)], ops)
+    E = ca.SX.sym("euler", 3)
+    q = frames.euler_to_quat(E[0], E[1], E[2], ops)
+    vp, psyms = symbolic_params(lambda name: ca.SX.sym(name))
+    violated = [ops.if_else(c, 1.0, 0.0) for c, _, _ in vehicle_checks(vp)]
+    return [
+        build_step_function(1),
+        ca.Function("plant_outputs", [X, A], [ca.vertcat(*y)]),
+        trim_function(),
+        ca.Function("plant_attitude", [E], [ca.vertcat(*q)]),
+        ca.Function("vehicle_checks", [ca.vertcat(*psyms)], [ca.vertcat(*violated)]),
+    ]
