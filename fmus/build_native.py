@@ -68,14 +68,20 @@ def _scenario_functions() -> list[Any]:
     return list(scenario_functions())
 
 
-def _checks_table(checks: list[tuple[Any, str, str | None]], vr: dict[str, int]) -> list[str]:
-    """The refusals' messages (printf formats) and the variable each one shows."""
+def _checks_table(checks: list[tuple[Any, str, str | None]], vr: dict[str, int], prefix: str = "",
+                  constants: frozenset[str] = frozenset()) -> list[str]:
+    """The refusals' messages (printf formats) and the variable each one shows.
+
+    ``constants`` are the names the checks read that are not variables of the FMU (held at their
+    defaults, so never refused; their messages show no value).
+    """
     messages = [_c_string(m.replace("%", "%%").replace("{value}", "%g")) for _, m, _ in checks]
-    about = [str(vr[a]) if a else "-1" for _, _, a in checks]
+    about = [str(vr[a]) if a and a not in constants else "-1" for _, _, a in checks]
+    n = f"N_{prefix}CHECKS"
     return [
-        f"#define N_CHECKS {len(checks)}",
-        f"static const char *const CHECK_MESSAGES[N_CHECKS] = {{{', '.join(messages)}}};",
-        f"static const int CHECK_ABOUT[N_CHECKS] = {{{', '.join(about)}}};",
+        f"#define {n} {len(checks)}",
+        f"static const char *const {prefix}CHECK_MESSAGES[{n}] = {{{', '.join(messages)}}};",
+        f"static const int {prefix}CHECK_ABOUT[{n}] = {{{', '.join(about)}}};",
     ]
 
 
@@ -114,9 +120,39 @@ def _plant_table(vr: dict[str, int]) -> str:
     ])
 
 
+def _controller_functions() -> list[Any]:
+    from microraptor.ports.controller import controller_functions
+
+    return controller_functions()
+
+
+def _controller_table(vr: dict[str, int]) -> str:
+    from microraptor.ndi import CYCLE_INPUTS, CYCLE_OUTPUTS, MEMORY_NAMES
+    from microraptor.ndi_config import controller_checks, default_config
+    from microraptor.params import default_params, vehicle_checks
+    from microraptor.ports.controller import CONTROLLER_DT_REL, CONTROLLER_TUNING_EXCLUDED
+
+    tuning = default_config().to_flat()  # the order of the cycle's tuning
+    tuning_vrs = ", ".join("-1" if n in CONTROLLER_TUNING_EXCLUDED else str(vr[n]) for n in tuning)
+    return "\n".join([
+        f"#define N_MEMORY {len(MEMORY_NAMES)}",
+        _vr_list("INPUT_VRS", list(CYCLE_INPUTS), vr),
+        f"static const int TUNING_VRS[{len(tuning)}] = {{{tuning_vrs}}};",
+        f"static const double TUNING_DEFAULTS[{len(tuning)}] = {{{', '.join(map(_c_double, tuning.values()))}}};",
+        _vr_list("PARAM_VRS", list(default_params().to_flat()), vr),
+        _vr_list("OUTPUT_VRS", list(CYCLE_OUTPUTS), vr),
+        f"#define N_OUTPUTS {len(CYCLE_OUTPUTS)}",
+        f"#define DEFAULT_DT {_c_double(default_config().timing.dt)}",
+        f"#define CONTROLLER_DT_REL {_c_double(CONTROLLER_DT_REL)}",
+        *_checks_table(controller_checks(default_config()), vr, "TUNING_", CONTROLLER_TUNING_EXCLUDED),
+        *_checks_table(vehicle_checks(default_params()), vr),
+    ])
+
+
 MODELS: tuple[NativeModel, ...] = (
     NativeModel("Scenario", "scenario_model.c", _scenario_functions, _scenario_table),
     NativeModel("Plant", "plant_model.c", _plant_functions, _plant_table, nstate=23),
+    NativeModel("Controller", "controller_model.c", _controller_functions, _controller_table, nstate=23),
 )
 
 
@@ -236,6 +272,9 @@ def build_twin(model: NativeModel, python_fmu: Path, out: Path) -> Path:
     """Build ``out/<Name>.fmu``, the twin of ``python_fmu``; return its path."""
     import fmpy
 
+    if not python_fmu.is_file():
+        raise NativeBuildUnavailable(f"{model.name}: no Python FMU {python_fmu} to take the model description from "
+                                     "(python -m orchestration.build builds both)")
     with zipfile.ZipFile(python_fmu) as z:
         md_tree, _ = native_description(z.read("modelDescription.xml"))
     md = md_tree.getroot()
@@ -243,7 +282,7 @@ def build_twin(model: NativeModel, python_fmu: Path, out: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix="mr_native_") as tmp:
         src = Path(tmp, "sources")
         src.mkdir()
-        for f in ("fmi2_cs.c", "model.h", "splitmix64.h", model.model_file):
+        for f in ("fmi2_cs.c", "model.h", "model_support.h", "splitmix64.h", model.model_file):
             shutil.copy(NATIVE / f, src / f)
         (src / f"{model.name}_table.h").write_text(variable_table(md, model))
         (src / f"{model.name}_laws.c").write_text(generated_laws(model.functions()))

@@ -1,10 +1,10 @@
-"""Compile the core's generated C: the plant step and the allocation solvers, at their defaults.
+"""Compile the core's generated C: the plant step, the controller cycle and the allocation solvers, at their defaults.
 
     python -m microraptor.compile_all [--out DIR]      # default: the user cache
 
 The FMU build runs it on a staged copy of the core and bundles what it writes, so the FMUs need
-no C compiler where they run.  It knows the plant and the allocation; :mod:`microraptor.codegen`,
-the library it uses, knows neither.
+no C compiler where they run.  It knows the plant, the controller and the allocation;
+:mod:`microraptor.codegen`, the library it uses, knows none of them.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from .allocation.backends.casadi_codegen import library_for
 from .allocation.backends.casadi_sqp import solver_options
 from .allocation.config import default_config
 from .codegen import CodegenUnavailable, cache_dir
+from .ndi import cycle_library
 from .plant import plant_step_library
 
 
@@ -29,8 +30,8 @@ def allocation_libraries(out: Path) -> list[Path]:
 
 
 def compile_defaults(out: Path) -> list[Path]:
-    """Compile the default libraries (plant step at the default substeps, allocation solvers) into ``out``."""
-    return [plant_step_library(5, compile_into=out), *allocation_libraries(out)]
+    """Compile the default libraries into ``out``: plant step, controller cycle, allocation solvers."""
+    return [plant_step_library(5, compile_into=out), cycle_library(compile_into=out), *allocation_libraries(out)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -46,12 +46,10 @@ default, ``dob.enabled = 0`` gives the paper's plain Eq. 1) compares the achieve
 NED acceleration (finite difference of the measured velocity) with the previous
 demand and subtracts the filtered difference from the next demand.
 
-:class:`NDIController` holds the little state there is (previous commanded
-attitude for the rate feed-forward, the observer) and can be called in two
-halves: :meth:`NDIController.step_outer` (loops 1-2, giving ``Vdot_des,
-chidot_des, gammadot_des`` for stage 1) and :meth:`NDIController.step_inner`
-(loops 3-4, from stage 1's ``alpha_c, beta_c, mu_c`` to ``p_c, q_c, r_c, l_c,
-m_c, n_c`` for stage 2).
+:class:`NDIController` holds the little state there is (:data:`MEMORY_NAMES`) and runs a cycle
+as one graph (:meth:`NDIController.cycle`, what the FMU runs), or in two halves on floats:
+:meth:`NDIController.step_outer` (loops 1-2, the demand to stage 1) and
+:meth:`NDIController.step_inner` (loops 3-4, from stage 1's ``alpha_c, beta_c, mu_c``).
 """
 
 from __future__ import annotations
@@ -59,146 +57,25 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from functools import lru_cache
+from typing import Any
 
+from . import codegen as _codegen
 from . import frames
 from .aero import AeroModel, FullEnvelopeAero
-from .data_tables import ParamInfo, flat_of, read_data_table, records_from_flat
 from .errors import InputError, ParameterError
+from .ndi_config import (
+    ControllerConfig,
+    LowSpeed,
+    PositionGains,
+    RateGains,
+    VelocityGains,
+    default_config,
+    symbolic_config,
+)
+from .ops import MATH
 from .params import VehicleParams, default_params
 
 Vec3 = tuple[float, float, float]
-
-
-# --------------------------------------------------------------------------- gains
-@dataclass(frozen=True)
-class Timing:
-    dt: float
-
-
-@dataclass(frozen=True)
-class PositionGains:
-    K_x: float
-    K_y: float
-    K_z: float
-
-
-@dataclass(frozen=True)
-class VelocityGains:
-    K_V: float
-    K_chi: float
-    K_gamma: float
-
-
-@dataclass(frozen=True)
-class AttitudeGains:
-    K_x: float
-    K_y: float
-    K_z: float
-    rate_ff: float
-    rate_ff_max: float
-    omega_max: float
-
-
-@dataclass(frozen=True)
-class RateGains:
-    K_p: float
-    K_q: float
-    K_r: float
-    zoh_comp: float
-
-
-@dataclass(frozen=True)
-class LowSpeed:
-    V_min: float
-    V_heading_hi: float
-    V_heading_lo: float
-    V_course_hi: float
-    V_course_lo: float
-
-
-@dataclass(frozen=True)
-class Observer:
-    enabled: float
-    tau: float
-    a_max: float
-
-
-@dataclass(frozen=True)
-class Limits:
-    a_max: float
-
-
-_GROUPS: dict[str, type] = {
-    "timing": Timing, "position": PositionGains, "velocity": VelocityGains, "attitude": AttitudeGains,
-    "rate": RateGains, "low_speed": LowSpeed, "dob": Observer, "limits": Limits,
-}
-
-_POSITIVE = {
-    "timing.dt", "position.K_x", "position.K_y", "position.K_z", "velocity.K_V", "velocity.K_chi",
-    "velocity.K_gamma", "attitude.K_x", "attitude.K_y", "attitude.K_z", "attitude.rate_ff_max",
-    "attitude.omega_max", "rate.K_p", "rate.K_q", "rate.K_r", "low_speed.V_min",
-    "low_speed.V_heading_hi", "dob.tau", "limits.a_max",
-}
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """All controller tuning in SI units (gains in 1/s, angles in rad)."""
-
-    timing: Timing
-    position: PositionGains
-    velocity: VelocityGains
-    attitude: AttitudeGains
-    rate: RateGains
-    low_speed: LowSpeed
-    dob: Observer
-    limits: Limits
-
-    def to_flat(self) -> dict[str, float]:
-        """Flat ``{"group.key": SI value}`` mapping (the FMU parameter names)."""
-        return flat_of(self, _GROUPS)
-
-    def replace(self, overrides: Mapping[str, float]) -> ControllerConfig:
-        """A copy with flat-named values (SI) replaced and checked."""
-        flat = self.to_flat()
-        for key, val in overrides.items():
-            if key not in flat:
-                raise ParameterError(f"unknown controller parameter '{key}'")
-            flat[key] = float(val)
-        return ControllerConfig.from_flat(flat)
-
-    @staticmethod
-    def from_flat(flat: Mapping[str, float]) -> ControllerConfig:
-        cfg = ControllerConfig(**records_from_flat(_GROUPS, flat, "controller", _POSITIVE))
-        ls = cfg.low_speed
-        if not 0.0 <= ls.V_heading_lo < ls.V_heading_hi:
-            raise ParameterError("low_speed.V_heading_lo must be in [0, low_speed.V_heading_hi)")
-        if not 0.0 <= ls.V_course_lo < ls.V_course_hi:
-            raise ParameterError("low_speed.V_course_lo must be in [0, low_speed.V_course_hi)")
-        return cfg
-
-    def time_constants(self) -> dict[str, Vec3]:
-        """Designed closed-loop time constant 1/K (s) of each loop, per axis."""
-        p, v, a, r = self.position, self.velocity, self.attitude, self.rate
-        return {
-            "position": (1 / p.K_x, 1 / p.K_y, 1 / p.K_z),
-            "velocity": (1 / v.K_V, 1 / v.K_chi, 1 / v.K_gamma),
-            "attitude": (1 / a.K_x, 1 / a.K_y, 1 / a.K_z),
-            "rate": (1 / r.K_p, 1 / r.K_q, 1 / r.K_r),
-        }
-
-
-@lru_cache(maxsize=1)
-def controller_param_table() -> tuple[ParamInfo, ...]:
-    """Every controller parameter (SI value, unit, source), in file order."""
-    return read_data_table("controller.toml", tuple(_GROUPS))
-
-
-@lru_cache(maxsize=1)
-def default_config() -> ControllerConfig:
-    """The tuning of ``data/controller.toml``."""
-    return ControllerConfig.from_flat({p.name: p.value for p in controller_param_table()})
 
 
 # --------------------------------------------------------------------------- records
@@ -291,15 +168,21 @@ class InnerCommand:
 
 
 # --------------------------------------------------------------------------- pure loop laws
-def _sat(x: float, lim: float) -> float:
-    return lim if x > lim else (-lim if x < -lim else x)
+# Each law takes ``ops`` (:mod:`.ops`): on floats it is the reference, on CasADi symbols it
+# builds the graph that the controller FMU and its native twin run (:func:`cycle_function`).
+# A branch is an ``ops.if_else`` whose two sides are both evaluated, so every division is
+# guarded where its side is not taken.
+def _sat(x: Any, lim: Any, ops: Any = MATH) -> Any:
+    return ops.if_else(x > lim, lim, ops.if_else(x < -lim, -lim, x))
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def _wrap(a: Any, ops: Any = MATH) -> Any:
+    """``(a + pi) % 2 pi - pi`` as Python computes it: C's fmod, moved into [0, 2 pi)."""
+    m = ops.fmod(a + math.pi, 2.0 * math.pi)
+    return ops.if_else(m < 0.0, m + 2.0 * math.pi, m) - math.pi
 
 
-def position_loop(ref: ReferenceState, pos: Sequence[float], vel: Sequence[float],
+def position_loop(ref: ReferenceState, pos: Sequence[Any], vel: Sequence[Any],
                   g: PositionGains) -> tuple[Vec3, Vec3]:
     """Loop 1 (translational kinematics), NED.
 
@@ -312,7 +195,7 @@ def position_loop(ref: ReferenceState, pos: Sequence[float], vel: Sequence[float
     return v_c, a_ff  # type: ignore[return-value]
 
 
-def path_frame(V: float, gamma: float, chi: float, psi: float, ls: LowSpeed) -> tuple[float, float]:
+def path_frame(V: Any, gamma: Any, chi: Any, psi: Any, ls: LowSpeed, ops: Any = MATH) -> tuple[Any, Any]:
     """Flight-path angles (gamma_k, chi_k) (rad) the attitude command is built on.
 
     The course chi is ill defined when the *horizontal* speed V cos(gamma) is
@@ -328,93 +211,96 @@ def path_frame(V: float, gamma: float, chi: float, psi: float, ls: LowSpeed) -> 
     mu_c in one frame.
     """
 
-    def weight(speed: float, lo: float, hi: float) -> float:
-        return min(max((speed - lo) / (hi - lo), 0.0), 1.0)
+    def weight(speed: Any, lo: Any, hi: Any) -> Any:
+        return ops.fmin(ops.fmax((speed - lo) / (hi - lo), 0.0), 1.0)
 
     wg = weight(V, ls.V_heading_lo, ls.V_heading_hi)
-    wc = weight(V * math.cos(gamma), ls.V_course_lo, ls.V_course_hi)
-    return wg * gamma, chi if wc >= 1.0 else psi + wc * _wrap(chi - psi)
+    wc = weight(V * ops.cos(gamma), ls.V_course_lo, ls.V_course_hi)
+    return wg * gamma, ops.if_else(wc >= 1.0, chi, psi + wc * _wrap(chi - psi, ops))
 
 
-def translational_dynamics(v_c: Sequence[float], a_ff: Sequence[float], vel: Sequence[float],
-                           gamma: float, chi: float, g: VelocityGains) -> Vec3:
+def translational_dynamics(v_c: Sequence[Any], a_ff: Sequence[Any], vel: Sequence[Any],
+                           gamma: Any, chi: Any, g: VelocityGains, ops: Any = MATH) -> Vec3:
     """Loop 2 (Eq. 1, robust form): desired NED acceleration (m/s^2).
 
     ``a_des = a_ff + L_gk diag(K_V, K_chi, K_gamma) L_kg (v_c - v)``, the velocity
     error resolved in the flight-path frame of (gamma, chi) (rad).
     """
-    L = frames.L_kg(gamma, chi)
+    L = frames.L_kg(gamma, chi, ops)
     ev = frames.matvec(L, (v_c[0] - vel[0], v_c[1] - vel[1], v_c[2] - vel[2]))
     fb = frames.matvec(frames.transpose(L), (g.K_V * ev[0], g.K_chi * ev[1], g.K_gamma * ev[2]))
     return (a_ff[0] + fb[0], a_ff[1] + fb[1], a_ff[2] + fb[2])
 
 
-def path_rates(a_des: Sequence[float], V: float, gamma: float, chi: float, V_min: float) -> Vec3:
+def path_rates(a_des: Sequence[Any], V: Any, gamma: Any, chi: Any, V_min: Any, ops: Any = MATH) -> Vec3:
     """Eq. 2 left-hand side solved for (Vdot_des, chidot_des, gammadot_des).
 
     ``[Vdot, V chidot cos(gamma), -V gammadot] = L_kg a_des``; the divisors are
     kept at or above ``V_min`` (m/s) so the rates stay finite at V = 0.
     """
-    a_k = frames.matvec(frames.L_kg(gamma, chi), a_des)
-    Vh = max(V * math.cos(gamma), V_min)
-    return (a_k[0], a_k[1] / Vh, -a_k[2] / max(V, V_min))
+    a_k = frames.matvec(frames.L_kg(gamma, chi, ops), a_des)
+    Vh = ops.fmax(V * ops.cos(gamma), V_min)
+    return (a_k[0], a_k[1] / Vh, -a_k[2] / ops.fmax(V, V_min))
 
 
-def commanded_attitude(gamma_k: float, chi_k: float, alpha_c: float, beta_c: float,
-                       mu_c: float) -> frames.Mat:
+def commanded_attitude(gamma_k: Any, chi_k: Any, alpha_c: Any, beta_c: Any, mu_c: Any,
+                       ops: Any = MATH) -> frames.Mat:
     """Commanded earth-to-body matrix ``L_bg = L_ba(alpha_c, beta_c) L_ak(mu_c) L_kg(gamma_k, chi_k)``."""
-    return frames.matmul(frames.L_ba(alpha_c, beta_c),
-                         frames.matmul(frames.L_ak(mu_c), frames.L_kg(gamma_k, chi_k)))
+    return frames.matmul(frames.L_ba(alpha_c, beta_c, ops),
+                         frames.matmul(frames.L_ak(mu_c, ops), frames.L_kg(gamma_k, chi_k, ops)))
 
 
-def rotation_vector(M: frames.Mat) -> Vec3:
+def _select(cond: Any, a: Sequence[Any], b: Sequence[Any], ops: Any) -> tuple[Any, ...]:
+    return tuple(ops.if_else(cond, x, y) for x, y in zip(a, b, strict=True))
+
+
+def rotation_vector(M: frames.Mat, ops: Any = MATH) -> Vec3:
     """Rotation vector (rad) of a passive rotation matrix M (frame a to frame b).
 
     For ``M = Rx(e)`` it is ``(e, 0, 0)``; exact log map, angle in [0, pi].
     """
     v = (0.5 * (M[1][2] - M[2][1]), 0.5 * (M[2][0] - M[0][2]), 0.5 * (M[0][1] - M[1][0]))
-    s = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    s = ops.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     c = 0.5 * (M[0][0] + M[1][1] + M[2][2] - 1.0)
-    if s < 1e-12:
-        if c > 0.0:
-            return v
-        # Half-turn: axis from the symmetric part (rare; any consistent axis will do).
-        d = [M[i][i] for i in range(3)]
-        i = max(range(3), key=lambda k: d[k])
-        axis = [0.0, 0.0, 0.0]
-        axis[i] = math.sqrt(max(0.5 * (d[i] + 1.0), 0.0))
-        for j in range(3):
-            if j != i and axis[i] > 0.0:
-                axis[j] = 0.5 * (M[i][j] + M[j][i]) / (2.0 * axis[i])
-        return (math.pi * axis[0], math.pi * axis[1], math.pi * axis[2])
-    k = math.atan2(s, c) / s
-    return (k * v[0], k * v[1], k * v[2])
+    # Half-turn: axis from the symmetric part about the largest diagonal entry (rare; any
+    # consistent axis will do).
+    d = [M[i][i] for i in range(3)]
+    turns = []
+    for i in range(3):
+        ai = ops.sqrt(ops.fmax(0.5 * (d[i] + 1.0), 0.0))
+        den = ops.if_else(ai > 0.0, 2.0 * ai, 1.0)
+        axis = [ai if j == i else ops.if_else(ai > 0.0, 0.5 * (M[i][j] + M[j][i]) / den, 0.0) for j in range(3)]
+        turns.append((math.pi * axis[0], math.pi * axis[1], math.pi * axis[2]))
+    half = _select((d[0] >= d[1]) * (d[0] >= d[2]), turns[0], _select(d[1] >= d[2], turns[1], turns[2], ops), ops)
+    small = s < 1e-12
+    k = ops.atan2(s, c) / ops.if_else(small, 1.0, s)
+    return _select(small, _select(c > 0.0, v, half, ops), (k * v[0], k * v[1], k * v[2]), ops)  # type: ignore[return-value]
 
 
-def attitude_error(L_bg_c: frames.Mat, L_bg: frames.Mat) -> Vec3:
+def attitude_error(L_bg_c: frames.Mat, L_bg: frames.Mat, ops: Any = MATH) -> Vec3:
     """Rotation vector (rad, measured body axes) taking the measured body frame to the commanded one."""
-    return rotation_vector(frames.matmul(L_bg_c, frames.transpose(L_bg)))
+    return rotation_vector(frames.matmul(L_bg_c, frames.transpose(L_bg)), ops)
 
 
-def rate_loop(omega_c: Sequence[float], omega: Sequence[float], g: RateGains) -> Vec3:
+def rate_loop(omega_c: Sequence[Any], omega: Sequence[Any], g: RateGains) -> Vec3:
     """Eq. 3: desired body angular acceleration (rad/s^2)."""
     return (g.K_p * (omega_c[0] - omega[0]), g.K_q * (omega_c[1] - omega[1]),
             g.K_r * (omega_c[2] - omega[2]))
 
 
-def moment_demand(pdot_des: Sequence[float], omega: Sequence[float], V: float, alpha: float,
-                  beta: float, vp: VehicleParams, aero: AeroModel) -> Vec3:
+def moment_demand(pdot_des: Sequence[Any], omega: Sequence[Any], V: Any, alpha: Any,
+                  beta: Any, vp: VehicleParams, aero: AeroModel, ops: Any = MATH) -> Vec3:
     """Eq. 4: ``[l_c, m_c, n_c] = I pdot_des + w x (I w) - [l_A, m_A, n_A]`` (N m, body axes)."""
     I = vp.inertia
     Iw = frames.matvec(I, omega)
     gyro = frames.cross(omega, Iw)
     Ia = frames.matvec(I, pdot_des)
-    lA, mA, nA = aero.airframe_moments(V, alpha, beta, omega[0], omega[1], omega[2])
+    lA, mA, nA = aero.airframe_moments(V, alpha, beta, omega[0], omega[1], omega[2], ops)
     return (Ia[0] + gyro[0] - lA, Ia[1] + gyro[1] - mA, Ia[2] + gyro[2] - nA)
 
 
-def zoh_damping_factors(omega: Sequence[float], V: float, alpha: float, beta: float, vp: VehicleParams,
-                        aero: AeroModel, dt: float) -> Vec3:
+def zoh_damping_factors(omega: Sequence[Any], V: Any, alpha: Any, beta: Any, vp: VehicleParams,
+                        aero: AeroModel, dt: Any, ops: Any = MATH) -> Vec3:
     """Per-axis gain that makes a moment held over ``dt`` give the rate increment ``pdot_des dt``.
 
     Within one control period the airframe damping keeps acting on the changing
@@ -432,15 +318,129 @@ def zoh_damping_factors(omega: Sequence[float], V: float, alpha: float, beta: fl
         wp, wm = list(omega), list(omega)
         wp[i] += eps
         wm[i] -= eps
-        dM = (aero.airframe_moments(V, alpha, beta, *wp)[i] - aero.airframe_moments(V, alpha, beta, *wm)[i])
+        dM = (aero.airframe_moments(V, alpha, beta, *wp, ops)[i] - aero.airframe_moments(V, alpha, beta, *wm, ops)[i])
         x = dM / (2.0 * eps) / inertia[i] * dt
-        out.append(1.0 if abs(x) < 1e-9 else x / math.expm1(x))
+        small = ops.fabs(x) < 1e-9
+        out.append(ops.if_else(small, 1.0, x / ops.if_else(small, 1.0, ops.expm1(x))))
     return (out[0], out[1], out[2])
+
+
+# --------------------------------------------------------------------------- one cycle, state in and out
+MEMORY_NAMES = ("has_attitude", *(f"L_c_prev{i}{j}" for i in range(3) for j in range(3)),
+                "has_previous", "vx_prev", "vy_prev", "vz_prev", "ax_prev", "ay_prev", "az_prev",
+                "dx_hat", "dy_hat", "dz_hat", "has_course", "chi_hold")
+"""The controller's state between cycles: the previous commanded attitude (for the rate
+feed-forward), the previous velocity and demand with the observer's estimate, and the held
+course of the flight-path frame; each ``has_*`` is 1 once its part has been set."""
+_L, _VA, _D, _CHI = 1, 11, 17, 20
+CYCLE_INPUTS = ("x_c", "y_c", "z_c", "vx_c", "vy_c", "vz_c", "ax_c", "ay_c", "az_c",
+                *(f.name for f in fields(FlightState)), "alpha_c", "beta_c", "mu_c")
+"""The inputs of one cycle, in :func:`cycle_function`'s order (after the memory): the
+reference, the measured state and stage 1's wind angles."""
+CYCLE_OUTPUTS = ("Vdot_des", "chidot_des", "gammadot_des", "p_c", "q_c", "r_c", "l_c", "m_c", "n_c",
+                 "ax_des", "ay_des", "az_des", "gamma_k", "chi_k")
+"""What one cycle gives (:func:`cycle_function`'s ``y``): the demands of both stages and the frame."""
+
+
+def initial_memory() -> list[float]:
+    """The state of a controller that has run no cycle."""
+    return [0.0] * len(MEMORY_NAMES)
+
+
+def _frame(memory: Sequence[Any], s: FlightState, ls: LowSpeed, ops: Any) -> tuple[Any, Any]:
+    """The flight-path frame (gamma_k, chi_k) of this cycle (rad), see :func:`path_frame`.
+
+    The fallback course is the frame's own course of the previous cycle (the heading psi on
+    the first), so at low horizontal speed the frame holds its course instead of following
+    psi, which is itself ill defined when the body stands near vertical (strategy 2 near
+    hover pitches up to ~85 deg).
+    """
+    hold = ops.if_else(memory[_CHI] > 0.5, memory[_CHI + 1], s.psi)
+    return path_frame(s.V, s.gamma, s.chi, hold, ls, ops)
+
+
+def _limit_norm(v: Sequence[Any], limit: Any, ops: Any) -> list[Any]:
+    """``v`` scaled down to the Euclidean norm ``limit`` where it is longer."""
+    n = ops.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+    return [ops.if_else(n > limit, x * limit / ops.if_else(n > limit, n, 1.0), x) for x in v]
+
+
+def outer_loops(memory: Sequence[Any], ref: ReferenceState, s: FlightState, cfg: ControllerConfig, dt: Any,
+                ops: Any = MATH) -> tuple[OuterCommand, list[Any]]:
+    """Loops 1-2: reference and measured state to the stage-1 demand; the memory after."""
+    mem = list(memory)
+    pos, vel = (s.x, s.y, s.z), (s.vx, s.vy, s.vz)
+    v_c, a_ff = position_loop(ref, pos, vel, cfg.position)
+    gk, ck = _frame(mem, s, cfg.low_speed, ops)
+    mem[_CHI], mem[_CHI + 1] = 1.0, ck
+    a_nom = translational_dynamics(v_c, a_ff, vel, gk, ck, cfg.velocity, ops)
+    # The observer: the achieved acceleration (finite difference of the velocity) against the
+    # previous demand, filtered; it waits for a previous cycle, and stays zero when disabled.
+    ob = cfg.dob
+    k = 1.0 - ops.exp(-dt / ob.tau)
+    d0, v_prev, a_prev = mem[_D:_D + 3], mem[_VA:_VA + 3], mem[_VA + 3:_VA + 6]
+    d = _limit_norm([d0[i] + k * ((vel[i] - v_prev[i]) / dt - a_prev[i] - d0[i]) for i in range(3)], ob.a_max, ops)
+    on = ob.enabled > 0.5
+    d_hat = _select(on * (mem[_VA - 1] > 0.5), d, d0, ops)
+    mem[_D:_D + 3] = d_hat
+    d_hat = _select(on, d_hat, (0.0, 0.0, 0.0), ops)
+    a_des = _limit_norm([a_nom[i] - d_hat[i] for i in range(3)], cfg.limits.a_max, ops)
+    mem[_VA - 1], mem[_VA:_VA + 3], mem[_VA + 3:_VA + 6] = 1.0, vel, a_des
+    Vdot, chidot, gammadot = path_rates(a_des, s.V, s.gamma, s.chi, cfg.low_speed.V_min, ops)
+    return OuterCommand(Vdot, chidot, gammadot, tuple(a_des), v_c, d_hat, gk, ck), mem  # type: ignore[arg-type]
+
+
+def rate_dynamics(s: FlightState, omega_c: Sequence[Any], g: RateGains, vp: VehicleParams, aero: AeroModel,
+                  dt: Any, ops: Any = MATH) -> tuple[Vec3, Vec3]:
+    """Loop 4 alone: Eq. 3 (with the sampled-data damping correction) and Eq. 4.
+
+    Returns ``pdot_des`` (rad/s^2) and ``(l_c, m_c, n_c)`` (N m, body axes).
+    """
+    omega = (s.p, s.q, s.r)
+    pdot = rate_loop(omega_c, omega, g)
+    k = zoh_damping_factors(omega, s.V, s.alpha, s.beta, vp, aero, dt, ops)
+    pdot = _select(g.zoh_comp > 0.5, (pdot[0] * k[0], pdot[1] * k[1], pdot[2] * k[2]), pdot, ops)  # type: ignore[assignment]
+    return pdot, moment_demand(pdot, omega, s.V, s.alpha, s.beta, vp, aero, ops)
+
+
+def inner_loops(memory: Sequence[Any], s: FlightState, alpha_c: Any, beta_c: Any, mu_c: Any,
+                cfg: ControllerConfig, vp: VehicleParams, aero: AeroModel, dt: Any,
+                ops: Any = MATH) -> tuple[InnerCommand, list[Any]]:
+    """Loops 3-4: stage 1's wind-angle command to body-rate command and moment demand; the memory after."""
+    mem = list(memory)
+    att = cfg.attitude
+    gk, ck = _frame(mem, s, cfg.low_speed, ops)
+    L_c = commanded_attitude(gk, ck, alpha_c, beta_c, mu_c, ops)
+    L_b = frames.euler_to_dcm(s.phi, s.theta, s.psi, ops)
+    e = attitude_error(L_c, L_b, ops)
+    # rate feed-forward: the angular velocity of the commanded frame since the last cycle,
+    # commanded axes -> measured body axes
+    L_prev = [mem[_L + 3 * i:_L + 3 * i + 3] for i in range(3)]
+    w = rotation_vector(frames.matmul(L_c, frames.transpose(L_prev)), ops)
+    w = tuple(_sat(wi / dt, att.rate_ff_max, ops) for wi in w)  # type: ignore[assignment]
+    ff = frames.matvec(frames.transpose(frames.matmul(L_c, frames.transpose(L_b))), w)
+    ff = _select((att.rate_ff > 0.5) * (mem[_L - 1] > 0.5), ff, (0.0, 0.0, 0.0), ops)  # type: ignore[assignment]
+    mem[_L - 1], mem[_L:_L + 9] = 1.0, [L_c[i][j] for i in range(3) for j in range(3)]
+    K = (att.K_x, att.K_y, att.K_z)
+    omega_c = tuple(_sat(ff[i] + K[i] * e[i], att.omega_max, ops) for i in range(3))
+    pdot, (l_c, m_c, n_c) = rate_dynamics(s, omega_c, cfg.rate, vp, aero, dt, ops)
+    return InnerCommand(omega_c[0], omega_c[1], omega_c[2], l_c, m_c, n_c, e, pdot), mem
+
+
+def cycle(memory: Sequence[Any], ref: ReferenceState, s: FlightState, alpha_c: Any, beta_c: Any, mu_c: Any,
+          cfg: ControllerConfig, vp: VehicleParams, aero: AeroModel, dt: Any,
+          ops: Any = MATH) -> tuple[list[Any], list[Any]]:
+    """One control cycle, both halves on ``(alpha_c, beta_c, mu_c)``: :data:`CYCLE_OUTPUTS` and the memory after."""
+    outer, mem = outer_loops(memory, ref, s, cfg, dt, ops)
+    inner, mem = inner_loops(mem, s, alpha_c, beta_c, mu_c, cfg, vp, aero, dt, ops)
+    y = [outer.Vdot_des, outer.chidot_des, outer.gammadot_des, inner.p_c, inner.q_c, inner.r_c,
+         inner.l_c, inner.m_c, inner.n_c, *outer.a_des, outer.gamma_k, outer.chi_k]
+    return y, mem
 
 
 # --------------------------------------------------------------------------- stateful controller
 class NDIController:
-    """The four cascaded NDI loops with their small state.
+    """The four cascaded NDI loops with their small state (:data:`MEMORY_NAMES`).
 
     Parameters
     ----------
@@ -448,114 +448,137 @@ class NDIController:
     params : vehicle data (inertia, aero) used by the inversion of Eq. 4.
     aero : aerodynamic model for ``l_A, m_A, n_A`` (default: the shared full-envelope model).
     dt : control period (s); default ``config.timing.dt``.
+    codegen : how :meth:`cycle` runs the cycle's graph (:mod:`.codegen` modes: ``"auto"`` compiled
+        where a library is found or can be compiled, else CasADi's interpreter; ``"never"``
+        interpreted); with another aero model than the default, the float laws.
+
+    :meth:`cycle` is what the FMU runs; :meth:`step_outer` and :meth:`step_inner` are the same
+    laws on floats, in two halves (for an allocation in between).
     """
 
     def __init__(self, config: ControllerConfig | None = None, params: VehicleParams | None = None,
-                 aero: AeroModel | None = None, dt: float | None = None) -> None:
+                 aero: AeroModel | None = None, dt: float | None = None, codegen: str | None = None) -> None:
         self.config = config if config is not None else default_config()
         self.params = params if params is not None else default_params()
+        self._default_aero = aero is None
         self.aero = aero if aero is not None else FullEnvelopeAero(
             self.params.aero, self.params.geometry, self.params.environment)
         self.dt = float(dt) if dt is not None else self.config.timing.dt
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ParameterError(f"controller period dt = {self.dt} must be a positive number")
+        self.codegen = codegen if codegen is not None else _codegen.default_mode()
+        self._graph: Any = None
+        self._p = [*self.config.to_flat().values(), *self.params.to_flat().values()]
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous commanded attitude and the observer state."""
-        self._L_c_prev: frames.Mat | None = None
-        self._v_prev: Vec3 | None = None
-        self._a_prev: Vec3 | None = None
-        self._d_hat: Vec3 = (0.0, 0.0, 0.0)
-        self._chi_hold: float | None = None
+        """Forget the previous commanded attitude, the observer state and the held course."""
+        self.memory: list[Any] = initial_memory()
 
     def frame(self, s: FlightState) -> tuple[float, float]:
-        """The flight-path frame (gamma_k, chi_k) of this cycle (rad), see :func:`path_frame`.
-
-        The fallback course is the frame's own course of the previous cycle (the
-        heading psi on the first), so at low horizontal speed the frame holds its
-        course instead of following psi, which is itself ill defined when the
-        body stands near vertical (strategy 2 near hover pitches up to ~85 deg).
-        """
-        hold = s.psi if self._chi_hold is None else self._chi_hold
-        return path_frame(s.V, s.gamma, s.chi, hold, self.config.low_speed)
+        """The flight-path frame (gamma_k, chi_k) of this cycle (rad), see :func:`path_frame`."""
+        return _frame(self.memory, s, self.config.low_speed, MATH)
 
     # ---- loops 1 and 2
     def step_outer(self, ref: ReferenceState, s: FlightState) -> OuterCommand:
         """Loops 1-2: reference and measured state to the stage-1 demand."""
-        s.check_finite()
-        for name, vec in (("pos", ref.pos), ("vel", ref.vel), ("acc", ref.acc)):
-            if not all(math.isfinite(v) for v in vec):
-                raise InputError(f"controller reference {name} = {vec} is not finite")
-        cfg = self.config
-        pos, vel = (s.x, s.y, s.z), (s.vx, s.vy, s.vz)
-        v_c, a_ff = position_loop(ref, pos, vel, cfg.position)
-        gk, ck = self.frame(s)
-        self._chi_hold = ck
-        a_nom = translational_dynamics(v_c, a_ff, vel, gk, ck, cfg.velocity)
-        d_hat = self._observe(vel) if cfg.dob.enabled > 0.5 else (0.0, 0.0, 0.0)
-        a_des = tuple(a_nom[i] - d_hat[i] for i in range(3))
-        n = math.sqrt(a_des[0] ** 2 + a_des[1] ** 2 + a_des[2] ** 2)
-        if n > cfg.limits.a_max:
-            a_des = tuple(a * cfg.limits.a_max / n for a in a_des)
-        self._v_prev, self._a_prev = vel, a_des  # type: ignore[assignment]
-        Vdot, chidot, gammadot = path_rates(a_des, s.V, s.gamma, s.chi, cfg.low_speed.V_min)
-        return OuterCommand(Vdot, chidot, gammadot, a_des, v_c, d_hat, gk, ck)  # type: ignore[arg-type]
-
-    def _observe(self, vel: Vec3) -> Vec3:
-        if self._v_prev is None or self._a_prev is None:
-            return self._d_hat
-        ob = self.config.dob
-        k = 1.0 - math.exp(-self.dt / ob.tau)
-        d0 = self._d_hat
-        d = [d0[i] + k * ((vel[i] - self._v_prev[i]) / self.dt - self._a_prev[i] - d0[i]) for i in range(3)]
-        n = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-        if n > ob.a_max:
-            d = [x * ob.a_max / n for x in d]
-        self._d_hat = (d[0], d[1], d[2])
-        return self._d_hat
+        _check_inputs(ref, s)
+        outer, self.memory = outer_loops(self.memory, ref, s, self.config, self.dt)
+        return outer
 
     # ---- loops 3 and 4
     def step_inner(self, s: FlightState, alpha_c: float, beta_c: float, mu_c: float) -> InnerCommand:
         """Loops 3-4: stage 1's wind-angle command to body-rate command and moment demand."""
-        s.check_finite()
-        for name, v in (("alpha_c", alpha_c), ("beta_c", beta_c), ("mu_c", mu_c)):
-            if not math.isfinite(v):
-                raise InputError(f"controller input '{name}' = {v} is not finite")
-        cfg = self.config
-        att = cfg.attitude
-        gk, ck = self.frame(s)
-        L_c = commanded_attitude(gk, ck, alpha_c, beta_c, mu_c)
-        L_b = frames.euler_to_dcm(s.phi, s.theta, s.psi)
-        e = attitude_error(L_c, L_b)
-        ff: Vec3 = (0.0, 0.0, 0.0)
-        if att.rate_ff > 0.5 and self._L_c_prev is not None:
-            w = rotation_vector(frames.matmul(L_c, frames.transpose(self._L_c_prev)))
-            w = tuple(_sat(wi / self.dt, att.rate_ff_max) for wi in w)  # type: ignore[assignment]
-            # angular velocity of the commanded frame, commanded axes -> measured body axes
-            ff = frames.matvec(frames.transpose(frames.matmul(L_c, frames.transpose(L_b))), w)
-        self._L_c_prev = L_c
-        K = (att.K_x, att.K_y, att.K_z)
-        omega_c = tuple(_sat(ff[i] + K[i] * e[i], att.omega_max) for i in range(3))
-        pdot, (l_c, m_c, n_c) = self.rate_dynamics(s, omega_c)
-        return InnerCommand(omega_c[0], omega_c[1], omega_c[2], l_c, m_c, n_c, e, pdot)
+        _check_inputs(None, s, alpha_c, beta_c, mu_c)
+        inner, self.memory = inner_loops(self.memory, s, alpha_c, beta_c, mu_c, self.config, self.params,
+                                         self.aero, self.dt)
+        return inner
 
     def rate_dynamics(self, s: FlightState, omega_c: Sequence[float]) -> tuple[Vec3, Vec3]:
-        """Loop 4 alone: Eq. 3 (with the sampled-data damping correction) and Eq. 4.
-
-        Returns ``pdot_des`` (rad/s^2) and ``(l_c, m_c, n_c)`` (N m, body axes).
-        """
-        omega = (s.p, s.q, s.r)
-        pdot = rate_loop(omega_c, omega, self.config.rate)
-        if self.config.rate.zoh_comp > 0.5:
-            k = zoh_damping_factors(omega, s.V, s.alpha, s.beta, self.params, self.aero, self.dt)
-            pdot = (pdot[0] * k[0], pdot[1] * k[1], pdot[2] * k[2])
-        return pdot, moment_demand(pdot, omega, s.V, s.alpha, s.beta, self.params, self.aero)
+        """Loop 4 alone (:func:`rate_dynamics` with this controller's tuning, vehicle and period)."""
+        return rate_dynamics(s, omega_c, self.config.rate, self.params, self.aero, self.dt)
 
     def step(self, ref: ReferenceState, s: FlightState, alpha_c: float, beta_c: float,
              mu_c: float) -> tuple[OuterCommand, InnerCommand]:
         """Both halves with a given ``(alpha_c, beta_c, mu_c)`` (e.g. last step's stage-1 output)."""
         return self.step_outer(ref, s), self.step_inner(s, alpha_c, beta_c, mu_c)
+
+    def cycle(self, ref: ReferenceState, s: FlightState, alpha_c: float, beta_c: float,
+              mu_c: float) -> list[float]:
+        """One cycle as :meth:`step` computes it, through the graph of :func:`cycle_function`: :data:`CYCLE_OUTPUTS`."""
+        _check_inputs(ref, s, alpha_c, beta_c, mu_c)
+        if not self._default_aero:
+            y, self.memory = cycle(self.memory, ref, s, alpha_c, beta_c, mu_c, self.config, self.params,
+                                   self.aero, self.dt)
+            return [float(v) for v in y]
+        if self._graph is None:
+            self._graph = _cycle_graph(self.codegen)
+        z = self._graph.z
+        z[:] = [*self.memory, *ref.pos, *ref.vel, *ref.acc, *(getattr(s, f.name) for f in fields(FlightState)),
+                alpha_c, beta_c, mu_c, self.dt, *self._p]
+        self._graph.trigger()
+        out = self._graph.res.tolist()
+        self.memory = out[len(CYCLE_OUTPUTS):]
+        return out[:len(CYCLE_OUTPUTS)]
+
+
+def _check_inputs(ref: ReferenceState | None, s: FlightState, *angles: float) -> None:
+    s.check_finite()
+    for name, vec in (() if ref is None else (("pos", ref.pos), ("vel", ref.vel), ("acc", ref.acc))):
+        if not all(math.isfinite(v) for v in vec):
+            raise InputError(f"controller reference {name} = {vec} is not finite")
+    for name, v in zip(("alpha_c", "beta_c", "mu_c"), angles, strict=False):
+        if not math.isfinite(v):
+            raise InputError(f"controller input '{name}' = {v} is not finite")
+
+
+def cycle_function() -> Any:
+    """:func:`cycle` as one CasADi function of packed ``z = (memory, inputs, dt, tuning, vehicle)`` to
+    ``(y, memory)`` packed, default aero model: inputs :data:`CYCLE_INPUTS`, tuning and vehicle in ``to_flat`` order.
+    """
+    import casadi as ca
+
+    from .ops import casadi_ops
+    from .plant import symbolic_params
+
+    ops = casadi_ops()
+    cfg, csyms = symbolic_config(lambda name: ca.SX.sym(name))
+    vp, psyms = symbolic_params(lambda name: ca.SX.sym(name))
+    MEM, REF = ca.SX.sym("memory", len(MEMORY_NAMES)), ca.SX.sym("ref", 9)
+    S, ANG, DT = ca.SX.sym("state", len(fields(FlightState))), ca.SX.sym("angles", 3), ca.SX.sym("dt")
+    ref = ReferenceState(*(tuple(REF[3 * i + j] for j in range(3)) for i in range(3)))
+    s = FlightState(*(S[i] for i in range(S.numel())))
+    aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
+    y, mem = cycle([MEM[i] for i in range(MEM.numel())], ref, s, ANG[0], ANG[1], ANG[2], cfg, vp, aero, DT, ops)
+    Z = ca.vertcat(MEM, REF, S, ANG, DT, *csyms, *psyms)
+    return ca.Function("controller_cycle", [Z], [ca.vertcat(*y, *mem)], ["z"], ["y_memory"])
+
+
+def cycle_library(compile_into: Any = None) -> Any:
+    """Library file of :func:`cycle_function` (found, or compiled; :mod:`.codegen`)."""
+    name = "controller_cycle"
+    lib = _codegen.library_name(name, _codegen.package_fingerprint() + name)
+    return _codegen.find_or_compile(lib, lambda: _codegen.generate_c(cycle_function()), compile_into, name)
+
+
+class _Graph:
+    """The cycle's function bound once to its packed input and output arrays."""
+
+    def __init__(self, fn: Any) -> None:
+        (self.z,), (self.res,), self.buf, self.trigger = _codegen.bind(fn)
+
+
+_GRAPHS: dict[str, _Graph] = {}
+
+
+def _cycle_graph(mode: str) -> _Graph:
+    """The cycle's function, compiled under ``mode`` or interpreted, shared by the process (it holds no state)."""
+    g = _GRAPHS.get(mode)
+    if g is None:
+        fn = _codegen.compiled_or_none(mode, "controller cycle",
+                                       lambda: _codegen.load("controller_cycle", cycle_library()))
+        g = _GRAPHS[mode] = _Graph(fn if fn is not None else cycle_function())
+    return g
 
 
 def outputs_dict(outer: OuterCommand, inner: InnerCommand) -> dict[str, float]:
@@ -568,8 +591,9 @@ def outputs_dict(outer: OuterCommand, inner: InnerCommand) -> dict[str, float]:
 
 
 __all__ = [
-    "ControllerConfig", "default_config", "controller_param_table",
     "ReferenceState", "FlightState", "OuterCommand", "InnerCommand", "NDIController",
     "position_loop", "path_frame", "translational_dynamics", "path_rates", "commanded_attitude",
     "rotation_vector", "attitude_error", "rate_loop", "moment_demand", "outputs_dict",
+    "MEMORY_NAMES", "CYCLE_INPUTS", "CYCLE_OUTPUTS", "initial_memory", "outer_loops", "inner_loops",
+    "rate_dynamics", "cycle", "cycle_function", "cycle_library",
 ]

@@ -23,7 +23,7 @@ def _if_else(cond: Any, a: Any, b: Any) -> Any:
 
 MATH = SimpleNamespace(
     sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
-    asin=math.asin, exp=math.exp, fabs=abs, fmin=min, fmax=max, clip=_clip,
+    asin=math.asin, exp=math.exp, expm1=math.expm1, fmod=math.fmod, fabs=abs, fmin=min, fmax=max, clip=_clip,
     floor=lambda x: float(math.floor(x)), if_else=_if_else, name="math",
 )
 """Floats.  ``if_else(cond, a, b)`` is ``a`` where ``cond`` holds, else ``b`` (both evaluated
@@ -39,6 +39,6 @@ def casadi_ops() -> SimpleNamespace:
 
     return SimpleNamespace(
         sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, asin=ca.asin,
-        exp=ca.exp, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, floor=ca.floor,
+        exp=ca.exp, expm1=ca.expm1, fmod=ca.fmod, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, floor=ca.floor,
         if_else=ca.if_else, name="casadi",
     )

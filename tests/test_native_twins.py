@@ -124,7 +124,44 @@ def test_plant_twin_flies_the_python_plant(twins, built_fmus, start):
         assert np.ptp(runs[1]["phi"]) > 0.1 and np.ptp(runs[1]["delta_F"]) > 0.01
 
 
-@pytest.mark.parametrize(("name", "seconds"), [("Scenario", 30.0), ("Plant", 10.0)])
+def _controller_inputs(kind: str) -> np.ndarray:
+    """20 s of reference and measured state; ``transition`` slows through hover (V = 0 at 10 s),
+    turns the course through +-pi and pitches up, so every low-speed blend and the wrap are crossed."""
+    t = np.linspace(0.0, 20.0, 401)
+    hover = kind == "transition"
+    V = 20 * np.abs(np.cos(np.pi * t / 20)) if hover else 18 + 2 * np.sin(0.3 * t)
+    gam, chi = 0.1 * np.sin(0.4 * t), 0.3 * np.sin(0.2 * t) + (3.0 if hover else 0.0)
+    cols = dict(
+        x_c=20 * t, y_c=2 * np.sin(0.1 * t), z_c=-50 - 0.5 * t, vx_c=20 + 0 * t, vy_c=0.2 * np.cos(0.1 * t),
+        vz_c=-0.5 + 0 * t, ax_c=0 * t, ay_c=-0.02 * np.sin(0.1 * t), az_c=0.1 * np.sin(t),
+        x=20 * t - 1 + np.sin(t), y=np.cos(0.7 * t), z=-50 - 0.5 * t + 0.3 * np.sin(0.5 * t),
+        vx=V * np.cos(gam) * np.cos(chi), vy=V * np.cos(gam) * np.sin(chi), vz=-V * np.sin(gam), V=V, gamma=gam,
+        chi=chi, alpha=0.05 + 0.03 * np.sin(t), beta=0.02 * np.sin(1.3 * t), mu=0.2 * np.sin(0.5 * t),
+        phi=0.2 * np.sin(0.5 * t), theta=0.1 + 0.8 * hover * np.sin(np.pi * t / 40) ** 2, psi=chi + 0.02,
+        p=0.1 * np.cos(0.5 * t), q=0.05 * np.sin(t), r=0.03 * np.cos(0.2 * t),
+        alpha_c=0.06 + 0.02 * np.sin(0.9 * t), beta_c=0 * t, mu_c=0.15 * np.sin(0.5 * t))
+    return np.array(list(zip(t, *cols.values(), strict=True)), dtype=[("time", float)] + [(n, float) for n in cols])
+
+
+PLAIN_EQ_1_4 = {"dob.enabled": 0, "attitude.rate_ff": 0, "rate.zoh_comp": 0}
+
+
+@pytest.mark.parametrize(("kind", "start", "h"), [
+    ("cruise", {}, 0.01), ("transition", {}, 0.01), ("transition", {}, 0.02),
+    ("transition", PLAIN_EQ_1_4, 0.01), ("cruise", {"mass.Ixx": 0.9, "rate.K_p": 14.0}, 0.01),
+])
+def test_controller_twin_flies_the_python_controller(twins, built_fmus, kind, start, h):
+    """Both halves of a cycle on driven inputs, each step's period the communication step, as the Python controller."""
+    runs = [simulate_fmu(str(f), stop_time=20.0, step_size=h, output_interval=h, start_values=start,
+                         input=_controller_inputs(kind))
+            for f in (built_fmus["Controller"], twins["Controller"])]
+    assert len(runs[0]) == len(runs[1]) == round(20.0 / h) + 1
+    for n in runs[0].dtype.names:
+        np.testing.assert_allclose(runs[1][n], runs[0][n], rtol=1e-12, atol=1e-12, err_msg=n)
+    assert np.ptp(runs[1]["l_c"]) > 0.5 and np.ptp(runs[1]["chi_k"]) > 0.5  # the demands moved
+
+
+@pytest.mark.parametrize(("name", "seconds"), [("Scenario", 30.0), ("Plant", 10.0), ("Controller", 10.0)])
 def test_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_path, name, seconds):
     host = compile_host(tmp_path)
     env = {"PATH": "/usr/bin:/bin"}  # no PYTHONPATH, PYTHONHOME, LD_PRELOAD, VIRTUAL_ENV: nothing of Python
@@ -156,6 +193,24 @@ def test_plant_twin_loads_many_times_in_one_process(twins):
             r.close()
 
 
+def test_controller_twin_loads_many_times_in_one_process(twins):
+    """Each instance keeps its own memory (the observer, the previous attitude, the held course)."""
+    gains = (2.0, 3.0, 4.0)
+    runners = [FmuRunner(twins["Controller"], f"c{k}", {"attitude.K_y": g}) for k, g in enumerate(gains)]
+    alone = FmuRunner(twins["Controller"], "alone", {"attitude.K_y": 3.0})
+    try:
+        for k in range(300):
+            for r in (*runners, alone):
+                r.set({"q": 0.05 * np.sin(0.02 * k), "vz": 0.3 * np.cos(0.01 * k)})
+                r.step(0.01)
+        outs = [r.get(["q_c", "m_c", "az_des"]) for r in runners]
+        assert outs[1] == alone.get(["q_c", "m_c", "az_des"])
+        assert outs[0] != outs[1] != outs[2]
+    finally:
+        for r in (*runners, alone):
+            r.close()
+
+
 def test_scenario_twin_loads_many_times_in_one_process(twins):
     seeds = (1, 2, 3)
     runners = [FmuRunner(twins["Scenario"], f"s{k}", {"disturbance_on": True, "seed": s})
@@ -178,6 +233,8 @@ def test_scenario_twin_loads_many_times_in_one_process(twins):
      ["x_c", "y_c", "vy_c", "ay_c", "F_xd", "F_yd", "F_zd"]),
     ("Plant", {"vx0": 15.0, "trim_fan_on": True}, {"delta_a_cmd": 0.01, "F_yd": 0.2},
      ["x", "y", "z", "phi", "theta", "psi", "V", "T_F", "delta_a"]),
+    ("Controller", {}, {"V": 3.0, "vx": 3.0, "q": 0.1, "psi": 0.4},
+     ["Vdot_des", "chidot_des", "q_c", "l_c", "m_c", "n_c", "ax_des", "az_des", "chi_k"]),
 ])
 def test_twin_state_saved_serialised_and_replayed_bit_for_bit(twins, name, start, push, names):
     r = FmuRunner(twins[name], "s", start)
@@ -231,6 +288,21 @@ def test_plant_twin_refuses_bad_parameters_naming_them(twins, built_fmus, start,
     python_log: list[tuple[int, str]] = []
     with pytest.raises(FMICallException):
         FmuRunner(built_fmus["Plant"], "bad", start, log=python_log)
+    assert any(words.split(" = ")[0] in m for _, m in python_log), python_log
+
+
+@pytest.mark.parametrize(("start", "words"), [
+    ({"rate.K_p": -1.0}, "controller parameter 'rate.K_p' = -1 must be > 0"),
+    ({"low_speed.V_course_lo": 9.0}, "low_speed.V_course_lo must be in [0, low_speed.V_course_hi)"),
+    ({"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
+    ({"dob.tau": float("inf")}, "parameter 'dob.tau' = inf is not finite"),
+])
+def test_controller_twin_refuses_bad_parameters_naming_them(twins, built_fmus, start, words):
+    """The words of the Python controller's refusals (the same checks, from the same expressions)."""
+    _refused(twins["Controller"], start, words)
+    python_log: list[tuple[int, str]] = []
+    with pytest.raises(FMICallException):
+        FmuRunner(built_fmus["Controller"], "bad", start, log=python_log)
     assert any(words.split(" = ")[0] in m for _, m in python_log), python_log
 
 

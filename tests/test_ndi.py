@@ -17,7 +17,6 @@ from microraptor.ndi import (
     NDIController,
     ReferenceState,
     attitude_error,
-    default_config,
     moment_demand,
     path_frame,
     path_rates,
@@ -26,6 +25,7 @@ from microraptor.ndi import (
     rotation_vector,
     translational_dynamics,
 )
+from microraptor.ndi_config import default_config
 from microraptor.params import default_params
 from microraptor.plant import outputs as plant_outputs
 from microraptor.plant import rigid_body_derivative
@@ -358,7 +358,7 @@ def _level_state(vel: tuple[float, float, float], pos: tuple[float, float, float
 
 
 def test_position_loop_feeds_forward_each_axis_velocity_error_with_its_own_gain() -> None:
-    from microraptor.ndi import PositionGains
+    from microraptor.ndi_config import PositionGains
 
     g = PositionGains(K_x=0.5, K_y=0.7, K_z=1.1)
     ref = ReferenceState((10.0, -4.0, -30.0), (3.0, 1.0, -0.5), (0.2, -0.1, 0.05))
@@ -400,7 +400,7 @@ def test_the_disturbance_observer_is_a_first_order_filter_of_the_unexplained_acc
 def test_the_acceleration_demand_is_limited_along_its_own_direction() -> None:
     """With the observer off (d_hat = 0), a far reference asks for more than limits.a_max: the demand
     is loop 2's, scaled down to a_max."""
-    from microraptor.ndi import ControllerConfig
+    from microraptor.ndi_config import ControllerConfig
 
     flat = {**CFG.to_flat(), "dob.enabled": 0.0}
     cfg = ControllerConfig.from_flat(flat)
@@ -433,7 +433,7 @@ def test_the_controller_period_must_be_positive_and_finite(dt: float) -> None:
 
 
 def test_the_course_band_must_start_at_a_non_negative_speed() -> None:
-    from microraptor.ndi import ControllerConfig
+    from microraptor.ndi_config import ControllerConfig
 
     with pytest.raises(ParameterError, match="V_course_lo"):
         ControllerConfig.from_flat({**CFG.to_flat(), "low_speed.V_course_lo": -0.5})

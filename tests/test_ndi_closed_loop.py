@@ -15,7 +15,8 @@ from microraptor.ideal_allocation import (
     ideal_config_replace,
     simulate_ideal,
 )
-from microraptor.ndi import NDIController, default_config
+from microraptor.ndi import NDIController
+from microraptor.ndi_config import default_config
 from microraptor.scenario import EXAMPLE_1, EXAMPLE_2, HOVER_HOLD, Scenario
 
 RMS_LIMIT = 1.0        # m, issue 3

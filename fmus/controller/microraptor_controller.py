@@ -36,7 +36,8 @@ from .microraptor_fmi.base import MicroraptorSlave as Fmi2Slave
 from .microraptor_fmi.base import ParamSpec
 # isort: on
 from .microraptor import signals
-from .microraptor.ndi import NDIController, controller_param_table
+from .microraptor.ndi import NDIController
+from .microraptor.ndi_config import controller_param_table
 from .microraptor.params import param_table
 from .microraptor.ports.controller import (
     CONTROLLER_OUTPUTS,

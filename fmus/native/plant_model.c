@@ -4,44 +4,15 @@
  * them as the Python Plant FMU does: the initial state from the parameters (trimmed, or the
  * given attitude with the effectors at their commands), inputs the host never set holding the
  * trim, and a step of ceil(h / h_max) equal substeps. */
-#include <math.h>
-#include <stdio.h>
 #include <string.h>
+
+#include "model_support.h"
 
 #define N_PARAMS ((int)(sizeof PARAM_VRS / sizeof PARAM_VRS[0]))
 #define Z_SIZE (NX + NA + NU + ND + 1 + N_PARAMS)
 
-/* Calls the generated function `f` (sizes F_SZ_*) on the arguments given, its results in the
- * array outs_ and its real work array work_ of the caller. */
-#define CALL(f, F, ...)                                                   \
-    do {                                                                  \
-        const double *arg_[F##_SZ_ARG + 1] = {__VA_ARGS__};               \
-        double *res_[F##_SZ_RES + 1];                                     \
-        casadi_int iw_[F##_SZ_IW + 1];                                    \
-        memcpy(res_, outs_, sizeof outs_);                                \
-        if (f(arg_, res_, iw_, work_, 0) != 0) return fail(ctx, #f);      \
-    } while (0)
-
-static int fail(ModelContext *ctx, const char *what) {
-    snprintf(ctx->message, MESSAGE_SIZE, "the generated function %s failed", what);
-    return -1;
-}
-
 static void pack_params(const double *v, double *p) {
     for (int i = 0; i < N_PARAMS; i++) p[i] = v[PARAM_VRS[i]];
-}
-
-/* The outputs y (OUTPUT_VRS order) into the variables, refused where one is not finite. */
-static int store_outputs(ModelContext *ctx, const double *y) {
-    for (int i = 0; i < N_OUTPUTS; i++) {
-        if (!isfinite(y[i])) {
-            snprintf(ctx->message, MESSAGE_SIZE, "output '%s' = %g is not finite at t = %g s",
-                     MODEL_VARS[OUTPUT_VRS[i]].name, y[i], ctx->time);
-            return -1;
-        }
-        ctx->v[OUTPUT_VRS[i]] = y[i];
-    }
-    return 0;
 }
 
 static int publish(ModelContext *ctx) {
@@ -55,12 +26,7 @@ static int check_vehicle(ModelContext *ctx, const double *p) {
     double violated[N_CHECKS], work_[VEHICLE_CHECKS_SZ_W + 1];
     double *outs_[1] = {violated};
     CALL(vehicle_checks, VEHICLE_CHECKS, p);
-    for (int i = 0; i < N_CHECKS; i++)
-        if (violated[i] != 0.0) {
-            snprintf(ctx->message, MESSAGE_SIZE, CHECK_MESSAGES[i], CHECK_ABOUT[i] >= 0 ? ctx->v[CHECK_ABOUT[i]] : 0.0);
-            return -1;
-        }
-    return 0;
+    return refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
 }
 
 int model_initialize(ModelContext *ctx) {

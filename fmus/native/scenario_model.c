@@ -6,6 +6,7 @@
 #include <math.h>
 #include <stdio.h>
 
+#include "model_support.h"
 #include "splitmix64.h"
 
 #define N_DATA ((int)(sizeof DATA_VRS / sizeof DATA_VRS[0]))
@@ -43,11 +44,7 @@ int model_initialize(ModelContext *ctx) {
     arg[0] = data;
     res[0] = violated;
     scenario_checks(arg, res, iw, w, 0);
-    for (int i = 0; i < N_CHECKS; i++)
-        if (violated[i] != 0.0) {
-            snprintf(ctx->message, MESSAGE_SIZE, CHECK_MESSAGES[i], CHECK_ABOUT[i] >= 0 ? ctx->v[CHECK_ABOUT[i]] : 0.0);
-            return -1;
-        }
+    if (refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT) != 0) return -1;
     if (!isfinite(ctx->time)) {
         snprintf(ctx->message, MESSAGE_SIZE, "scenario time t = %g is not finite", ctx->time);
         return -1;

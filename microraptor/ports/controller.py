@@ -7,10 +7,10 @@ from collections.abc import Mapping
 from typing import Any
 
 from .. import signals
+from ..ndi import CYCLE_OUTPUTS, NDIController, ReferenceState
 from ..ndi import FlightState as ControllerState
-from ..ndi import NDIController, ReferenceState
-from ..ndi import default_config as default_controller_config
-from .vehicle import not_vehicle, vehicle
+from ..ndi_config import default_config as default_controller_config
+from .vehicle import not_vehicle, vehicle, vehicle_checks_function
 
 CONTROLLER_TUNING_EXCLUDED = frozenset({"timing.dt"})
 """Controller tuning that is not an FMU parameter: the control period is the communication step."""
@@ -32,18 +32,31 @@ def make_controller(values: Mapping[str, Any]) -> NDIController:
     return NDIController(default_controller_config().replace(tuning), vehicle(values), dt=dt)
 
 
+def controller_functions() -> list[Any]:
+    """The controller's laws as CasADi functions, for the native controller (the C of these same expressions).
+
+    ``controller_cycle`` (:func:`~.ndi.cycle_function`), ``controller_checks`` (the tuning, in
+    ``to_flat`` order, to 1 where :func:`~.ndi_config.controller_checks` refuses it) and
+    ``vehicle_checks``.
+    """
+    import casadi as ca
+
+    from ..ndi import cycle_function
+    from ..ndi_config import controller_checks, symbolic_config
+
+    cfg, syms = symbolic_config(lambda name: ca.SX.sym(name))
+    violated = [ca.if_else(c, 1.0, 0.0) for c, _, _ in controller_checks(cfg)]
+    checks = ca.Function("controller_checks", [ca.vertcat(*syms)], [ca.vertcat(*violated)])
+    return [cycle_function(), checks, vehicle_checks_function()]
+
+
 def controller_step(ctrl: NDIController, inputs: Mapping[str, Any], h: float) -> dict[str, float]:
     """One control cycle of period ``h`` on the controller's inputs: its outputs (:data:`CONTROLLER_OUTPUTS`)."""
     if not math.isclose(ctrl.dt, h, rel_tol=CONTROLLER_DT_REL):
         ctrl.dt = h
     state = ControllerState(*(float(inputs[n]) for n in _PLANT_STATE))
-    outer, inner = ctrl.step(ReferenceState.from_mapping(inputs), state,
-                             inputs["alpha_c"], inputs["beta_c"], inputs["mu_c"])
-    return {
-        "Vdot_des": outer.Vdot_des, "chidot_des": outer.chidot_des, "gammadot_des": outer.gammadot_des,
-        "p_c": inner.p_c, "q_c": inner.q_c, "r_c": inner.r_c, "l_c": inner.l_c, "m_c": inner.m_c, "n_c": inner.n_c,
-        "ax_des": outer.a_des[0], "ay_des": outer.a_des[1], "az_des": outer.a_des[2],
-        "gamma_k": outer.gamma_k, "chi_k": outer.chi_k,
-    }
+    y = ctrl.cycle(ReferenceState.from_mapping(inputs), state,
+                   float(inputs["alpha_c"]), float(inputs["beta_c"]), float(inputs["mu_c"]))
+    return dict(zip(CYCLE_OUTPUTS, y, strict=True))
 
 

@@ -10,6 +10,7 @@ from ..params import VehicleParams
 from ..plant import CMD_NAMES, PlantState
 from ..signals import Signal
 from ..trim import trim
+from .vehicle import vehicle_checks_function
 
 PLANT_DEFAULT_V0 = (20.0, 0.0, 0.0)
 """Initial NED velocity (m/s) of the plant's defaults: cruise at 20 m/s."""
@@ -79,8 +80,7 @@ def plant_functions() -> list[Any]:
     import casadi as ca
 
     from ..ops import casadi_ops
-    from ..params import vehicle_checks
-    from ..plant import NA, NX, build_step_function, outputs, symbolic_params
+    from ..plant import NA, NX, build_step_function, outputs
     from ..trim import trim_function
 
     ops = casadi_ops()
@@ -88,12 +88,10 @@ def plant_functions() -> list[Any]:
     y = outputs([X[i] for i in range(NX)], [A[i] for i in range(NA)], ops)
     E = ca.SX.sym("euler", 3)
     q = frames.euler_to_quat(E[0], E[1], E[2], ops)
-    vp, psyms = symbolic_params(lambda name: ca.SX.sym(name))
-    violated = [ops.if_else(c, 1.0, 0.0) for c, _, _ in vehicle_checks(vp)]
     return [
         build_step_function(1),
         ca.Function("plant_outputs", [X, A], [ca.vertcat(*y)]),
         trim_function(),
         ca.Function("plant_attitude", [E], [ca.vertcat(*q)]),
-        ca.Function("vehicle_checks", [ca.vertcat(*psyms)], [ca.vertcat(*violated)]),
+        vehicle_checks_function(),
     ]

@@ -13,6 +13,18 @@ def vehicle(values: Mapping[str, Any]) -> VehicleParams:
     return default_params().replace({p.name: values[p.name] for p in param_table() if p.name in values})
 
 
+def vehicle_checks_function() -> Any:
+    """:func:`~.params.vehicle_checks` as a CasADi function of the data (``to_flat`` order): 1 where violated."""
+    import casadi as ca
+
+    from ..params import vehicle_checks
+    from ..plant import symbolic_params
+
+    vp, syms = symbolic_params(lambda name: ca.SX.sym(name))
+    violated = [ca.if_else(c, 1.0, 0.0) for c, _, _ in vehicle_checks(vp)]
+    return ca.Function("vehicle_checks", [ca.vertcat(*syms)], [ca.vertcat(*violated)])
+
+
 def not_vehicle(values: Mapping[str, Any], *also: Iterable[str]) -> dict[str, Any]:
     """``values`` but the vehicle data and the names ``also`` (what a unit's own tuning must know)."""
     skip = {p.name for p in param_table()}.union(*also)
