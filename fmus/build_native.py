@@ -52,7 +52,9 @@ class NativeModel:
     """One twin: its FMU name, its model file, and what the build writes into its table.
 
     ``functions()`` gives the CasADi functions whose C the model file calls; ``table()`` the
-    model-specific lines of ``<Name>_table.h`` (value-reference lists and constants).
+    model-specific lines of ``<Name>_table.h`` (value-reference lists and constants);
+    ``publish_on_enter`` is its Python FMU's: the outputs at t0 follow from the parameters alone,
+    so the trial initialisation on entering Initialization Mode publishes them.
     """
 
     name: str
@@ -60,6 +62,7 @@ class NativeModel:
     functions: Callable[[], list[Any]]
     table: Callable[[dict[str, int]], str]
     nstate: int = 0
+    publish_on_enter: bool = True
 
 
 def _scenario_functions() -> list[Any]:
@@ -152,7 +155,8 @@ def _controller_table(vr: dict[str, int]) -> str:
 MODELS: tuple[NativeModel, ...] = (
     NativeModel("Scenario", "scenario_model.c", _scenario_functions, _scenario_table),
     NativeModel("Plant", "plant_model.c", _plant_functions, _plant_table, nstate=23),
-    NativeModel("Controller", "controller_model.c", _controller_functions, _controller_table, nstate=23),
+    NativeModel("Controller", "controller_model.c", _controller_functions, _controller_table, nstate=23,
+                publish_on_enter=False),
 )
 
 
@@ -244,6 +248,7 @@ def variable_table(md: ET.Element, model: NativeModel) -> str:
         f"#define MODEL_GUID {_c_string(md.get('guid', ''))}",
         f"#define MODEL_NVARS {len(rows)}",
         f"#define MODEL_NSTATE {model.nstate}",
+        f"#define MODEL_PUBLISH_ON_ENTER {int(model.publish_on_enter)}",
         "static const VarInfo MODEL_VARS[MODEL_NVARS] = {\n" + "\n".join(rows[r] for r in sorted(rows)) + "\n};",
         *named,
         model.table(vr),

@@ -17,15 +17,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import read_model_description, simulate_fmu
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "native_host"))
-from fmu_driver import FmuRunner  # noqa: E402
+from fmu_driver import FmuRunner, fresh_env  # noqa: E402
 from native import compile_host, run_native  # noqa: E402
 
 from fmus.build_native import MODELS, build_twins  # noqa: E402
+from orchestration.results import read_csv  # noqa: E402
 
 TWINS = [m.name for m in MODELS]
 SCENARIO_CASES = (
@@ -311,3 +313,61 @@ def _refused(fmu: Path, start: dict, words: str) -> None:
     with pytest.raises(FMICallException):
         FmuRunner(fmu, "bad", start, log=log)
     assert any(words in m for _, m in log), log
+
+
+@pytest.mark.parametrize(("variant", "seconds"), [("example1_strategy1_disturbed", 60.0), ("example2", 40.0)])
+def test_the_paper_system_with_the_twins_swapped_in_flies_as_the_python_one(twins, ssp_archives, tmp_path,
+                                                                             variant, seconds):
+    """``microraptor run --replace`` of every twin there is: the same flight, through the master, to round-off.
+
+    The allocator stays the Python FMU until its twin exists; example 2 takes the fan on and off.
+    """
+    swaps = [a for n in sorted(twins) for a in ("--replace", f"{n}={twins[n]}")]
+    runs = {}
+    for label, extra in (("python", []), ("twins", swaps)):
+        out = tmp_path / f"{label}.csv"
+        proc = subprocess.run([sys.executable, "-m", "orchestration.cli", "run", str(ssp_archives[variant]),
+                               "--stop-time", str(seconds), "--output-file", str(out), "--no-progress", "--quiet",
+                               *extra], capture_output=True, text=True, env=fresh_env(), cwd=tmp_path, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        runs[label] = read_csv(out)
+    a, b = runs["python"], runs["twins"]
+    assert len(a) == len(b) == round(seconds / 0.01) + 1
+    for n in a.dtype.names:
+        if n.endswith("_solve_time"):  # wall-clock time, not a result
+            continue
+        x, y = np.asarray(a[n], float), np.asarray(b[n], float)
+        np.testing.assert_allclose(y, x, rtol=1e-9, atol=1e-9, err_msg=n)
+    for n in ("Plant.x", "Plant.y", "Plant.z"):
+        assert np.max(np.abs(np.asarray(a[n], float) - np.asarray(b[n], float))) <= 1e-6
+    assert np.ptp(np.asarray(b["Plant.x"], float)) > 100.0  # a flight, not a rest
+
+
+@pytest.mark.parametrize("name", ["Controller", "Plant"])
+def test_twin_shows_its_outputs_in_initialization_mode_as_its_python_fmu(twins, built_fmus, name):
+    """FMI 2.0 section 4.2.4 allows fmi2GetReal of outputs in Initialization Mode.  A plant's outputs
+    at t0 follow from its parameters and are published there; a controller's answer inputs a master
+    may still be setting, so it shows its start values until the mode ends.  The twin does as the
+    Python FMU, so a master propagating initial values gets the same start either way."""
+    md = read_model_description(str(built_fmus[name]))
+    outputs = [v for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    refs = [v.valueReference for v in outputs]
+    seen = []
+    for fmu in (built_fmus[name], twins[name]):
+        slave = FMU2Slave(guid=read_model_description(str(fmu)).guid, unzipDirectory=extract(str(fmu)),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="init")
+        slave.instantiate()
+        try:
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            in_mode = list(slave.getReal(refs))
+            slave.exitInitializationMode()
+            seen.append((in_mode, list(slave.getReal(refs))))
+        finally:
+            slave.terminate()
+            slave.freeInstance()
+    for python, twin in zip(seen[0], seen[1], strict=True):
+        np.testing.assert_allclose(twin, python, rtol=1e-12, atol=1e-12)
+    starts = [float(v.start or 0.0) for v in outputs]
+    assert (seen[1][0] == starts) == (name == "Controller")
+    assert seen[1][1] != starts  # the initialisation did publish

@@ -209,9 +209,19 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     Instance *in = (Instance *)c;
     if (in->d.mode != M_INSTANTIATED) return fmi2Error;
     in->d.mode = M_INIT;
-    /* a trial, so that a master propagating initial values sees the outputs at the start time */
-    if (initialize(in) != 0) return fmi2Error;
-    return fmi2OK;
+    /* A trial, where a refusal can still be logged.  A model whose outputs at t0 follow from its
+     * parameters alone publishes them, for a master propagating initial values; one whose outputs
+     * answer its inputs keeps its start outputs until the initialisation ends (as its Python FMU). */
+    if (MODEL_PUBLISH_ON_ENTER) return initialize(in) != 0 ? fmi2Error : fmi2OK;
+    {
+        double kept[MODEL_NVARS];
+        int failed;
+        memcpy(kept, in->d.v, sizeof kept);
+        failed = initialize(in) != 0;
+        for (int i = 0; i < MODEL_NVARS; i++)
+            if (MODEL_VARS[i].causality == VC_OUTPUT) in->d.v[i] = kept[i];
+        return failed ? fmi2Error : fmi2OK;
+    }
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
