@@ -54,6 +54,18 @@ def test_twin_passes_fmpy_validate(twins, name):
 
 
 @pytest.mark.parametrize("name", TWINS)
+def test_twin_and_its_python_fmu_pass_fmutools_check(twins, built_fmus, name):
+    """fmu-manipulation-toolbox's conformity (XSD) and semantic checks of FMI 2.0, on both forms."""
+    code = "import sys; from fmu_manipulation_toolbox.cli.fmutool import fmutool; sys.exit(fmutool())"
+    for fmu in (twins[name], built_fmus[name]):
+        proc = subprocess.run([sys.executable, "-c", code, "-input", str(fmu), "-check"],
+                              capture_output=True, text=True, timeout=300)
+        out = proc.stdout + proc.stderr
+        assert proc.returncode == 0, out
+        assert "seems to be compliant with FMI-2.0" in out and "No semantic error" in out, out
+
+
+@pytest.mark.parametrize("name", TWINS)
 def test_twin_has_the_python_fmus_variables(twins, built_fmus, name):
     native, python = read_model_description(str(twins[name])), read_model_description(str(built_fmus[name]))
     assert (native.modelName, native.coSimulation.modelIdentifier) == (python.modelName,
@@ -65,6 +77,30 @@ def test_twin_has_the_python_fmus_variables(twins, built_fmus, name):
         [[getattr(v, f) for f in fields] for v in python.modelVariables]
     cs = native.coSimulation
     assert cs.canGetAndSetFMUstate and cs.canSerializeFMUstate and not cs.needsExecutionTool
+
+
+@pytest.mark.parametrize("name", ["Scenario", "Plant", "Controller", "Allocator"])
+def test_every_start_value_in_the_model_description_is_the_fmus_own(twins, built_fmus, name):
+    """FMI 2.0 section 2.2.7: ``start`` is the variable's initial value.  A host that applies the start
+    values (libcosim does) must set the value the FMU holds already, to the bit, or a swap of the
+    Python FMU for its twin (which reads its defaults from the model description) shows."""
+    forms = [built_fmus[name]] + ([twins[name]] if name in twins else [])
+    for fmu in forms:
+        md = read_model_description(str(fmu))
+        held = [v for v in md.modelVariables if v.type == "Real" and v.start is not None
+                and v.causality in ("parameter", "input")]
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="starts")
+        slave.instantiate()
+        try:
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
+            values = slave.getReal([v.valueReference for v in held])
+        finally:
+            slave.terminate()
+            slave.freeInstance()
+        assert len(held) > 5
+        assert {v.name: float(v.start) for v in held} == dict(zip((v.name for v in held), values, strict=True))
 
 
 @pytest.mark.parametrize("name", TWINS)
@@ -371,3 +407,32 @@ def test_twin_shows_its_outputs_in_initialization_mode_as_its_python_fmu(twins, 
     starts = [float(v.start or 0.0) for v in outputs]
     assert (seen[1][0] == starts) == (name == "Controller")
     assert seen[1][1] != starts  # the initialisation did publish
+
+
+def test_twins_under_libcosim_fly_as_the_python_fmus(twins, ssp_archives, tmp_path):
+    """A second engine: libcosim runs example 1 with each twin swapped in by its element's ``source``
+    alone (an SSD edited, nothing else), and the flight is its run of the Python FMUs to round-off."""
+    import re
+
+    original = ssp_archives["example1_strategy1"].with_suffix("")
+    swapped = tmp_path / "swapped"
+    shutil.copytree(original, swapped)
+    (swapped / "resources" / "native").mkdir()
+    ssd = (swapped / "SystemStructure.ssd").read_text(encoding="utf-8")
+    for name, fmu in twins.items():
+        shutil.copy(fmu, swapped / "resources" / "native" / f"{name}.fmu")
+        ssd, n = re.subn(f'source="resources/{name}.fmu"', f'source="resources/native/{name}.fmu"', ssd)
+        assert n == 1
+    (swapped / "SystemStructure.ssd").write_text(ssd, encoding="utf-8")
+    variables = ["Plant.x", "Plant.y", "Plant.z", "Plant.V", "Plant.theta", "Plant.T_F", "Controller.m_c"]
+    runs = []
+    for folder in (original, swapped):
+        out = tmp_path / f"{folder.name}.npz"
+        proc = subprocess.run([sys.executable, "-m", "orchestration.libcosim_run", str(folder), "30", str(out),
+                               *variables], capture_output=True, text=True, env=fresh_env(), cwd=tmp_path,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs.append(np.load(out))
+    assert runs[0]["time"].size == runs[1]["time"].size > 2900
+    for v in variables:
+        np.testing.assert_allclose(runs[1][v], runs[0][v], rtol=1e-9, atol=1e-9, err_msg=v)

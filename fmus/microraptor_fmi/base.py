@@ -84,6 +84,12 @@ class FmuSetupError(RuntimeError):
     """The FMU cannot run in this process (missing package, bad parameter)."""
 
 
+def exact_real(x: float) -> str:
+    """``x`` as pythonfmu writes a Real (16 significant digits), or with 17 where 16 do not read back as ``x``."""
+    text = f"{x:.16g}"
+    return text if float(text) == x else f"{x:.17g}"
+
+
 @dataclass(frozen=True)
 class ParamSpec:
     """One FMU parameter: name, start value (SI), unit, description, type and range."""
@@ -442,11 +448,16 @@ class MicroraptorSlave(Fmi2Slave):
             if real is not None and unit:
                 real.set("unit", unit)
                 used.add(unit)
+            if real is not None and real.get("start") is not None:
+                # pythonfmu writes 16 significant digits, which not every double survives (120 deg/s in
+                # rad/s does not): a host applying the start values would set another value than the
+                # FMU's own.  17 digits where 16 do not read back.
+                real.set("start", exact_real(float(self._values[name])))
             # a parameter's admitted range, as check_parameters enforces it, declared for the host
             p = self._params.get(name)
             kind = sv.find("Real") if real is not None else sv.find("Integer")
             if p is not None and kind is not None:
-                fmt = (lambda x: repr(float(x))) if real is not None else (lambda x: str(int(x)))
+                fmt = (lambda x: exact_real(float(x))) if real is not None else (lambda x: str(int(x)))
                 for attr in ("min", "max"):
                     if getattr(p, attr) is not None:
                         kind.set(attr, fmt(getattr(p, attr)))
