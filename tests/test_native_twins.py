@@ -436,3 +436,53 @@ def test_twins_under_libcosim_fly_as_the_python_fmus(twins, ssp_archives, tmp_pa
     assert runs[0]["time"].size == runs[1]["time"].size > 2900
     for v in variables:
         np.testing.assert_allclose(runs[1][v], runs[0][v], rtol=1e-9, atol=1e-9, err_msg=v)
+
+
+@pytest.mark.parametrize("form", ["python", "twin"])
+def test_a_fixed_parameter_set_after_initialisation_is_refused(twins, built_fmus, form):
+    """FMI 2.0 section 4.2.4: in Step Mode fmi2SetReal takes inputs and tunable parameters only; the
+    controller's gains are fixed.  The twin answers fmi2Error; a Python FMU cannot return an error
+    from a set (pythonfmu would make it fatal), so it logs the refusal and refuses the next step.
+    Neither takes the value: a host never believes a gain applied that did not."""
+    log: list[tuple[int, str]] = []
+    r = FmuRunner(twins["Controller"] if form == "twin" else built_fmus["Controller"], "fixed", {}, log=log)
+    try:
+        r.step(0.01)
+        words = "parameter 'rate.K_p' cannot be set after initialisation"
+        if form == "twin":
+            with pytest.raises(FMICallException):
+                r.set({"rate.K_p": 3.0})
+        else:
+            r.set({"rate.K_p": 3.0})
+            with pytest.raises(FMICallException):
+                r.step(0.01)
+        assert any(words in m for _, m in log), log
+        assert r.get(["rate.K_p"]) == [10.0]
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize(("name", "value", "words"), [
+    ("Plant", float("nan"), "input 'F_yd' = nan is not finite at t = 0.03 s"),
+    ("Controller", float("inf"), "input 'q' = inf is not finite at t = 0.03 s"),
+    ("Controller", 1e9, "input 'q' = 1e+09 exceeds the plausible magnitude 10000 at t = 0.03 s"),
+])
+def test_twin_refuses_a_bad_input_at_its_step_naming_it_and_the_time(twins, built_fmus, name, value, words):
+    """A non-finite or implausible input is refused in the step (fmi2Discard), in the words of the
+    Python FMU (which writes the value in Python's spelling), and a good value resumes the run."""
+    variable = words.split("'")[1]
+    for fmu in (twins[name], built_fmus[name]):
+        log: list[tuple[int, str]] = []
+        r = FmuRunner(fmu, "bad", {}, log=log)
+        try:
+            for _ in range(3):
+                r.step(0.01)
+            r.set({variable: value})
+            with pytest.raises(FMICallException):
+                r.step(0.01)
+            said = [m.replace(f"= {value!r}", f"= {value:g}") for _, m in log]
+            assert any(words in m for m in said), log
+            r.set({variable: 0.0})
+            r.step(0.01)  # the fault is over
+        finally:
+            r.close()

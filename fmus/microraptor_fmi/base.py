@@ -193,7 +193,7 @@ class MicroraptorSlave(Fmi2Slave):
     # checks as _set_value: a non-finite or implausible value is refused and logged).
     # A host asks for the same lists of references step after step: each list's names (and, for
     # setting, the bounds a value passes without a closer look) are looked up once and kept.
-    def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...]]:
+    def _real_plan(self, vrs: list[int]) -> tuple[tuple[str, ...], tuple[float, ...], tuple[float, ...], bool]:
         key = tuple(vrs)
         plan = self._plans.get(key)
         if plan is None:
@@ -203,7 +203,8 @@ class MicroraptorSlave(Fmi2Slave):
                 raise TypeError(f"{self.fmu_name}: valueReference(s) {bad} are not Real variables")
             ns = tuple(names[vr] for vr in key)
             bounds = [self._bounds(n) for n in ns]
-            plan = (ns, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds))
+            plan = (ns, tuple(lo for lo, _ in bounds), tuple(hi for _, hi in bounds),
+                    any(n in self._params for n in ns))
             if len(self._plans) < _MAX_PLANS:
                 self._plans[key] = plan
         return plan
@@ -222,10 +223,10 @@ class MicroraptorSlave(Fmi2Slave):
         return [float(vals[n]) for n in self._real_plan(vrs)[0]]
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
-        names, lows, highs = self._real_plan(vrs)
+        names, lows, highs, has_params = self._real_plan(vrs)
         self._set_by_host.update(names)
         vals = self._values
-        if not self._input_faults:
+        if not self._input_faults and not (has_params and self._initialized):
             for name, lo, hi, value in zip(names, lows, highs, values, strict=True):
                 if lo <= value <= hi:
                     vals[name] = float(value)
@@ -238,6 +239,13 @@ class MicroraptorSlave(Fmi2Slave):
     def _set_value(self, name: str, value: Any) -> None:
         """Set a variable, refusing (and logging, now: see the module docstring) a value it cannot take."""
         self._set_by_host.add(name)
+        if self._initialized and name in self._params:
+            # FMI 2.0 section 4.2.4: a fixed parameter is set only before initialisation ends.
+            # Ignoring it would leave the host believing it applied, so the steps are refused.
+            msg = f"{self.fmu_name}: parameter '{name}' cannot be set after initialisation (t = {self.time:.6g} s)"
+            self._input_faults[name] = msg
+            self.log(msg, Fmi2Status.error)
+            return
         why = self._refusal(name, value)
         if why is not None:
             kind = "parameter" if name in self._params else "input"
