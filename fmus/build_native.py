@@ -39,8 +39,7 @@ from xml.etree import ElementTree as ET
 FMUS = Path(__file__).resolve().parent
 NATIVE = FMUS / "native"
 ROOT = FMUS.parent
-CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden",
-          "-DCASADI_SYMBOL_EXPORT=", "-DCASADI_PREFIX(ID)=native_##ID")
+CFLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-ffp-contract=off", "-fvisibility=hidden")
 GENERATION_TOOL = "microraptor native build (CasADi-generated C, shared FMI 2.0 layer)"
 _TYPES = {"Real": "VT_REAL", "Integer": "VT_INTEGER", "Boolean": "VT_BOOLEAN"}
 _CAUSALITIES = {"parameter": "VC_PARAMETER", "input": "VC_INPUT", "output": "VC_OUTPUT", "local": "VC_LOCAL",
@@ -207,6 +206,11 @@ def native_description(python_md: bytes) -> tuple[ET.ElementTree, str]:
     cs.set("canGetAndSetFMUstate", "true")
     cs.set("canSerializeFMUstate", "true")
     cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
+    # FMI 2.0 section 4.3.1: the one file to compile (it includes the others of sources/), so a
+    # tool can build the twin for another platform from the FMU alone
+    for old in cs.findall("SourceFiles"):
+        cs.remove(old)
+    ET.SubElement(ET.SubElement(cs, "SourceFiles"), "File", name=f"{cs.get('modelIdentifier')}.c")
     return ET.ElementTree(root), root.get("guid", "")
 
 
@@ -293,7 +297,9 @@ def build_twin(model: NativeModel, python_fmu: Path, out: Path) -> Path:
         (src / f"{model.name}_laws.c").write_text(generated_laws(model.functions()))
         unit = src / f"{ident}.c"
         unit.write_text("\n".join([
-            f"/* {model.name}, native: the table, the generated laws, the model file and the FMI layer. */",
+            f"/* {model.name}, native: the table, the generated laws, the model file and the FMI layer.",
+            " * Compiled alone, with the FMI 2.0 headers on the include path: cc -shared -fPIC ... -lm */",
+            "#define CASADI_SYMBOL_EXPORT /* the laws stay inside the library: only the FMI calls are exported */",
             f'#include "{model.name}_table.h"',
             f'#include "{model.name}_laws.c"',
             f'#include "{model.model_file}"',

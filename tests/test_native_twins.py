@@ -104,6 +104,36 @@ def test_every_start_value_in_the_model_description_is_the_fmus_own(twins, built
 
 
 @pytest.mark.parametrize("name", TWINS)
+def test_twin_builds_from_its_sources_alone_and_flies_the_same(twins, tmp_path, name):
+    """FMI 2.0 section 4.3.1: the files of ``<SourceFiles>`` compile, with the standard's headers, into
+    the binary (what a tool does for a platform the FMU has no binary for).  Rebuilt so, with plain
+    ``cc`` flags, the twin flies as built."""
+    from fmus.build_native import compiler, fmi_headers
+
+    md = read_model_description(str(twins[name]))
+    files = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    assert files == [f"{md.coSimulation.modelIdentifier}.c"]
+    unpacked = tmp_path / "unpacked"
+    with zipfile.ZipFile(twins[name]) as z:
+        z.extractall(unpacked)
+    library = next((unpacked / "binaries").rglob("*.so"))
+    library.unlink()
+    cmd = [*compiler(), "-O3", "-fPIC", "-shared", "-I", str(fmi_headers()),
+           *(str(unpacked / "sources" / f) for f in files), "-o", str(library), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rebuilt = tmp_path / f"{name}.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as z:
+        for f in sorted(unpacked.rglob("*")):
+            if f.is_file():
+                z.write(f, f.relative_to(unpacked).as_posix())
+    runs = [simulate_fmu(str(f), stop_time=5.0, step_size=0.01, output_interval=0.01) for f in (twins[name], rebuilt)]
+    for n in runs[0].dtype.names:
+        np.testing.assert_allclose(runs[1][n].astype(float), runs[0][n].astype(float), rtol=1e-12, atol=1e-12,
+                                   err_msg=n)
+
+
+@pytest.mark.parametrize("name", TWINS)
 def test_twin_needs_only_libc_and_libm(twins, name):
     readelf = shutil.which("readelf")
     if readelf is None:
