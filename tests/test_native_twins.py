@@ -516,3 +516,60 @@ def test_twin_refuses_a_bad_input_at_its_step_naming_it_and_the_time(twins, buil
             r.step(0.01)  # the fault is over
         finally:
             r.close()
+
+
+@pytest.mark.parametrize(("name", "starts"), [
+    ("Plant", ({"vx0": 0.0, "trim_fan_on": True}, {"vx0": 3.0, "trim_fan_on": True})),
+    ("Controller", ({"attitude.K_y": 2.0}, {"attitude.K_y": 4.0})),
+])
+def test_instances_of_one_loaded_twin_initialise_and_step_in_parallel_threads(twins, name, starts):
+    """Hosts such as libcosim load an FMU's library once, instantiate it many times and call the
+    instances from a thread pool.  Eight instances of one library, initialised and stepped at once
+    (fmpy's calls release the GIL), give what each gives alone: no instance shares state with
+    another, the trim's solver memory (static in the generated code) included."""
+    import threading
+
+    md = read_model_description(str(twins[name]))
+    folder = extract(str(twins[name]))  # one folder: every instance maps the same library
+    refs = {v.name: v for v in md.modelVariables}
+    watched = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"][:6]
+
+    def fly(k: int, start: dict, barrier: threading.Barrier | None) -> list[float]:
+        s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=f"t{k}")
+        s.instantiate()
+        try:
+            s.setupExperiment(startTime=0.0)
+            if barrier is not None:
+                barrier.wait()
+            s.enterInitializationMode()
+            for n, x in start.items():
+                (s.setBoolean if refs[n].type == "Boolean" else s.setReal)([refs[n].valueReference], [x])
+            s.exitInitializationMode()
+            for i in range(200):
+                s.doStep(currentCommunicationPoint=0.01 * i, communicationStepSize=0.01)
+            return list(s.getReal(watched))
+        finally:
+            s.terminate()
+            s.freeInstance()
+
+    alone = [fly(0, st, None) for st in starts]
+    barrier = threading.Barrier(8)
+    got: dict[int, list[float]] = {}
+    errors: list[BaseException] = []
+
+    def work(k: int) -> None:
+        try:
+            got[k] = fly(k, starts[k % 2], barrier)
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    for _ in range(3):
+        threads = [threading.Thread(target=work, args=(k,)) for k in range(8)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert errors == []
+        assert all(got[k] == alone[k % 2] for k in range(8))
+    assert alone[0] != alone[1]

@@ -36,6 +36,22 @@ static inline int refuse_violated(ModelContext *ctx, const double *violated, int
     return 0;
 }
 
+/* One caller at a time, across the instances (and threads) of the process, of a generated function
+ * that keeps working memory in static slots of the library (CasADi's generated nlpsol, inside the
+ * trim: its slot checkout is neither thread-safe nor more than one deep).  A spin on an atomic
+ * flag, yielding: such calls are rare (initialisation) and short. */
+#if defined(_WIN32)
+#include <windows.h>
+#define STATIC_MEMORY_LOCK(flag) while (InterlockedExchange(&(flag), 1)) Sleep(0)
+#define STATIC_MEMORY_UNLOCK(flag) InterlockedExchange(&(flag), 0)
+typedef volatile LONG static_memory_flag;
+#else
+#include <sched.h>
+#define STATIC_MEMORY_LOCK(flag) while (__atomic_exchange_n(&(flag), 1, __ATOMIC_ACQUIRE)) sched_yield()
+#define STATIC_MEMORY_UNLOCK(flag) __atomic_store_n(&(flag), 0, __ATOMIC_RELEASE)
+typedef int static_memory_flag;
+#endif
+
 /* The outputs y (OUTPUT_VRS order) into the variables, refused where one is not finite. */
 static inline int store_outputs(ModelContext *ctx, const double *y) {
     for (int i = 0; i < N_OUTPUTS; i++) {

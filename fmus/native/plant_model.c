@@ -11,6 +11,8 @@
 #define N_PARAMS ((int)(sizeof PARAM_VRS / sizeof PARAM_VRS[0]))
 #define Z_SIZE (NX + NA + NU + ND + 1 + N_PARAMS)
 
+static static_memory_flag trim_in_use = 0;
+
 static void pack_params(const double *v, double *p) {
     for (int i = 0; i < N_PARAMS; i++) p[i] = v[PARAM_VRS[i]];
 }
@@ -29,20 +31,32 @@ static int check_vehicle(ModelContext *ctx, const double *p) {
     return refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
 }
 
+/* The trim (x, a, commands, theta, residual, excess) at the velocity, position and fan choice;
+ * its SQP starts keep their memory in static slots of the library: one caller at a time. */
+static int trimmed(ModelContext *ctx, const double *vel, const double *pos, const double *fan, const double *p,
+                   double *x, double *a, double *cmds, double *diag) {
+    double work_[TRIM_SZ_W + 1];
+    double *outs_[6] = {x, a, cmds, diag, diag + 1, diag + 2};
+    CALL(trim, TRIM, vel, pos, fan, p);
+    return 0;
+}
+
 int model_initialize(ModelContext *ctx) {
     double p[N_PARAMS], *x = ctx->state, *a = ctx->state + NX, *v = ctx->v;
     const double pos[3] = {v[VR_x0], v[VR_y0], v[VR_z0]}, vel[3] = {v[VR_vx0], v[VR_vy0], v[VR_vz0]};
     pack_params(v, p);
     if (check_vehicle(ctx, p) != 0) return -1;
     if (v[VR_trim_initial] != 0.0) {
-        double cmds[NU], theta, residual, excess, fan = v[VR_trim_fan_on] != 0.0 ? 1.0 : 0.0;
-        double work_[TRIM_SZ_W + 1];
-        double *outs_[6] = {x, a, cmds, &theta, &residual, &excess};
-        CALL(trim, TRIM, vel, pos, &fan, p);
-        if (!(residual <= TRIM_RESIDUAL_LIMIT && excess <= TRIM_EXCESS_LIMIT)) {
+        double cmds[NU], diag[3], fan = v[VR_trim_fan_on] != 0.0 ? 1.0 : 0.0;  /* diag: theta, residual, excess */
+        int failed;
+        STATIC_MEMORY_LOCK(trim_in_use);
+        failed = trimmed(ctx, vel, pos, &fan, p, x, a, cmds, diag);
+        STATIC_MEMORY_UNLOCK(trim_in_use);
+        if (failed) return -1;
+        if (!(diag[1] <= TRIM_RESIDUAL_LIMIT && diag[2] <= TRIM_EXCESS_LIMIT)) {
             snprintf(ctx->message, MESSAGE_SIZE,
                      "no trim found at v_ned = (%g, %g, %g) m/s within the limits of attitude and effectors "
-                     "(residual %.3g, beyond them by %.3g)", vel[0], vel[1], vel[2], residual, excess);
+                     "(residual %.3g, beyond them by %.3g)", vel[0], vel[1], vel[2], diag[1], diag[2]);
             return -1;
         }
         for (int i = 0; i < NU - 1; i++)  /* inputs the host never set hold the trim */
