@@ -9,6 +9,7 @@ one process, and implement FMU state get/set and serialisation (FMI 2.0 section 
 
 from __future__ import annotations
 
+import math
 import shutil
 import subprocess
 import sys
@@ -573,3 +574,55 @@ def test_instances_of_one_loaded_twin_initialise_and_step_in_parallel_threads(tw
         assert errors == []
         assert all(got[k] == alone[k % 2] for k in range(8))
     assert alone[0] != alone[1]
+
+
+@pytest.mark.parametrize("name", TWINS)
+def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name, capfd):
+    """FMI 2.0 section 4.2.4 (the co-simulation state machine): a call its state does not allow, a value
+    reference that is not the type's, and a step size that is not positive are refused with fmi2Error
+    and a logged reason; instantiation refuses another FMU's GUID, Model Exchange and no callbacks;
+    fmi2FreeInstance(NULL) is harmless; after fmi2Reset the instance initialises again."""
+    import ctypes
+
+    from fmpy.fmi2 import fmi2CallbackFunctions
+
+    md = read_model_description(str(twins[name]))
+    folder = extract(str(twins[name]))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="sm")
+    s.instantiate()
+    refused = {
+        "fmi2DoStep outside step mode": lambda: s.doStep(0.0, 0.01),
+        "fmi2ExitInitializationMode outside Initialization Mode": s.exitInitializationMode,
+        "valueReference 1000000 is not a Real variable": lambda: s.getReal([1_000_000]),
+        "is not a Boolean variable": lambda: s.getBoolean([0]),
+    }
+    for words, call in refused.items():
+        with pytest.raises(FMICallException, match="status 3"):
+            call()
+        assert words in capfd.readouterr().out, words
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    for words, call in {"fmi2SetupExperiment after initialisation": lambda: s.setupExperiment(startTime=1.0),
+                        "h = -0.01 s at t = 0 s must be a positive number": lambda: s.doStep(0.0, -0.01),
+                        "h = nan s at t = 0 s must be a positive number": lambda: s.doStep(0.0, math.nan)}.items():
+        with pytest.raises(FMICallException, match="status 3"):
+            call()
+        assert words in capfd.readouterr().out, words
+    s.doStep(0.0, 0.01)
+    s.reset()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.exitInitializationMode()
+    s.doStep(0.0, 0.01)
+    s.terminate()
+    s.freeInstance()
+    lib = ctypes.CDLL(str(next(Path(folder, "binaries").rglob("*.so"))))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2FreeInstance(None)
+    cb = fmi2CallbackFunctions()
+    guid = md.guid.encode()
+    assert lib.fmi2Instantiate(b"x", 1, b"{00000000-0000-0000-0000-000000000000}", None, ctypes.byref(cb), 0, 0) is None
+    assert lib.fmi2Instantiate(b"x", 0, guid, None, ctypes.byref(cb), 0, 0) is None  # fmi2ModelExchange
+    assert lib.fmi2Instantiate(b"x", 1, guid, None, None, 0, 0) is None

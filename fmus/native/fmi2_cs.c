@@ -207,7 +207,11 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolDef, fmi2Real tol
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     Instance *in = (Instance *)c;
-    if (in->d.mode != M_INSTANTIATED) return fmi2Error;
+    if (in->d.mode != M_INSTANTIATED) {
+        logf_(in, fmi2Error, "logStatusError", "%s: fmi2EnterInitializationMode outside the instantiated state",
+              MODEL_IDENTIFIER);
+        return fmi2Error;
+    }
     in->d.mode = M_INIT;
     /* A trial, where a refusal can still be logged.  A model whose outputs at t0 follow from its
      * parameters alone publishes them, for a master propagating initial values; one whose outputs
@@ -226,7 +230,11 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Instance *in = (Instance *)c;
-    if (in->d.mode != M_INIT) return fmi2Error;
+    if (in->d.mode != M_INIT) {
+        logf_(in, fmi2Error, "logStatusError", "%s: fmi2ExitInitializationMode outside Initialization Mode",
+              MODEL_IDENTIFIER);
+        return fmi2Error;
+    }
     if (initialize(in) != 0) {
         in->d.mode = M_ERROR;
         return fmi2Error;
