@@ -4,7 +4,8 @@
    Real outputs; median and p99 per step over ``--steps`` steps, ``--repeat`` rounds interleaved
    (Python, twin, Python, twin, ...), and the ratio Python / twin of the medians of each round.
 2. Example 1 through our master (``microraptor run``, whole command, fresh process), with the
-   Python FMUs and with every twin there is swapped in by ``--replace``, interleaved.
+   Python FMUs and with every twin there is swapped in by ``--replace``, interleaved; and through
+   libcosim (its own clock around the run), the twins swapped in by their elements' ``source``.
 
 Each FMU runs in a fresh process that has not imported the checkout's core (the Python FMUs
 refuse to share an interpreter with it).  Needs ``microraptor build`` first.
@@ -18,6 +19,8 @@ import argparse
 import json
 import math
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -91,6 +94,29 @@ def _run_system(ssp: Path, stop: float, extra: list[str], cwd: str) -> float:
     return wall
 
 
+def _swapped_folder(archive: Path, native: Path, tmp: str) -> Path:
+    """A copy of the unpacked archive whose elements' sources name the twins."""
+    folder = Path(tmp) / "swapped"
+    shutil.copytree(archive, folder)
+    (folder / "resources" / "native").mkdir()
+    ssd = (folder / "SystemStructure.ssd").read_text(encoding="utf-8")
+    for n in TWINS:
+        shutil.copy(native / f"{n}.fmu", folder / "resources" / "native" / f"{n}.fmu")
+        ssd = re.sub(f'source="resources/{n}.fmu"', f'source="resources/native/{n}.fmu"', ssd)
+    (folder / "SystemStructure.ssd").write_text(ssd, encoding="utf-8")
+    return folder
+
+
+def _libcosim(folder: Path, stop: float, cwd: str) -> float:
+    """libcosim's own wall time (s) of the run (loading excluded)."""
+    out = Path(cwd) / "lc.npz"
+    proc = subprocess.run([sys.executable, "-m", "orchestration.libcosim_run", str(folder), str(stop), str(out),
+                           "Plant.x"], capture_output=True, text=True, env=_env(), cwd=cwd, timeout=3600)
+    if proc.returncode:
+        raise SystemExit(f"bench: libcosim on {folder} failed:\n{proc.stderr[-2000:]}")
+    return float(np.load(out)["wall"])
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=2000)
@@ -136,6 +162,17 @@ def main() -> int:
     ratio = [p / t for p, t in zip(walls["python FMUs"], walls["twins swapped in"], strict=True)]
     print(f"   python / twins, round by round: {', '.join(f'{r:.2f}' for r in ratio)}"
           + ("" if math.isfinite(sum(ratio)) else " (a run failed)"))
+
+    print(f"3. {a.variant}, {a.stop_time:g} s through libcosim (its clock around the run)")
+    lc: dict[str, list[float]] = {"python FMUs": [], "twins swapped in": []}
+    with tempfile.TemporaryDirectory(prefix="mr_bench_") as tmp:
+        swapped = _swapped_folder(ssp / a.variant, native, tmp)
+        for _ in range(a.repeat):
+            lc["python FMUs"].append(_libcosim(ssp / a.variant, a.stop_time, tmp))
+            lc["twins swapped in"].append(_libcosim(swapped, a.stop_time, tmp))
+    for label, w in lc.items():
+        print(f"   {label:17s} best {min(w):6.2f} s, median {np.median(w):6.2f} s: "
+              f"{a.stop_time / np.median(w):5.1f}x real time")
     print("   (the allocator stays the Python FMU: its twin does not exist yet)")
     return 0
 
