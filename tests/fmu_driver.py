@@ -35,7 +35,7 @@ class FmuRunner:
     """One instance of a co-simulation FMU, driven by name; ``log`` holds (status, message)."""
 
     def __init__(self, fmu: Path, instance: str = "inst", start: dict[str, Any] | None = None,
-                 t0: float = 0.0, log: list[tuple[int, str]] | None = None) -> None:
+                 t0: float = 0.0, log: list[tuple[int, str]] | None = None, initialize: bool = True) -> None:
         self.md = read_model_description(str(fmu))
         self.dir = extract(str(fmu), unzipdir=tempfile.mkdtemp(prefix="fmu_"))
         # The interpreter keeps importing the FMU's modules from this folder (sys.modules and
@@ -66,6 +66,8 @@ class FmuRunner:
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self.t = t0
+        if not initialize:  # instantiated only: the caller drives the rest
+            return
         self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
         if start:

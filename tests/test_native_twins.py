@@ -577,7 +577,7 @@ def test_instances_of_one_loaded_twin_initialise_and_step_in_parallel_threads(tw
 
 
 @pytest.mark.parametrize("name", TWINS)
-def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name, capfd):
+def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name):
     """FMI 2.0 section 4.2.4 (the co-simulation state machine): a call its state does not allow, a value
     reference that is not the type's, and a step size that is not positive are refused with fmi2Error
     and a logged reason; instantiation refuses another FMU's GUID, Model Exchange and no callbacks;
@@ -587,10 +587,15 @@ def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name, capfd):
     from fmpy.fmi2 import fmi2CallbackFunctions
 
     md = read_model_description(str(twins[name]))
-    folder = extract(str(twins[name]))
-    s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="sm")
-    s.instantiate()
+    log: list[tuple[int, str]] = []
+    r = FmuRunner(twins[name], "sm", log=log, initialize=False)
+    s, folder = r.fmu, r.dir
+
+    def said(words: str) -> bool:
+        found = any(words in m for _, m in log)
+        log.clear()
+        return found
+
     refused = {
         "fmi2DoStep outside step mode": lambda: s.doStep(0.0, 0.01),
         "fmi2ExitInitializationMode outside Initialization Mode": s.exitInitializationMode,
@@ -600,7 +605,7 @@ def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name, capfd):
     for words, call in refused.items():
         with pytest.raises(FMICallException, match="status 3"):
             call()
-        assert words in capfd.readouterr().out, words
+        assert said(words), words
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.exitInitializationMode()
@@ -609,7 +614,7 @@ def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name, capfd):
                         "h = nan s at t = 0 s must be a positive number": lambda: s.doStep(0.0, math.nan)}.items():
         with pytest.raises(FMICallException, match="status 3"):
             call()
-        assert words in capfd.readouterr().out, words
+        assert said(words), words
     s.doStep(0.0, 0.01)
     s.reset()
     s.setupExperiment(startTime=0.0)
