@@ -245,53 +245,34 @@ def test_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_pa
                                    err_msg=name)
 
 
-def test_plant_twin_loads_many_times_in_one_process(twins):
-    speeds = (10.0, 15.0, 20.0)
-    runners = [FmuRunner(twins["Plant"], f"p{k}", {"vx0": v, "trim_fan_on": True}) for k, v in enumerate(speeds)]
-    alone = FmuRunner(twins["Plant"], "alone", {"vx0": 15.0, "trim_fan_on": True})
+def _push_plant(k: int) -> dict[str, float]:
+    return {"delta_a_cmd": 0.05 * np.sin(0.01 * k)}  # a roll command of its own
+
+
+def _push_controller(k: int) -> dict[str, float]:
+    return {"q": 0.05 * np.sin(0.02 * k), "vz": 0.3 * np.cos(0.01 * k)}
+
+
+@pytest.mark.parametrize(("name", "starts", "push", "steps", "watched"), [
+    ("Plant", [{"vx0": v, "trim_fan_on": True} for v in (10.0, 15.0, 20.0)], _push_plant, 500,
+     ["x", "z", "phi", "V"]),
+    ("Controller", [{"attitude.K_y": g} for g in (2.0, 3.0, 4.0)], _push_controller, 300,  # its memory
+     ["q_c", "m_c", "az_des"]),
+    ("Scenario", [{"disturbance_on": True, "seed": s} for s in (1, 2, 3)], None, 700, ["F_xd", "F_yd", "F_zd"]),
+])
+def test_twin_loads_many_times_in_one_process(twins, name, starts, push, steps, watched):
+    """Three instances and a fourth like the second, stepped interleaved: no instance sees another's state."""
+    runners = [FmuRunner(twins[name], f"i{k}", st) for k, st in enumerate(starts)]
+    alone = FmuRunner(twins[name], "alone", starts[1])
     try:
-        for k in range(500):  # interleaved, each pushed by a roll command of its own
+        for k in range(steps):
             for r in (*runners, alone):
-                r.set({"delta_a_cmd": 0.05 * np.sin(0.01 * k)})
+                if push is not None:
+                    r.set(push(k))
                 r.step(0.01)
-        states = [r.get(["x", "z", "phi", "V"]) for r in runners]
-        assert states[1] == alone.get(["x", "z", "phi", "V"])
-        assert states[0] != states[1] != states[2]
-    finally:
-        for r in (*runners, alone):
-            r.close()
-
-
-def test_controller_twin_loads_many_times_in_one_process(twins):
-    """Each instance keeps its own memory (the observer, the previous attitude, the held course)."""
-    gains = (2.0, 3.0, 4.0)
-    runners = [FmuRunner(twins["Controller"], f"c{k}", {"attitude.K_y": g}) for k, g in enumerate(gains)]
-    alone = FmuRunner(twins["Controller"], "alone", {"attitude.K_y": 3.0})
-    try:
-        for k in range(300):
-            for r in (*runners, alone):
-                r.set({"q": 0.05 * np.sin(0.02 * k), "vz": 0.3 * np.cos(0.01 * k)})
-                r.step(0.01)
-        outs = [r.get(["q_c", "m_c", "az_des"]) for r in runners]
-        assert outs[1] == alone.get(["q_c", "m_c", "az_des"])
-        assert outs[0] != outs[1] != outs[2]
-    finally:
-        for r in (*runners, alone):
-            r.close()
-
-
-def test_scenario_twin_loads_many_times_in_one_process(twins):
-    seeds = (1, 2, 3)
-    runners = [FmuRunner(twins["Scenario"], f"s{k}", {"disturbance_on": True, "seed": s})
-               for k, s in enumerate(seeds)]
-    alone = FmuRunner(twins["Scenario"], "alone", {"disturbance_on": True, "seed": 2})
-    try:
-        for _ in range(700):  # interleaved: no instance sees another's state
-            for r in (*runners, alone):
-                r.step(0.01)
-        forces = [r.get(["F_xd", "F_yd", "F_zd"]) for r in runners]
-        assert forces[1] == alone.get(["F_xd", "F_yd", "F_zd"])
-        assert forces[0] != forces[1] != forces[2]
+        got = [r.get(watched) for r in runners]
+        assert got[1] == alone.get(watched)
+        assert got[0] != got[1] != got[2]
     finally:
         for r in (*runners, alone):
             r.close()
