@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from typing import Any
@@ -52,9 +52,9 @@ def read_data_table(filename: str, groups: Sequence[str]) -> tuple[ParamInfo, ..
     return tuple(out)
 
 
-def records_from_flat(group_types: Mapping[str, type], flat: Mapping[str, float], what: str,
-                      positive: frozenset[str] | set[str] = frozenset()) -> dict[str, Any]:
-    """One frozen record per group from flat ``group.key`` values: all finite, those of ``positive`` > 0."""
+def records_from_flat(group_types: Mapping[str, type], flat: Mapping[str, float], what: str) -> dict[str, Any]:
+    """One frozen record per group from flat ``group.key`` values, all finite (their other conditions
+    are the record's checks: :func:`refuse_violated`)."""
     out: dict[str, Any] = {}
     for group, cls in group_types.items():
         kw = {}
@@ -65,11 +65,30 @@ def records_from_flat(group_types: Mapping[str, type], flat: Mapping[str, float]
             val = float(flat[key])
             if not math.isfinite(val):
                 raise ParameterError(f"{what} parameter '{key}' = {val} is not finite")
-            if key in positive and val <= 0.0:
-                raise ParameterError(f"{what} parameter '{key}' = {val} must be > 0")
             kw[f.name] = val
         out[group] = cls(**kw)
     return out
+
+
+Check = tuple[Any, str, str | None]
+"""``(violated, message, about)``: ``violated`` is true (nonzero) where the data are refused, built
+from floats or CasADi symbols alike; ``about`` names the flat parameter whose value the message's
+``{value}`` shows (or is None)."""
+
+
+def positive_checks(record: Any, group_types: Mapping[str, type], positive: Iterable[str], what: str) -> list[Check]:
+    """The checks that the flat parameters ``positive`` of a record of records are > 0, in field order."""
+    keys = set(positive)
+    return [(getattr(getattr(record, group), f.name) <= 0.0, f"{what} parameter '{key}' = {{value}} must be > 0", key)
+            for group, cls in group_types.items() for f in fields(cls)
+            if (key := f"{group}.{f.name}") in keys]
+
+
+def refuse_violated(checks: Iterable[Check], flat: Mapping[str, float]) -> None:
+    """Raise :class:`ParameterError` with the message of the first violated check (floats)."""
+    for violated, message, about in checks:
+        if violated:
+            raise ParameterError(message.format(value=flat[about]) if about else message)
 
 
 def flat_of(record: Any, group_types: Mapping[str, type]) -> dict[str, float]:
@@ -82,4 +101,5 @@ def flat_of(record: Any, group_types: Mapping[str, type]) -> dict[str, float]:
     return out
 
 
-__all__ = ["ParamInfo", "SI_UNIT", "UNIT_TO_SI", "flat_of", "read_data_table", "read_document", "records_from_flat"]
+__all__ = ["Check", "ParamInfo", "SI_UNIT", "UNIT_TO_SI", "flat_of", "positive_checks", "read_data_table",
+           "read_document", "records_from_flat", "refuse_violated"]

@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields
 from functools import lru_cache
 from typing import Any
 
-from .data_tables import ParamInfo, flat_of, read_data_table, records_from_flat
+from .data_tables import Check, ParamInfo, flat_of, positive_checks, read_data_table, records_from_flat, refuse_violated
 from .errors import ParameterError
 
 Vec3 = tuple[float, float, float]
@@ -116,9 +116,7 @@ class ControllerConfig:
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> ControllerConfig:
         cfg = ControllerConfig(**records_from_flat(_GROUPS, flat, "controller"))
-        for violated, message, about in controller_checks(cfg):
-            if violated:
-                raise ParameterError(message.format(value=flat[about]) if about else message)
+        refuse_violated(controller_checks(cfg), flat)
         return cfg
 
     def time_constants(self) -> dict[str, Vec3]:
@@ -132,17 +130,13 @@ class ControllerConfig:
         }
 
 
-def controller_checks(cfg: ControllerConfig) -> list[tuple[Any, str, str | None]]:
-    """The conditions controller tuning must meet: ``(violated, message, about)``, in checking order.
+def controller_checks(cfg: ControllerConfig) -> list[Check]:
+    """The conditions controller tuning must meet (:data:`~.data_tables.Check`), in checking order.
 
-    ``violated`` is true (nonzero) where the tuning is refused; ``about`` names the flat
-    parameter whose value the message's ``{value}`` shows (or is None).  Built from floats or
-    CasADi symbols alike, so the native controller refuses the same tuning with the same words.
+    Built from floats or CasADi symbols alike, so the native controller refuses the same tuning
+    with the same words.
     """
-    checks: list[tuple[Any, str, str | None]] = [
-        (getattr(getattr(cfg, group), f.name) <= 0.0,
-         f"controller parameter '{group}.{f.name}' = {{value}} must be > 0", f"{group}.{f.name}")
-        for group, cls in _GROUPS.items() for f in fields(cls) if f"{group}.{f.name}" in _POSITIVE]
+    checks = positive_checks(cfg, _GROUPS, _POSITIVE, "controller")
     ls = cfg.low_speed
     checks += [
         ((ls.V_heading_lo < 0.0) + (ls.V_heading_lo >= ls.V_heading_hi),

@@ -42,3 +42,12 @@ def casadi_ops() -> SimpleNamespace:
         exp=ca.exp, expm1=ca.expm1, fmod=ca.fmod, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, floor=ca.floor,
         if_else=ca.if_else, name="casadi",
     )
+
+
+def checks_function(name: str, checks: Any, symbols: Any) -> Any:
+    """The symbolic ``checks`` (``(violated, message, about)``, :data:`~.data_tables.Check`) as one
+    CasADi function of the ``symbols`` they were built on: 1 where a check is violated, else 0."""
+    import casadi as ca
+
+    violated = [ca.if_else(c, 1.0, 0.0) for c, _, _ in checks]
+    return ca.Function(name, [ca.vertcat(*symbols)], [ca.vertcat(*violated)], ["data"], ["violated"])

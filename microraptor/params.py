@@ -8,11 +8,19 @@ also its FMU parameter name, so an SSV file can override it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
-from .data_tables import ParamInfo, flat_of, read_data_table, read_document, records_from_flat
+from .data_tables import (
+    Check,
+    ParamInfo,
+    flat_of,
+    positive_checks,
+    read_data_table,
+    read_document,
+    records_from_flat,
+    refuse_violated,
+)
 from .errors import ParameterError
 
 
@@ -139,24 +147,18 @@ class VehicleParams:
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> VehicleParams:
         p = VehicleParams(**records_from_flat(_GROUPS, flat, "vehicle"))
-        for violated, message, about in vehicle_checks(p):
-            if violated:
-                raise ParameterError(message.format(value=flat[about]) if about else message)
+        refuse_violated(vehicle_checks(p), flat)
         return p
 
 
-def vehicle_checks(p: VehicleParams) -> list[tuple[Any, str, str | None]]:
-    """The conditions vehicle data must meet: ``(violated, message, about)``, in checking order.
+def vehicle_checks(p: VehicleParams) -> list[Check]:
+    """The conditions vehicle data must meet (:data:`~.data_tables.Check`), in checking order.
 
-    ``violated`` is true (nonzero) where the data are refused; ``about`` names the flat
-    parameter whose value the message's ``{value}`` shows (or is None).  Built from floats or
-    CasADi symbols alike, so the native plant refuses the same data with the same words.
+    Built from floats or CasADi symbols alike, so the native plant refuses the same data with the
+    same words.
     """
     e, m, f, s = p.engines, p.mass, p.fan, p.surfaces
-    checks: list[tuple[Any, str, str | None]] = [
-        (getattr(getattr(p, group), g.name) <= 0.0, f"vehicle parameter '{group}.{g.name}' = {{value}} must be > 0",
-         f"{group}.{g.name}")
-        for group, cls in _GROUPS.items() for g in fields(cls) if f"{group}.{g.name}" in _POSITIVE]
+    checks = positive_checks(p, _GROUPS, _POSITIVE, "vehicle")
     checks += [
         (e.delta_min >= e.delta_max, "engines.delta_min must be below engines.delta_max", None),
         ((e.T_min < 0.0) + (e.T_min >= e.T_max), "engines.T_min must be in [0, engines.T_max)", None),

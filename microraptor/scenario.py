@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
-from .data_tables import flat_of, read_data_table, records_from_flat
+from .data_tables import Check, flat_of, positive_checks, read_data_table, records_from_flat, refuse_violated
 from .errors import ParameterError
 from .ops import MATH
 from .params import ParamInfo
@@ -121,9 +121,7 @@ class ScenarioData:
     @staticmethod
     def from_flat(flat: Mapping[str, float]) -> ScenarioData:
         d = ScenarioData(**records_from_flat(_GROUPS, flat, "scenario"))
-        for violated, message, about in data_checks(d):
-            if violated:
-                raise ParameterError(message.format(value=flat[about]) if about else message)
+        refuse_violated(data_checks(d), flat)
         return d
 
 
@@ -131,19 +129,13 @@ _POSITIVE = ("example1.T_x", "example1.duration", "example2.t_1", "example2.dura
              "disturbance.hold")
 
 
-def data_checks(d: ScenarioData) -> list[tuple[Any, str, str | None]]:
-    """The conditions scenario data must meet: ``(violated, message, about)``, in checking order.
+def data_checks(d: ScenarioData) -> list[Check]:
+    """The conditions scenario data must meet (:data:`~.data_tables.Check`), in checking order.
 
-    ``violated`` is true (nonzero) where the data are refused; ``about`` names the flat
-    parameter whose value the message's ``{value}`` shows (or is None).  Built from floats or
-    CasADi symbols alike, so the native Scenario refuses the same data with the same words.
+    Built from floats or CasADi symbols alike, so the native Scenario refuses the same data with
+    the same words.
     """
-    def value(key: str) -> Any:
-        group, name = key.split(".")
-        return getattr(getattr(d, group), name)
-
-    checks: list[tuple[Any, str, str | None]] = [
-        (value(k) <= 0.0, f"scenario parameter '{k}' = {{value}} must be > 0", k) for k in _POSITIVE]
+    checks = positive_checks(d, _GROUPS, _POSITIVE, "scenario")
     e2 = d.example2
     checks += [
         ((e2.a_x <= 0.0) + (e2.V_x_max < e2.V_x0), "example2 needs a_x > 0 and V_x_max >= V_x0", None),
@@ -417,7 +409,7 @@ def scenario_functions() -> tuple[Any, Any]:
     """
     import casadi as ca
 
-    from .ops import casadi_ops
+    from .ops import casadi_ops, checks_function
 
     ops = casadi_ops()
     data, syms = symbolic_data(ca.SX.sym)
@@ -426,6 +418,4 @@ def scenario_functions() -> tuple[Any, Any]:
     y = scenario_outputs(T, (U[0], U[1], U[2]), C[0], C[1], C[2], data, ops)
     k = hold_index(T, data.disturbance, ops)
     step = ca.Function("scenario_step", [T, U, C, P], [ca.vertcat(*y), k], ["t", "u", "choice", "data"], ["y", "k"])
-    checks = ca.Function("scenario_checks", [P], [ca.vertcat(*(c[0] for c in data_checks(data)))],
-                         ["data"], ["violated"])
-    return step, checks
+    return step, checks_function("scenario_checks", data_checks(data), syms)

@@ -43,11 +43,11 @@ def controller_functions() -> list[Any]:
 
     from ..ndi import cycle_function
     from ..ndi_config import controller_checks, symbolic_config
+    from ..ops import checks_function
 
     cfg, syms = symbolic_config(lambda name: ca.SX.sym(name))
-    violated = [ca.if_else(c, 1.0, 0.0) for c, _, _ in controller_checks(cfg)]
-    checks = ca.Function("controller_checks", [ca.vertcat(*syms)], [ca.vertcat(*violated)])
-    return [cycle_function(), checks, vehicle_checks_function()]
+    return [cycle_function(), checks_function("controller_checks", controller_checks(cfg), syms),
+            vehicle_checks_function()]
 
 
 def controller_step(ctrl: NDIController, inputs: Mapping[str, Any], h: float) -> dict[str, float]:

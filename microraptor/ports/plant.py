@@ -67,8 +67,6 @@ def plant_initial_state(values: Mapping[str, Any], vp: VehicleParams,
     return state, held
 
 
-
-
 def plant_functions() -> list[Any]:
     """The plant's laws as CasADi functions, for the native plant (the C of these same expressions).
 

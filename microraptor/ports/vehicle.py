@@ -17,12 +17,12 @@ def vehicle_checks_function() -> Any:
     """:func:`~.params.vehicle_checks` as a CasADi function of the data (``to_flat`` order): 1 where violated."""
     import casadi as ca
 
+    from ..ops import checks_function
     from ..params import vehicle_checks
     from ..plant import symbolic_params
 
     vp, syms = symbolic_params(lambda name: ca.SX.sym(name))
-    violated = [ca.if_else(c, 1.0, 0.0) for c, _, _ in vehicle_checks(vp)]
-    return ca.Function("vehicle_checks", [ca.vertcat(*syms)], [ca.vertcat(*violated)])
+    return checks_function("vehicle_checks", vehicle_checks(vp), syms)
 
 
 def not_vehicle(values: Mapping[str, Any], *also: Iterable[str]) -> dict[str, Any]:
