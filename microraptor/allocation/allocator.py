@@ -22,7 +22,7 @@ from ..errors import InputError
 from ..params import VehicleParams, default_params
 from ._common import EXACT_TOL
 from .config import AllocationConfig, default_config
-from .limits import FanSwitch, effector_windows
+from .limits import FanSwitch, Window, effector_windows
 from .records import (
     AllocationResult,
     EffectorState,
@@ -75,7 +75,7 @@ class TwoStageAllocator:
         c = self.config.stage2
         self.fan = FanSwitch(c.fan_on_threshold, c.fan_off_threshold, c.fan_engage_hold)
         self._engines_short = False  # the last cycle's Eq. 15 answer missed its demand
-        self._pending: tuple[Stage1Result, FlightState, EffectorState, float] | None = None
+        self._pending: tuple[Stage1Result, FlightState, EffectorState, float, tuple[Window, ...]] | None = None
 
     def reset(self) -> None:
         """Forget every previous command, warm start and self-correction."""
@@ -112,17 +112,17 @@ class TwoStageAllocator:
         wins = effector_windows(self.params, prev.as_tuple(), dt, active, self.config.stage2.fan_floor)
         r1 = self.s1.solve(_finite_demand(demand), _finite_state(state), active, dt,
                            nozzle_reach=max(wins[3].hi, wins[4].hi))
-        self._pending = (r1, state, measured, dt)
+        self._pending = (r1, state, measured, dt, wins)  # stage 2's windows too: the same command, dt and model
         return r1
 
     def stage2(self, moments: MomentDemand) -> Stage2Result:
         """Second half of a cycle: the stage-2 solve with the forces of the last :meth:`stage1`."""
         if self._pending is None:
             raise InputError("TwoStageAllocator.stage2 called before stage1 in this cycle")
-        r1, state, measured, dt = self._pending
+        r1, state, measured, dt, wins = self._pending
         self._pending = None
         r2 = self.s2.solve((r1.Tx_c, r1.Ty_c, r1.Tz_c), moments, state.V, r1.fan_active, measured, dt,
-                           r1.memberships)
+                           r1.memberships, windows=wins)
         self._engines_short = not r2.fan_active and r2.miss() > EXACT_TOL
         return r2
 

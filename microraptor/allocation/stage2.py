@@ -105,7 +105,8 @@ class Stage2Allocator:
 
     def solve(self, forces: tuple[float, float, float], moments: MomentDemand, V: float,
               fan_active: bool, measured: EffectorState | None = None, dt: float = 0.01,
-              memberships: Sequence[float] | None = None) -> Stage2Result:
+              memberships: Sequence[float] | None = None, *,
+              windows: tuple[Window, ...] | None = None) -> Stage2Result:
         """One control cycle.
 
         Parameters
@@ -118,11 +119,13 @@ class Stage2Allocator:
             first call (afterwards from the previous command).
         dt : control period (s).
         memberships : flight-task memberships for the weight schedule (cruise-like default).
+        windows : this cycle's Eq. 19 windows, where the caller has them already (the
+            :func:`~.limits.effector_windows` of the same previous command, ``dt`` and fan model).
         """
         vp, cfg = self.params, self.config.stage2
         prev = self.previous or measured or EffectorState()
         prev_t = prev.as_tuple()
-        wins = effector_windows(vp, prev_t, dt, fan_active, cfg.fan_floor)
+        wins = windows if windows is not None else effector_windows(vp, prev_t, dt, fan_active, cfg.fan_floor)
         Vs = V if math.isfinite(V) else 0.0
         k_l, k_m, k_n = self._aero.surface_gains(Vs)
         l_c, m_c, n_c = (v if math.isfinite(v) else 0.0 for v in (moments.l_c, moments.m_c, moments.n_c))
