@@ -325,34 +325,24 @@ def test_scenario_twin_refuses_bad_parameters_naming_them(twins, start, words):
     _refused(twins["Scenario"], start, words)
 
 
-@pytest.mark.parametrize(("start", "words"), [
-    ({"mass.m": -1.0}, "vehicle parameter 'mass.m' = -1 must be > 0"),
-    ({"engines.T_min": 30.0}, "engines.T_min must be in [0, engines.T_max)"),
-    ({"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
-    ({"h_max": 1.0}, "parameter 'h_max' = 1 is above its maximum 0.1"),
-    ({"engines.T_max": 0.5, "engines.T_min": 0.0}, "no trim found at v_ned = (20, 0, 0) m/s within the limits"),
+@pytest.mark.parametrize(("name", "start", "words"), [
+    ("Plant", {"mass.m": -1.0}, "vehicle parameter 'mass.m' = -1 must be > 0"),
+    ("Plant", {"engines.T_min": 30.0}, "engines.T_min must be in [0, engines.T_max)"),
+    ("Plant", {"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
+    ("Plant", {"h_max": 1.0}, "parameter 'h_max' = 1 is above its maximum 0.1"),
+    ("Plant", {"engines.T_max": 0.5, "engines.T_min": 0.0},
+     "no trim found at v_ned = (20, 0, 0) m/s within the limits"),
+    ("Controller", {"rate.K_p": -1.0}, "controller parameter 'rate.K_p' = -1 must be > 0"),
+    ("Controller", {"low_speed.V_course_lo": 9.0}, "low_speed.V_course_lo must be in [0, low_speed.V_course_hi)"),
+    ("Controller", {"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
+    ("Controller", {"dob.tau": float("inf")}, "parameter 'dob.tau' = inf is not finite"),
 ])
-def test_plant_twin_refuses_bad_parameters_naming_them(twins, built_fmus, start, words):
-    """The words of the Python plant's refusals (the same checks, from the same expressions)."""
-    _refused(twins["Plant"], start, words)
+def test_twin_refuses_bad_parameters_in_its_python_fmus_words(twins, built_fmus, name, start, words):
+    """The words of the Python FMU's refusals (the same checks, from the same expressions)."""
+    _refused(twins[name], start, words)
     python_log: list[tuple[int, str]] = []
     with pytest.raises(FMICallException):
-        FmuRunner(built_fmus["Plant"], "bad", start, log=python_log)
-    assert any(words.split(" = ")[0] in m for _, m in python_log), python_log
-
-
-@pytest.mark.parametrize(("start", "words"), [
-    ({"rate.K_p": -1.0}, "controller parameter 'rate.K_p' = -1 must be > 0"),
-    ({"low_speed.V_course_lo": 9.0}, "low_speed.V_course_lo must be in [0, low_speed.V_course_hi)"),
-    ({"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
-    ({"dob.tau": float("inf")}, "parameter 'dob.tau' = inf is not finite"),
-])
-def test_controller_twin_refuses_bad_parameters_naming_them(twins, built_fmus, start, words):
-    """The words of the Python controller's refusals (the same checks, from the same expressions)."""
-    _refused(twins["Controller"], start, words)
-    python_log: list[tuple[int, str]] = []
-    with pytest.raises(FMICallException):
-        FmuRunner(built_fmus["Controller"], "bad", start, log=python_log)
+        FmuRunner(built_fmus[name], "bad", start, log=python_log)
     assert any(words.split(" = ")[0] in m for _, m in python_log), python_log
 
 

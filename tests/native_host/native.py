@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import fmpy
 import numpy as np
 from fmpy import read_model_description
 
@@ -36,11 +35,14 @@ class NativeHostError(RuntimeError):
 
 
 def fmi_headers() -> Path:
-    """The FMI 2.0 C headers that fmpy ships (``fmpy/c-code``)."""
-    d = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (d / "fmi2Functions.h").is_file():
-        raise NativeHostError(f"fmpy ships no FMI 2.0 headers in {d}")
-    return d
+    """The FMI 2.0 C headers that fmpy ships (the twins' build finds them)."""
+    from fmus.build_native import NativeBuildUnavailable
+    from fmus.build_native import fmi_headers as shipped
+
+    try:
+        return shipped()
+    except NativeBuildUnavailable as exc:
+        raise NativeHostError(str(exc)) from None
 
 
 def compile_host(out_dir: Path) -> Path:
