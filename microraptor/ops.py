@@ -22,12 +22,15 @@ def _if_else(cond: Any, a: Any, b: Any) -> Any:
 
 
 MATH = SimpleNamespace(
-    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2,
-    asin=math.asin, exp=math.exp, expm1=math.expm1, fmod=math.fmod, fabs=abs, fmin=min, fmax=max, clip=_clip,
-    floor=lambda x: float(math.floor(x)), if_else=_if_else, name="math",
+    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2, hypot=math.hypot,
+    asin=math.asin, exp=math.exp, expm1=math.expm1, log=math.log, fmod=math.fmod, fabs=abs, fmin=min, fmax=max,
+    clip=_clip, floor=lambda x: float(math.floor(x)), if_else=_if_else,
+    and_=lambda a, b: bool(a) and bool(b), or_=lambda a, b: bool(a) or bool(b), not_=lambda a: not a,
+    name="math",
 )
 """Floats.  ``if_else(cond, a, b)`` is ``a`` where ``cond`` holds, else ``b`` (both evaluated
-on symbols, so a branch must stay finite, or be selected away, where it is not taken)."""
+on symbols, so a branch must stay finite, or be selected away, where it is not taken);
+``and_``, ``or_``, ``not_`` combine conditions (bools here, 0/1 expressions on symbols)."""
 
 
 def casadi_ops() -> SimpleNamespace:
@@ -38,9 +41,9 @@ def casadi_ops() -> SimpleNamespace:
         return ca.fmin(ca.fmax(x, lo), hi)
 
     return SimpleNamespace(
-        sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, asin=ca.asin,
-        exp=ca.exp, expm1=ca.expm1, fmod=ca.fmod, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip, floor=ca.floor,
-        if_else=ca.if_else, name="casadi",
+        sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, hypot=ca.hypot, asin=ca.asin,
+        exp=ca.exp, expm1=ca.expm1, log=ca.log, fmod=ca.fmod, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip,
+        floor=ca.floor, if_else=ca.if_else, and_=ca.logic_and, or_=ca.logic_or, not_=ca.logic_not, name="casadi",
     )
 
 

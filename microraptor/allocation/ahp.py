@@ -21,12 +21,14 @@ maps consistent matrices to a consistent matrix.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..ops import MATH
 from .config import TASKS, ExpertRules, SelfCorrection, Strategy, VariableRange
 
 # Log-multipliers below this are dropped: the correction has relaxed back to the nominal.
@@ -104,16 +106,17 @@ def blend_matrices(mats: Sequence[Sequence[Sequence[float]]], memberships: Seque
     return np.exp(logs)
 
 
-def _ramp(x: float, lo: float, hi: float) -> float:
+def _ramp(x: Any, lo: Any, hi: Any, ops: Any = MATH) -> Any:
     """0 below lo, 1 above hi, linear in between (a step when lo == hi)."""
-    if x <= lo:
-        return 0.0
-    if x >= hi:
-        return 1.0
-    return (x - lo) / (hi - lo)
+    return ops.if_else(x <= lo, 0.0, ops.if_else(x >= hi, 1.0, (x - lo) / ops.if_else(hi > lo, hi - lo, 1.0)))
 
 
 def task_memberships(rules: ExpertRules, V: float, gamma: float, a_lateral: float) -> np.ndarray:
+    """:func:`memberships_of` on floats, as an array."""
+    return np.array(memberships_of(rules, V, gamma, a_lateral))
+
+
+def memberships_of(rules: ExpertRules, V: Any, gamma: Any, a_lateral: Any, ops: Any = MATH) -> list[Any]:
     """Expert-system rule: membership of each task of :data:`TASKS` (sums to 1).
 
     Parameters
@@ -122,15 +125,101 @@ def task_memberships(rules: ExpertRules, V: float, gamma: float, a_lateral: floa
     gamma : flight-path angle (rad, positive climbing).
     a_lateral : demanded lateral acceleration ``V chidot cos(gamma)`` (m/s^2).
     """
-    lat = _ramp(abs(a_lateral), *rules.a_lateral)
-    slow = 1.0 - _ramp(V, *rules.V_hover)
-    fast = _ramp(V, *rules.V_cruise)
-    mid = max(0.0, 1.0 - slow - fast)
-    climb = _ramp(gamma, *rules.gamma_climb)
-    lon = np.array([slow * climb, slow * (1.0 - climb), mid, fast, 0.0])
-    out = (1.0 - lat) * lon
-    out[TASKS.index("lateral_manoeuvre")] += lat
-    return out / out.sum()
+    lat = _ramp(ops.fabs(a_lateral), *rules.a_lateral, ops)
+    slow = 1.0 - _ramp(V, *rules.V_hover, ops)
+    fast = _ramp(V, *rules.V_cruise, ops)
+    mid = ops.fmax(0.0, 1.0 - slow - fast)
+    climb = _ramp(gamma, *rules.gamma_climb, ops)
+    out = [(1.0 - lat) * v for v in (slow * climb, slow * (1.0 - climb), mid, fast, 0.0)]
+    k = TASKS.index("lateral_manoeuvre")
+    out[k] = out[k] + lat
+    total = out[0] + out[1] + out[2] + out[3] + out[4]
+    return [v / total for v in out]
+
+
+def log_priorities(m: Sequence[Sequence[Any]], ops: Any = MATH) -> list[Any]:
+    """Eq. 10 / 12 in logs: the logs of the row geometric means (:func:`row_geometric_means`)."""
+    n = len(m)
+    return [ops.log(ops.exp(_sum([ops.log(v) for v in row]) / n)) for row in m]
+
+
+def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Sequence[tuple[int, int]],
+                     memberships: Sequence[Any], logs: Sequence[Any], correction: Sequence[Any],
+                     ops: Any = MATH) -> list[Any]:
+    """Eq. 10-13 on the blended, self-corrected matrices: the flat weight vector.
+
+    ``table[t]`` holds task t's log priorities (group, then each subordinate matrix);
+    ``logs`` the self-correction's log multipliers in the same order; ``blocks`` the
+    subordinate matrices' index ranges after the group's ``n_group`` entries.  The row
+    geometric mean is log-linear in the judgements, so blending the task matrices by their
+    weighted geometric mean blends their log priorities linearly.
+    """
+    total = _sum(memberships)
+    rows = [_sum([mu * t[j] for mu, t in zip(memberships, table, strict=True)]) / total + logs[j]
+            for j in range(len(logs))]
+    top = rows[0]
+    for v in rows[1:]:
+        top = ops.fmax(top, v)
+    e = [ops.exp(v - top) for v in rows]
+    gsum = _sum(e[:n_group])
+    A = [c * v / gsum for c, v in zip(correction, e[:n_group], strict=True)]
+    out = []
+    for k, (a, b) in enumerate(blocks):
+        share = A[k] / _sum(e[n_group + a:n_group + b])
+        out += [v * share for v in e[n_group + a:n_group + b]]
+    return out
+
+
+def out_of_range_flags(ranges: Sequence[VariableRange], values: Mapping[str, Any], ops: Any = MATH) -> list[Any]:
+    """Per range: its variable lies outside it (a NaN too)."""
+    return [ops.not_(ops.and_(r.lo <= values[r.name], values[r.name] <= r.hi)) for r in ranges]
+
+
+def correction_update(group_log: Sequence[Any], sub_log: Sequence[Sequence[Any]], corrected: Any,
+                      ranges: Sequence[VariableRange], flags: Sequence[Any], rules: SelfCorrection, dt: Any,
+                      ops: Any = MATH) -> tuple[list[Any], list[list[Any]], Any]:
+    """One cycle of the self-correction: ``(group_log, sub_log, corrected)`` after it.
+
+    A variable out of its range (``flags``) steps its own log multiplier and its group's by
+    ``log(factor)``, each at most ``log(cap)``; with nothing out of range a correction relaxes
+    by ``exp(-dt / tau)`` and is dropped once every multiplier is below :data:`RELAX_FLOOR`.
+    """
+    step, cap = ops.log(rules.factor), ops.log(rules.cap)
+    bad = False
+    for f in flags:
+        bad = ops.or_(bad, f)
+    g_bad = list(group_log)
+    s_bad = [list(s) for s in sub_log]
+    hit: list[Any] = [False] * len(group_log)
+    for r, f in zip(ranges, flags, strict=True):
+        v = s_bad[r.group][r.index]
+        s_bad[r.group][r.index] = ops.if_else(f, ops.fmin(v + step, cap), v)
+        hit[r.group] = ops.or_(hit[r.group], f)
+    g_bad = [ops.if_else(h, ops.fmin(v + step, cap), v) for h, v in zip(hit, g_bad, strict=True)]
+    k = ops.exp(-ops.fmax(dt, 0.0) / rules.tau)
+    g_rel = [v * k for v in group_log]
+    s_rel = [[v * k for v in s] for s in sub_log]
+    largest = 0.0
+    for v in [*g_rel, *(x for s in s_rel for x in s)]:
+        largest = ops.fmax(largest, ops.fabs(v))
+    relaxing = ops.and_(ops.not_(bad), corrected)
+    gone = ops.and_(relaxing, largest < RELAX_FLOOR)
+
+    def pick(b: Any, r: Any, old: Any) -> Any:
+        return ops.if_else(bad, b, ops.if_else(gone, 0.0, ops.if_else(relaxing, r, old)))
+
+    g_new = [pick(b, r, o) for b, r, o in zip(g_bad, g_rel, group_log, strict=True)]
+    s_new = [[pick(b, r, o) for b, r, o in zip(sb, sr, so, strict=True)]
+             for sb, sr, so in zip(s_bad, s_rel, sub_log, strict=True)]
+    return g_new, s_new, ops.if_else(bad, True, ops.if_else(gone, False, corrected))
+
+
+def _sum(values: Sequence[Any]) -> Any:
+    """Left-to-right sum (the same rounding on floats and symbols)."""
+    total = values[0]
+    for v in values[1:]:
+        total = total + v
+    return total
 
 
 @dataclass
@@ -178,27 +267,14 @@ class SelfCorrectingAHP:
 
     def update(self, values: dict[str, float], dt: float) -> list[str]:
         """Correct for the variables out of range, or relax over dt (s); returns those names."""
-        bad = self.out_of_range(values)
-        if bad:
-            step, cap = math.log(self.rules.factor), math.log(self.rules.cap)
-            groups = set()
-            for r in self.ranges:
-                if r.name in bad:
-                    s = self.sub_log[r.group]
-                    s[r.index] = min(s[r.index] + step, cap)
-                    groups.add(r.group)
-            for g in groups:
-                self.group_log[g] = min(self.group_log[g] + step, cap)
-            self._corrected = True
-        elif self._corrected:
-            k = math.exp(-max(dt, 0.0) / self.rules.tau)
-            self.group_log *= k
-            for s in self.sub_log:
-                s *= k
-            if max(float(np.max(np.abs(self.group_log))),
-                   max(float(np.max(np.abs(s))) for s in self.sub_log)) < RELAX_FLOOR:
-                self.reset()
-        return bad
+        ranges = [r for r in self.ranges if r.name in values]
+        flags = out_of_range_flags(ranges, values)
+        g, subs, corrected = correction_update(self.group_log.tolist(), [s.tolist() for s in self.sub_log],
+                                               self._corrected, ranges, flags, self.rules, dt)
+        self.group_log = np.array(g, dtype=float)
+        self.sub_log = [np.array(s, dtype=float) for s in subs]
+        self._corrected = bool(corrected)
+        return [r.name for r, f in zip(ranges, flags, strict=True) if f]
 
     def matrices(self, group: Sequence[Sequence[float]], subs: Sequence[Sequence[Sequence[float]]]
                  ) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -226,35 +302,21 @@ class TaskSchedule:
 
     def __init__(self, strategy: Strategy, stage: int) -> None:
         mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
-        self.group = np.array([np.log(row_geometric_means(m[0])) for m in mats])
-        self.subs = [np.array([np.log(row_geometric_means(m[1][k])) for m in mats])
-                     for k in range(len(mats[0][1]))]
-
+        self.table = [[*log_priorities(m[0]), *(x for sub in m[1] for x in log_priorities(sub))] for m in mats]
+        self.n_group = len(mats[0][0])
+        edges = np.cumsum([0] + [len(sub) for sub in mats[0][1]]).tolist()
+        self.blocks = list(zip(edges[:-1], edges[1:], strict=True))
         self._last: tuple[tuple[float, ...], np.ndarray] | None = None
-        self._table = np.hstack([self.group, *self.subs])
-        self._ng = self.group.shape[1]
-        edges = np.cumsum([0] + [s.shape[1] for s in self.subs])
-        self._blocks = list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
 
     def weights(self, memberships: Sequence[float] | np.ndarray, sc: SelfCorrectingAHP) -> np.ndarray:
-        key = tuple(memberships)
+        key = tuple(float(m) for m in memberships)
         if not sc.corrected and self._last is not None and self._last[0] == key:
             return self._last[1]
-        w = self._weights(key, sc)
+        logs = [*sc.group_log.tolist(), *(x for s in sc.sub_log for x in s.tolist())]
+        w = np.array(schedule_weights(self.table, self.n_group, self.blocks, key, logs, sc.correction))
         if not sc.corrected:
             self._last = (key, w)
         return w
-
-    def _weights(self, memberships: Sequence[float], sc: SelfCorrectingAHP) -> np.ndarray:
-        mu = np.asarray(memberships, dtype=float)
-        logs = (mu @ self._table) / mu.sum() + np.concatenate((sc.group_log, *sc.sub_log))
-        e = np.exp(logs - logs.max())
-        ng = self._ng
-        A = np.asarray(sc.correction) * e[:ng] / e[:ng].sum()
-        out = e[ng:].copy()
-        for k, (a, b) in enumerate(self._blocks):
-            out[a:b] *= A[k] / out[a:b].sum()
-        return out
 
 
 def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: int
@@ -269,6 +331,7 @@ def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: 
 
 __all__ = [
     "RANDOM_INDEX", "row_geometric_means", "priority_vector", "consistency_ratio", "consistent_matrix",
-    "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships",
+    "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships", "memberships_of",
+    "log_priorities", "schedule_weights", "out_of_range_flags", "correction_update",
     "SelfCorrectingAHP", "scheduled_matrices", "TaskSchedule",
 ]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from . import ahp
 from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
 from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, fan_share, stage1_nlp
 from .backends import NLPBackend, NLPSolution
-from .config import AllocationConfig, Strategy, default_config
+from .config import AllocationConfig, Stage1Config, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
 
 INF = math.inf
@@ -38,17 +39,22 @@ def thrust_for_angles(demand: TranslationalDemand, state: FlightState, alpha: fl
                       mu: float, vp: VehicleParams, aero_factory: AeroFactory = default_aero
                       ) -> tuple[float, float, float]:
     """Body-axis thrust (N) that satisfies Eq. 2 exactly at the given wind angles (rad)."""
-    aero = aero_factory(vp)
     gk, ck = demand.frame(state.gamma, state.chi)
     prm = (state.V, gk, ck, *demand.a_k(state.V, state.gamma, state.chi))
-    r = eq2_residual((alpha, beta, mu, 0.0, 0.0, 0.0), prm, vp, aero, MATH)
+    return thrust_at_angles(prm, alpha, beta, mu, vp, aero_factory(vp))
+
+
+def thrust_at_angles(prm: Sequence[Any], alpha: Any, beta: Any, mu: Any, vp: VehicleParams, aero: Any,
+                     ops: Any = MATH) -> tuple[Any, Any, Any]:
+    """:func:`thrust_for_angles` of Eq. 2's parameters ``prm = (V, gamma_k, chi_k, a_k[3])``."""
+    r = eq2_residual((alpha, beta, mu, 0.0, 0.0, 0.0), prm, vp, aero, ops)
     # residual = L_kb T + rest = 0  =>  T = -L_kb^T rest
-    T = frames.matvec(frames.transpose(frames.L_kb(alpha, beta, mu)), r)
+    T = frames.matvec(frames.transpose(frames.L_kb(alpha, beta, mu, ops)), r)
     return (-T[0], -T[1], -T[2])
 
 
-def thrust_box(vp: VehicleParams, fan_active: bool) -> tuple[tuple[float, float, float],
-                                                              tuple[float, float, float]]:
+def thrust_box(vp: VehicleParams, fan_active: Any, ops: Any = MATH) -> tuple[tuple[Any, Any, Any],
+                                                                           tuple[Any, Any, Any]]:
     """Body-axis bounds (N) of the thrust the effectors can produce (Eq. 14/15 over their limits).
 
     The paper leaves effector limits out of stage 1 (Section 4.1), but the sign
@@ -61,13 +67,115 @@ def thrust_box(vp: VehicleParams, fan_active: bool) -> tuple[tuple[float, float,
     """
     e, f = vp.engines, vp.fan
     # nozzle range inside (-180, 180) deg: cos is smallest at the end farther from 0
-    cos_min = min(math.cos(e.delta_min), math.cos(e.delta_max))
-    tx = (2 * e.T_max * min(cos_min, 0.0), 2 * e.T_max)
+    cos_min = ops.fmin(ops.cos(e.delta_min), ops.cos(e.delta_max))
+    tx = (2 * e.T_max * ops.fmin(cos_min, 0.0), 2 * e.T_max)
     # Ty stays free with the fan on: its range is the self-correction's (Section 4.2, docs/readings.md)
-    ty = math.inf if fan_active else 0.0
-    tz_lo = -2 * e.T_max * max(-math.sin(e.delta_min), 0.0) - (f.T_max if fan_active else 0.0)
-    tz_hi = 2 * e.T_max * max(math.sin(e.delta_max), 0.0)
+    ty = ops.if_else(fan_active, math.inf, 0.0)
+    tz_lo = -2 * e.T_max * ops.fmax(-ops.sin(e.delta_min), 0.0) - ops.if_else(fan_active, f.T_max, 0.0)
+    tz_hi = 2 * e.T_max * ops.fmax(ops.sin(e.delta_max), 0.0)
     return (tx[0], -ty, tz_lo), (tx[1], ty, tz_hi)
+
+
+def engines_thrust(vp: VehicleParams, c: Stage1Config, ops: Any = MATH) -> Any:
+    """Forward thrust (N) of both engines the yaw balance counts up to: ``2 (T_max - stage1.engine_reserve)``.
+
+    The reserve keeps each engine's differential for the yawing moments the attitude asks
+    (the strategy-2 hover, where the engines carry the weight; Table 3: 24.5 and 24.2 of 25.5 N).
+    """
+    return 2.0 * ops.fmax(vp.engines.T_max - c.engine_reserve, 0.0)
+
+
+def nozzle_tangent(c: Stage1Config, nozzle_reach: Any = math.inf, ops: Any = MATH) -> Any:
+    """``tan_nozzle`` of the thrust coupling (a right angle leaves its bound out).
+
+    ``nozzle_reach`` (rad): the largest nozzle-up angle the engines reach this cycle (their rate
+    window about the last command), when it is below the coupling's nozzle angle; never below
+    0: nozzles still pointing down bound the downward thrust to none, but the lift they cannot
+    shed this cycle is not asked for (a hard lift row broke the strategy-2 hover's symmetry).
+    Infinite: no reach to take (the coupling's own angle).
+    """
+    big = 1.0e6  # N per N: a bound that never binds
+    n = c.coupling_angles[0]
+    right = n >= math.pi / 2
+    n = ops.if_else(ops.and_(ops.not_(right), ops.fabs(nozzle_reach) < math.inf),
+                    ops.fmax(ops.fmin(n, nozzle_reach), 0.0), n)
+    return ops.if_else(right, big, ops.tan(n))
+
+
+def vane_reach(vp: VehicleParams, c: Stage1Config, Tz: Any, fan_active: Any, ops: Any = MATH) -> Any:
+    """Largest |Ty| (N) stage 1 asks of the vane with the body thrust ``Tz`` (N, down positive).
+
+    ``tan(vane) max(W - stage1.vane_lift_floor, 0)`` with ``W = -fan_share Tz`` the fan's lift
+    (:func:`~._problems.fan_share`): the vane tilts only the lift the fan carries, and at a few
+    tenths of a newton of it its angle ``asin(Ty / T_F)`` swings stop to stop for a few
+    hundredths of a newton.  0 with the fan inactive; unbounded with the vane's angle at 90 deg.
+    """
+    vane = c.coupling_angles[1]
+    W = -fan_share(vp.geometry) * Tz
+    reach = ops.if_else(ops.fabs(W) < math.inf, ops.tan(vane) * ops.fmax(W - c.vane_lift_floor, 0.0), 0.0)
+    return ops.if_else(fan_active, ops.if_else(vane >= math.pi / 2, math.inf, reach), 0.0)
+
+
+def yaw_reserve(vp: VehicleParams, c: Stage1Config, V: Any, ops: Any = MATH) -> Any:
+    """Least forward thrust (N) whose differential holds ``stage1.yaw_reserve_beta`` of sideslip.
+
+    ``q S b |Cn_beta| sin(beta_r) / d_yt`` at airspeed ``V`` (m/s): the airframe's
+    directional moment at that sideslip over the engines' arm (0 with the reserve off).
+    """
+    beta_r, g = c.yaw_reserve_beta, vp.geometry  # in [0, 90) deg: 0 is off
+    V = ops.if_else(ops.fabs(V) < math.inf, V, 0.0)
+    q = 0.5 * vp.environment.rho * V * V
+    return q * g.S * g.b * ops.fabs(vp.aero.Cn_beta) * ops.sin(beta_r) / g.d_yt
+
+
+def into_cone(x: Sequence[Any], vp: VehicleParams, c: Stage1Config, fan_floor: Any, fan_active: Any,
+              nozzle_reach: Any = math.inf, ops: Any = MATH) -> list[Any]:
+    """``x`` with its thrust moved inside the coupling rows of :func:`stage1_nlp` (a start, N).
+
+    Tx comes within the engines' plan, Tz drops to what the nozzles allow, then |Ty| shrinks
+    to the yaw balance.
+    """
+    tan_n = nozzle_tangent(c, nozzle_reach, ops)
+    g, T2 = vp.geometry, engines_thrust(vp, c, ops)
+    Tx, Ty, Tz = x[3:6]
+    Tx = ops.fmin(Tx, T2)
+    Tz = ops.fmin(Tz, tan_n * Tx - ops.if_else(fan_active, fan_floor, 0.0))
+    k = c.yaw_balance
+    # N: held in yaw (no bound with k = 0)
+    hold = ops.if_else(k != 0.0, g.d_yt * ops.fmax(ops.fmin(Tx, T2 - Tx), 0.0) / (g.d_xf * ops.if_else(k != 0.0, k, 1.0)),
+                       math.inf)
+    Ty = ops.if_else(ops.fabs(Ty) > hold, ops.if_else(Ty < 0.0, -hold, hold), Ty)
+    return [*x[:3], Tx, Ty, Tz, *x[6:]]
+
+
+def stage1_bounds(vp: VehicleParams, c: Stage1Config, fan_active: Any, gamma_k: Any,
+                  window: tuple[Sequence[Any], Any] | None, V: Any, reach: Any = math.inf,
+                  ops: Any = MATH) -> tuple[list[Any], list[Any]]:
+    """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
+
+    ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
+    about the previous command (rad, s).  Where the window and the static bounds
+    (pitch limit) do not meet, the static bound wins and the window collapses
+    onto its nearest end.  At airspeed ``V`` (m/s) Tx starts at :func:`yaw_reserve`
+    (within the thrust box); |Ty| is within ``reach`` (N, :func:`vane_reach`).
+    """
+    lo, hi = thrust_box(vp, fan_active, ops)
+    # Tx from the yaw reserve (>= 0, so never below the box's lower Tx, which is <= 0) up to the box's end
+    lo = (ops.fmin(yaw_reserve(vp, c, V, ops), hi[0]), ops.fmax(lo[1], -reach), lo[2])
+    hi = (hi[0], ops.fmin(hi[1], reach), hi[2])
+    # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
+    s_lo = [ops.fmax(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
+    s_hi = [ops.fmin(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
+    if window is not None:
+        angles0, dt = window
+        for i in range(3):
+            w_lo, w_hi = angles0[i] - c.angle_rate[i] * dt, angles0[i] + c.angle_rate[i] * dt
+            a, b = ops.fmax(s_lo[i], w_lo), ops.fmin(s_hi[i], w_hi)
+            # no overlap: the static bound nearest to the window
+            end = ops.if_else(w_hi < s_lo[i], s_lo[i], s_hi[i])
+            apart = a > b
+            s_lo[i], s_hi[i] = ops.if_else(apart, end, a), ops.if_else(apart, end, b)
+    return [*s_lo, *lo, *(0.0,) * STAGE1_NSLACK], [*s_hi, *hi, *(INF,) * STAGE1_NSLACK]
 
 
 @dataclass
@@ -142,107 +250,36 @@ class Stage1Allocator:
         return ahp.task_memberships(self.config.expert, state.V, state.gamma, a_lat)
 
     def _coupling(self, nozzle_reach: float | None = None) -> list[float]:
-        """``tan_nozzle, cot_vane`` of the thrust coupling (a right angle leaves its bound out).
-
-        ``nozzle_reach`` (rad): the largest nozzle-up angle the engines reach this cycle (their rate
-        window about the last command), when it is below the coupling's nozzle angle; never below
-        0: nozzles still pointing down bound the downward thrust to none, but the lift they cannot
-        shed this cycle is not asked for (a hard lift row broke the strategy-2 hover's symmetry).
-        """
-        big = 1.0e6  # N per N: a bound that never binds
-        n, v = self.config.stage1.coupling_angles
-        if n < math.pi / 2 and nozzle_reach is not None and math.isfinite(nozzle_reach):
-            n = max(min(n, nozzle_reach), 0.0)
-        return [big if n >= math.pi / 2 else math.tan(n), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
+        """``tan_nozzle, cot_vane`` of the thrust coupling (:func:`nozzle_tangent`)."""
+        v = self.config.stage1.coupling_angles[1]
+        reach = math.inf if nozzle_reach is None else nozzle_reach
+        return [nozzle_tangent(self.config.stage1, reach), 0.0 if v >= math.pi / 2 else 1.0 / math.tan(v)]
 
     def engines_thrust(self) -> float:
-        """Forward thrust (N) of both engines the yaw balance counts up to: ``2 (T_max - stage1.engine_reserve)``.
-
-        The reserve keeps each engine's differential for the yawing moments the attitude asks
-        (the strategy-2 hover, where the engines carry the weight; Table 3: 24.5 and 24.2 of 25.5 N).
-        """
-        e = self.params.engines
-        return 2.0 * max(e.T_max - self.config.stage1.engine_reserve, 0.0)
+        """:func:`engines_thrust` of this allocator's data (N)."""
+        return engines_thrust(self.params, self.config.stage1)
 
     def vane_reach(self, Tz: float, fan_active: bool) -> float:
-        """Largest |Ty| (N) stage 1 asks of the vane with the body thrust ``Tz`` (N, down positive).
-
-        ``tan(vane) max(W - stage1.vane_lift_floor, 0)`` with ``W = -fan_share Tz`` the fan's lift
-        (:func:`~._problems.fan_share`): the vane tilts only the lift the fan carries, and at a few
-        tenths of a newton of it its angle ``asin(Ty / T_F)`` swings stop to stop for a few
-        hundredths of a newton.  0 with the fan inactive; unbounded with the vane's angle at 90 deg.
-        """
-        vane = self.config.stage1.coupling_angles[1]
-        if not fan_active:
-            return 0.0
-        if vane >= math.pi / 2:
-            return math.inf
-        W = -fan_share(self.params.geometry) * Tz
-        return math.tan(vane) * max(W - self.config.stage1.vane_lift_floor, 0.0) if math.isfinite(W) else 0.0
+        """:func:`vane_reach` of this allocator's data (N)."""
+        return vane_reach(self.params, self.config.stage1, Tz, fan_active)
 
     def _into_cone(self, x: np.ndarray, fan_active: bool = True, nozzle_reach: float | None = None) -> np.ndarray:
-        """``x`` with its thrust moved inside the coupling rows of :func:`stage1_nlp` (a start, N).
-
-        Tx comes within the engines' plan, Tz drops to what the nozzles allow, then |Ty| shrinks
-        to the yaw balance.
-        """
-        tan_n = self._coupling(nozzle_reach)[0]
-        g, T2 = self.params.geometry, self.engines_thrust()
-        Tx, Ty, Tz = (float(v) for v in x[3:6])
-        Tx = min(Tx, T2)
-        Tz = min(Tz, tan_n * Tx - (self.config.stage2.fan_floor if fan_active else 0.0))
-        k = self.config.stage1.yaw_balance
-        hold = g.d_yt * max(min(Tx, T2 - Tx), 0.0) / (g.d_xf * k) if k else math.inf  # N: held in yaw
-        if abs(Ty) > hold:
-            Ty = math.copysign(hold, Ty)
-        out = x.copy()
-        out[3:6] = (Tx, Ty, Tz)
-        return out
+        """:func:`into_cone` of this allocator's data."""
+        reach = math.inf if nozzle_reach is None else nozzle_reach
+        return np.array(into_cone(x.tolist(), self.params, self.config.stage1, self.config.stage2.fan_floor,
+                                  fan_active, reach), dtype=float)
 
     def _bounds(self, fan_active: bool, gamma_k: float, window: tuple[tuple[float, float, float], float] | None,
                 V: float, Tz_ref: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Box bounds of (alpha, beta, mu, Tx, Ty, Tz) and the Eq. 2 slacks (non-negative).
-
-        ``window = (angles0, dt)`` adds the rate window ``angles0 -+ angle_rate dt``
-        about the previous command (rad, s).  Where the window and the static bounds
-        (pitch limit) do not meet, the static bound wins and the window collapses
-        onto its nearest end.  At airspeed ``V`` (m/s) Tx starts at :meth:`yaw_reserve`
-        (within the thrust box).  With ``Tz_ref`` (N, the previous command's Tz) |Ty| is
-        within :meth:`vane_reach` of it.
-        """
-        c = self.config.stage1
-        lo, hi = thrust_box(self.params, fan_active)
+        """:func:`stage1_bounds`, |Ty| within :meth:`vane_reach` of ``Tz_ref`` (N, the previous
+        command's Tz) where given."""
         reach = self.vane_reach(Tz_ref, fan_active) if Tz_ref is not None else math.inf
-        # Tx from the yaw reserve (>= 0, so never below the box's lower Tx, which is <= 0) up to the box's end
-        lo = (min(self.yaw_reserve(V), hi[0]), max(lo[1], -reach), lo[2])
-        hi = (hi[0], min(hi[1], reach), hi[2])
-        # pitch attitude gamma_k + alpha within +-pitch_limit (wings level reading)
-        s_lo = [max(c.alpha_bounds[0], -c.pitch_limit - gamma_k), c.beta_bounds[0], c.mu_bounds[0]]
-        s_hi = [min(c.alpha_bounds[1], c.pitch_limit - gamma_k), c.beta_bounds[1], c.mu_bounds[1]]
-        if window is not None:
-            angles0, dt = window
-            for i in range(3):
-                w_lo, w_hi = angles0[i] - c.angle_rate[i] * dt, angles0[i] + c.angle_rate[i] * dt
-                a, b = max(s_lo[i], w_lo), min(s_hi[i], w_hi)
-                if a > b:  # no overlap: the static bound nearest to the window
-                    a = b = s_lo[i] if w_hi < s_lo[i] else s_hi[i]
-                s_lo[i], s_hi[i] = a, b
-        lbx = np.array([*s_lo, *lo, *(0.0,) * STAGE1_NSLACK])
-        ubx = np.array([*s_hi, *hi, *(INF,) * STAGE1_NSLACK])
-        return lbx, ubx
+        lbx, ubx = stage1_bounds(self.params, self.config.stage1, fan_active, gamma_k, window, V, reach)
+        return np.array(lbx, dtype=float), np.array(ubx, dtype=float)
 
     def yaw_reserve(self, V: float) -> float:
-        """Least forward thrust (N) whose differential holds ``stage1.yaw_reserve_beta`` of sideslip.
-
-        ``q S b |Cn_beta| sin(beta_r) / d_yt`` at airspeed ``V`` (m/s): the airframe's
-        directional moment at that sideslip over the engines' arm (0 with the reserve off).
-        """
-        vp, beta_r = self.params, self.config.stage1.yaw_reserve_beta  # in [0, 90) deg: 0 is off
-        if not math.isfinite(V):
-            return 0.0
-        g = vp.geometry
-        q = 0.5 * vp.environment.rho * V * V
-        return q * g.S * g.b * abs(vp.aero.Cn_beta) * math.sin(beta_r) / g.d_yt
+        """:func:`yaw_reserve` of this allocator's data (N)."""
+        return yaw_reserve(self.params, self.config.stage1, V)
 
     def solve_raw(self, demand: TranslationalDemand, state: FlightState, weights: Sequence[float] | np.ndarray,
                   angles0: tuple[float, float, float], fan_active: bool,
@@ -407,4 +444,5 @@ def prev_T(prev: Stage1Result | None) -> tuple[float, float, float]:
     return (prev.Tx_c, prev.Ty_c, prev.Tz_c)
 
 
-__all__ = ["Stage1Allocator", "thrust_for_angles"]
+__all__ = ["Stage1Allocator", "thrust_for_angles", "thrust_at_angles", "thrust_box", "engines_thrust", "nozzle_tangent",
+           "vane_reach", "yaw_reserve", "into_cone", "stage1_bounds"]
