@@ -1,4 +1,4 @@
-"""Compile the core's generated C: the plant step, the controller cycle and the allocation solvers, at their defaults.
+"""Compile the core's generated C at its defaults: plant step, controller cycle, allocation solvers and cycle.
 
     python -m microraptor.compile_all [--out DIR]      # default: the user cache
 
@@ -17,6 +17,7 @@ from .allocation._problems import stage1_nlp, stage2_nlp_fan_off, stage2_nlp_fan
 from .allocation.backends.casadi_codegen import library_for
 from .allocation.backends.casadi_sqp import solver_options
 from .allocation.config import default_config
+from .allocation.cycle import cycle_libraries
 from .codegen import CodegenUnavailable, cache_dir
 from .ndi import cycle_library
 from .plant import plant_step_library
@@ -30,8 +31,10 @@ def allocation_libraries(out: Path) -> list[Path]:
 
 
 def compile_defaults(out: Path) -> list[Path]:
-    """Compile the default libraries into ``out``: plant step, controller cycle, allocation solvers."""
-    return [plant_step_library(5, compile_into=out), cycle_library(compile_into=out), *allocation_libraries(out)]
+    """Compile the default libraries into ``out``: plant step, controller cycle, allocation solvers and
+    the allocation cycle's two halves."""
+    return [plant_step_library(5, compile_into=out), cycle_library(compile_into=out), *allocation_libraries(out),
+            *cycle_libraries(default_config(), compile_into=out)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -143,7 +143,8 @@ def test_every_fmu_bundles_the_compiled_libraries(built_fmus: dict[str, Path], f
     with zipfile.ZipFile(built_fmus[fmu]) as z:
         libs = [n for n in z.namelist() if n.startswith("resources/microraptor/_compiled/") and n.endswith(".so")]
     names = sorted(Path(n).name.rsplit("_", 1)[0] for n in libs)
-    assert names == ["controller_cycle", "plant_step_5", "stage1_sqp_c", "stage2_fan_off_sqp_c", "stage2_fan_on_sqp_c"]
+    assert names == ["allocation_stage1", "allocation_stage2", "controller_cycle", "plant_step_5", "stage1_sqp_c",
+                     "stage2_fan_off_sqp_c", "stage2_fan_on_sqp_c"]
     # the allocation libraries are the ones this environment would compile (same source hash)
     expected = {library_for(nlp, solver_options(CFG.casadi_options), compile_into=None)[1].name
                 for nlp in (stage1_nlp(default_aero), stage2_nlp_fan_on())}

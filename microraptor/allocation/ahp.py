@@ -20,7 +20,6 @@ maps consistent matrices to a consistent matrix.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -138,9 +137,14 @@ def memberships_of(rules: ExpertRules, V: Any, gamma: Any, a_lateral: Any, ops: 
 
 
 def log_priorities(m: Sequence[Sequence[Any]], ops: Any = MATH) -> list[Any]:
-    """Eq. 10 / 12 in logs: the logs of the row geometric means (:func:`row_geometric_means`)."""
+    """Eq. 10 / 12 in logs: the logs of the row geometric means (:func:`row_geometric_means`).
+
+    The geometric mean is formed and its log taken, as on the float path; the floor (never
+    reached: judgements are positive) keeps CasADi from folding ``log(exp(.))`` on symbols, which
+    would round differently.
+    """
     n = len(m)
-    return [ops.log(ops.exp(_sum([ops.log(v) for v in row]) / n)) for row in m]
+    return [ops.log(ops.fmax(ops.exp(_sum([ops.log(v) for v in row]) / n), 1e-300)) for row in m]
 
 
 def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Sequence[tuple[int, int]],

@@ -142,8 +142,8 @@ def into_cone(x: Sequence[Any], vp: VehicleParams, c: Stage1Config, fan_floor: A
     Tz = ops.fmin(Tz, tan_n * Tx - ops.if_else(fan_active, fan_floor, 0.0))
     k = c.yaw_balance
     # N: held in yaw (no bound with k = 0)
-    hold = ops.if_else(k != 0.0, g.d_yt * ops.fmax(ops.fmin(Tx, T2 - Tx), 0.0) / (g.d_xf * ops.if_else(k != 0.0, k, 1.0)),
-                       math.inf)
+    held = g.d_yt * ops.fmax(ops.fmin(Tx, T2 - Tx), 0.0) / (g.d_xf * ops.if_else(k != 0.0, k, 1.0))
+    hold = ops.if_else(k != 0.0, held, math.inf)
     Ty = ops.if_else(ops.fabs(Ty) > hold, ops.if_else(Ty < 0.0, -hold, hold), Ty)
     return [*x[:3], Tx, Ty, Tz, *x[6:]]
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -33,7 +34,7 @@ from . import ahp
 from ._common import EXACT_TOL, STALL_STATUSES, acceptable, backend_for, finite_array
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
 from .backends import NLPBackend, NLPSolution
-from .config import AllocationConfig, Strategy, default_config
+from .config import AllocationConfig, Stage2Config, Strategy, default_config
 from .limits import Window, effector_windows, moment_range, surface_handoff
 from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench, wrench_miss
 
@@ -180,48 +181,12 @@ class Stage2Allocator:
                             tuple(float(v) for v in w), tuple(bad), fan_active, info)
 
     def pairing(self, prev: Sequence[float]) -> float:
-        """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
-
-        ``stage2.nozzle_pairing / (1 + (T / T0)^2)`` with ``T`` the mean engine thrust of the
-        previous command and ``T0 = stage2.nozzle_pairing_thrust``: the curvature Eq. 18 lacks
-        across the pair falls as ``1 / T^2``, so the term fades where the engines thrust hard
-        (hover), leaving their split to the moments.
-        """
-        c = self.config.stage2
-        if c.nozzle_pairing <= 0.0:
-            return 0.0
-        T = 0.5 * (max(prev[0], 0.0) + max(prev[1], 0.0))
-        return c.nozzle_pairing / (1.0 + (T / c.nozzle_pairing_thrust) ** 2)
+        """:func:`pairing_weight` of this allocator's data."""
+        return pairing_weight(self.config.stage2, prev)
 
     def _component_guess(self, p: np.ndarray, fan_active: bool, nslack: int) -> np.ndarray:
-        """Start point from Eq. 14/15 written in force components, where they are linear.
-
-        With ``X = T cos(delta)``, ``Z = T sin(delta)`` per engine and ``Y = T_F sin(delta_F)``,
-        ``W = T_F cos(delta_F)`` for the fan, the six (fan off: four) wrench equations are linear
-        and uniquely solvable for l_T, m_T picked inside their Eq. 17 range (surfaces at rest
-        where possible).
-        """
-        g = self.params.geometry
-        Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = (float(v) for v in p[:9])
-        ratio = self.params.aero.Cn_da / self.params.aero.Cl_da
-        l_T = min(max(l_c, l_lo), l_hi)
-        n_T = n_c - ratio * (l_c - l_T)
-        if fan_active:
-            m_T = min(max(0.5 * (m_lo + m_hi), m_lo), m_hi)
-            S = (m_T + g.d_xf * Tzd) / (g.d_xt + g.d_xf)  # Z_L + Z_R
-            W = S - Tzd
-            Y = Tyd
-            dX = (n_T - g.d_xf * Y) / g.d_yt  # X_L - X_R
-        else:
-            S, dX = Tzd, n_T / g.d_yt
-        dZ = l_T / g.d_yt  # Z_R - Z_L
-        XL, XR = 0.5 * (Txd + dX), 0.5 * (Txd - dX)
-        ZL, ZR = 0.5 * (S - dZ), 0.5 * (S + dZ)
-        eng = [math.hypot(XL, ZL), math.hypot(XR, ZR), math.atan2(ZL, XL), math.atan2(ZR, XR)]
-        if not fan_active:
-            return np.array(eng + [0.0] * nslack)
-        return np.array([eng[0], eng[1], math.hypot(Y, W), eng[2], eng[3], math.atan2(Y, W)]
-                        + [0.0] * nslack)
+        """:func:`component_guess` of this cycle's parameters."""
+        return np.array(component_guess(self.params, [float(v) for v in p[:9]], fan_active, nslack))
 
     def _solve_with_restarts(self, solver: NLPBackend, fan_active: bool, prev_t: tuple[float, ...],
                              idx: tuple[int, ...], nslack: int, p: np.ndarray, lbx: np.ndarray,
@@ -281,6 +246,49 @@ class Stage2Allocator:
         return replace(sol, solve_time=total_time, iterations=total_iter)
 
 
+def pairing_weight(c: Stage2Config, prev: Sequence[Any], ops: Any = MATH) -> Any:
+    """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
+
+    ``stage2.nozzle_pairing / (1 + (T / T0)^2)`` with ``T`` the mean engine thrust of the
+    previous command and ``T0 = stage2.nozzle_pairing_thrust``: the curvature Eq. 18 lacks
+    across the pair falls as ``1 / T^2``, so the term fades where the engines thrust hard
+    (hover), leaving their split to the moments.
+    """
+    T = 0.5 * (ops.fmax(prev[0], 0.0) + ops.fmax(prev[1], 0.0))
+    return ops.if_else(c.nozzle_pairing <= 0.0, 0.0, c.nozzle_pairing / (1.0 + (T / c.nozzle_pairing_thrust) ** 2))
+
+
+def component_guess(vp: VehicleParams, p: Sequence[Any], fan_active: bool, nslack: int, ops: Any = MATH
+                    ) -> list[Any]:
+    """Start point from Eq. 14/15 written in force components, where they are linear.
+
+    With ``X = T cos(delta)``, ``Z = T sin(delta)`` per engine and ``Y = T_F sin(delta_F)``,
+    ``W = T_F cos(delta_F)`` for the fan, the six (fan off: four) wrench equations are linear
+    and uniquely solvable for l_T, m_T picked inside their Eq. 17 range (surfaces at rest
+    where possible).  ``p``: the stage's first nine parameters (:data:`~._problems.STAGE2_P`).
+    """
+    g = vp.geometry
+    Txd, Tyd, Tzd, l_c, n_c, l_lo, l_hi, m_lo, m_hi = p[:9]
+    ratio = vp.aero.Cn_da / vp.aero.Cl_da
+    l_T = ops.fmin(ops.fmax(l_c, l_lo), l_hi)
+    n_T = n_c - ratio * (l_c - l_T)
+    if fan_active:
+        m_T = ops.fmin(ops.fmax(0.5 * (m_lo + m_hi), m_lo), m_hi)
+        S = (m_T + g.d_xf * Tzd) / (g.d_xt + g.d_xf)  # Z_L + Z_R
+        W = S - Tzd
+        Y = Tyd
+        dX = (n_T - g.d_xf * Y) / g.d_yt  # X_L - X_R
+    else:
+        S, dX = Tzd, n_T / g.d_yt
+    dZ = l_T / g.d_yt  # Z_R - Z_L
+    XL, XR = 0.5 * (Txd + dX), 0.5 * (Txd - dX)
+    ZL, ZR = 0.5 * (S - dZ), 0.5 * (S + dZ)
+    eng = [ops.hypot(XL, ZL), ops.hypot(XR, ZR), ops.atan2(ZL, XL), ops.atan2(ZR, XR)]
+    if not fan_active:
+        return eng + [0.0] * nslack
+    return [eng[0], eng[1], ops.hypot(Y, W), eng[2], eng[3], ops.atan2(Y, W)] + [0.0] * nslack
+
+
 def _acceptable(solver: NLPBackend, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray) -> bool:
     """:func:`acceptable` for the problem ``solver`` solves (a stall is a usable command here)."""
     return acceptable(solver.definition, sol, lbx, ubx)
@@ -291,4 +299,4 @@ def _saturated(x: float, w: Window) -> bool:
     return w.hi > w.lo and w.at_bound(x, SAT_TOL * (1.0 + abs(x)))
 
 
-__all__ = ["Stage2Allocator"]
+__all__ = ["Stage2Allocator", "pairing_weight", "component_guess"]

@@ -15,8 +15,10 @@ from ..allocation import (
     TwoStageAllocator,
 )
 from ..allocation.allocator import solver_choice
+from ..allocation.compiled import CompiledAllocator
 from ..allocation.config import config_with_flat
 from ..allocation.config import default_config as default_allocation_config
+from ..codegen import compiled_or_none
 from ..signals import Signal
 from .vehicle import not_vehicle, vehicle
 
@@ -38,18 +40,26 @@ _ALLOC_STATE = ("V", "gamma", "chi", "alpha", "beta", "mu", "p", "q", "r")
 _EFFECTORS = tuple(s.name for s in signals.PLANT_EFFECTOR_OUTPUTS)
 
 
-def make_allocator(values: Mapping[str, Any]) -> TwoStageAllocator:
+def make_allocator(values: Mapping[str, Any]) -> TwoStageAllocator | CompiledAllocator:
     """The two-stage allocator of the allocation data, vehicle data and choices in ``values``.
 
-    A name of none of them is refused (:class:`~.errors.ParameterError`).
+    With the CasADi back end (and no SLSQP rescue configured) it is the compiled allocation cycle,
+    where it can be compiled or found; else the float allocator over the chosen solvers (the same
+    answers, cycle by cycle).  A name of none of them is refused (:class:`~.errors.ParameterError`).
     """
     cfg = config_with_flat(default_allocation_config(), not_vehicle(values, (s.name for s in ALLOCATOR_CONTROL)))
     backend, cfg = solver_choice(cfg, int(values.get("solver_backend", 0)))
-    return TwoStageAllocator(params=vehicle(values), config=cfg, backend=backend,
-                             alpha_balance=ALPHA_BALANCE[int(values.get("alpha_balance", 0))])
+    vp, balance = vehicle(values), ALPHA_BALANCE[int(values.get("alpha_balance", 0))]
+    if backend == "casadi" and not cfg.stage2.rescue_backend:
+        compiled = compiled_or_none(str(cfg.casadi_options.get("codegen", "auto")), "allocation cycle",
+                                    lambda: CompiledAllocator(params=vp, config=cfg, alpha_balance=balance))
+        if compiled is not None:
+            return compiled
+    return TwoStageAllocator(params=vp, config=cfg, backend=backend, alpha_balance=balance)
 
 
-def allocator_step(alloc: TwoStageAllocator, inputs: Mapping[str, Any], dt: float) -> AllocationResult:
+def allocator_step(alloc: TwoStageAllocator | CompiledAllocator, inputs: Mapping[str, Any], dt: float
+                   ) -> AllocationResult:
     """One allocation cycle of period ``dt`` on the allocator's inputs."""
     state = FlightState(*(float(inputs[n]) for n in _ALLOC_STATE))
     measured = EffectorState(*(float(inputs[n]) for n in _EFFECTORS))

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,16 +32,17 @@ import numpy as np
 from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_name, load
 from .nlp import NLPDefinition, NLPSolution, bind_buffer
 
-__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "generate_source", "library_for"]
+__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "generate_source", "library_for", "with_exit_diagnostics"]
 
 # sqpmethod's defaults for the options its exit test reads
 _SQP_DEFAULTS = {"max_iter": 50, "tol_pr": 1e-6, "tol_du": 1e-6}
 
 
-def _marker(nlp: NLPDefinition) -> tuple[str, str]:
-    """The anchor in the generated C and its replacement that stores the exit diagnostics."""
-    anchor = f"  if (d_nlp.lam_p) casadi_copy(d_nlp.lam_p, {nlp.np}, d_nlp.lam_p);\n  return 0;\n}}"
-    patched = (f"  if (d_nlp.lam_p) casadi_copy(d_nlp.lam_p, {nlp.np}, d_nlp.lam_p);\n"
+def _marker(np_: int) -> tuple[str, str]:
+    """The anchor in the generated C of a solver with ``np_`` parameters, and its replacement that
+    stores the exit diagnostics."""
+    anchor = f"  if (d_nlp.lam_p) casadi_copy(d_nlp.lam_p, {np_}, d_nlp.lam_p);\n  return 0;\n}}"
+    patched = (f"  if (d_nlp.lam_p) casadi_copy(d_nlp.lam_p, {np_}, d_nlp.lam_p);\n"
                "  /* exit diagnostics for the caller: iterations, primal and dual infeasibility */\n"
                "  if (d_nlp.lam_p) {\n"
                "    d_nlp.lam_p[0] = (casadi_real) iter_count;\n"
@@ -55,17 +56,29 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
     """C source of ``nlp``'s sqpmethod solver (``solver_name``), with the exit diagnostics added."""
     import casadi as ca
 
-    if nlp.np < 3:
-        raise CodegenUnavailable(f"{nlp.name}: needs at least 3 parameters to carry the diagnostics")
     solver = ca.nlpsol(solver_name, "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                        dict(options))
-    src = generate_c(solver)
-    anchor, patched = _marker(nlp)
-    if src.count(anchor) != 1 or "casadi_int iter_count=0" not in src:
+    return with_exit_diagnostics(generate_c(solver), [nlp])
+
+
+def with_exit_diagnostics(src: str, nlps: Sequence[NLPDefinition]) -> str:
+    """``src`` (C that holds one sqpmethod of each of ``nlps``) with every one of them leaving its
+    exit diagnostics in ``lam_p``; :class:`CodegenUnavailable` where the C has another shape."""
+    import casadi as ca
+
+    found = 0
+    for np_ in sorted({nlp.np for nlp in nlps}):
+        if np_ < 3:
+            raise CodegenUnavailable(f"a solver with {np_} parameters cannot carry the diagnostics")
+        anchor, patched = _marker(np_)
+        found += src.count(anchor)
+        src = src.replace(anchor, patched)
+    if found != len(nlps) or src.count("casadi_int iter_count=0") != len(nlps):
+        names = ", ".join(nlp.name for nlp in nlps)
         raise CodegenUnavailable(
-            f"{nlp.name}: the C that CasADi {getattr(ca, '__version__', '?')} generates for sqpmethod does not "
+            f"{names}: the C that CasADi {getattr(ca, '__version__', '?')} generates for sqpmethod does not "
             "have the expected exit block; use the interpreted solver")
-    return src.replace(anchor, patched)
+    return src
 
 
 def library_for(nlp: NLPDefinition, options: Mapping[str, Any], compile_into: Path | None = None
