@@ -60,8 +60,9 @@ class NativeModel:
     model_file: str
     functions: Callable[[], list[Any]]
     table: Callable[[dict[str, int]], str]
-    nstate: int = 0
+    nstate: int | Callable[[], int] = 0  # doubles of model state (or what gives them, imported when built)
     publish_on_enter: bool = True
+    laws: Callable[[str], str] | None = None  # what the generated C needs besides CasADi's own text
 
 
 def _scenario_functions() -> list[Any]:
@@ -151,11 +152,71 @@ def _controller_table(vr: dict[str, int]) -> str:
     ])
 
 
+def _memory_size() -> int:
+    from microraptor.allocation.cycle import MEMORY
+
+    return MEMORY.length
+
+
+def _allocator_functions() -> list[Any]:
+    from microraptor.ports.allocator import allocator_functions
+
+    return allocator_functions()
+
+
+def _allocator_laws(src: str) -> str:
+    """The generated solvers of the cycle made to report their exits, as the cycle reads them."""
+    from microraptor.aero import default_aero
+    from microraptor.allocation._problems import stage1_nlp, stage2_nlp_fan_off, stage2_nlp_fan_on
+    from microraptor.allocation.backends.casadi_codegen import with_exit_diagnostics
+
+    return with_exit_diagnostics(src, [stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off()])
+
+
+# the Allocator's outputs in the order its model file writes them
+_ALLOCATOR_OUTPUT_ORDER = (
+    "alpha_c", "beta_c", "mu_c", "Tx_c", "Ty_c", "Tz_c", "T_L_cmd", "T_R_cmd", "T_F_cmd", "delta_L_cmd",
+    "delta_R_cmd", "delta_F_cmd", "delta_a_cmd", "delta_e_cmd", "stage1_success", "stage1_fallback",
+    "stage1_iterations", "stage1_solve_time", "stage2_success", "stage2_fallback", "stage2_iterations",
+    "stage2_solve_time", "fan_model_on", "saturation_mask", "Tx_ach", "Ty_ach", "Tz_ach", "l_ach", "m_ach", "n_ach",
+    "stage2_force_miss", "stage2_moment_miss")
+
+
+def _allocator_table(vr: dict[str, int]) -> str:
+    from microraptor.allocation.config import allocation_checks, default_config, flat_table
+    from microraptor.allocation.cycle import MEMORY, STAGE1_OUTPUTS, STAGE2_OUTPUTS
+    from microraptor.params import default_params, vehicle_checks
+    from microraptor.ports.allocator import ALLOCATOR_INIT_STEP, ALLOCATOR_OUTPUTS, CYCLE_INPUTS
+
+    outputs = [s.name for s in ALLOCATOR_OUTPUTS]
+    if tuple(outputs) != _ALLOCATOR_OUTPUT_ORDER:
+        raise NativeBuildUnavailable(f"Allocator: outputs {outputs} are not the ones allocator_model.c writes")
+    offsets = [f"#define O1_{n.upper()} {STAGE1_OUTPUTS.offset(n)}" for n, _ in STAGE1_OUTPUTS.names]
+    offsets += [f"#define O2_{n.upper()} {STAGE2_OUTPUTS.offset(n)}" for n, _ in STAGE2_OUTPUTS.names]
+    return "\n".join([
+        f"#define N_MEMORY {MEMORY.length}",
+        f"#define N_STAGE1_OUTPUTS {STAGE1_OUTPUTS.length}",
+        f"#define N_STAGE2_OUTPUTS {STAGE2_OUTPUTS.length}",
+        *offsets,
+        _vr_list("STAGE1_INPUT_VRS", list(CYCLE_INPUTS), vr),
+        _vr_list("MOMENT_VRS", ["l_c", "m_c", "n_c"], vr),
+        _vr_list("TUNING_VRS", [p.name for p in flat_table(default_config())] + ["alpha_balance"], vr),
+        _vr_list("PARAM_VRS", list(default_params().to_flat()), vr),
+        _vr_list("OUTPUT_VRS", outputs, vr),
+        f"#define N_OUTPUTS {len(outputs)}",
+        f"#define ALLOCATOR_INIT_STEP {_c_double(ALLOCATOR_INIT_STEP)}",
+        *_checks_table(allocation_checks(default_config()), vr, "TUNING_"),
+        *_checks_table(vehicle_checks(default_params()), vr),
+    ])
+
+
 MODELS: tuple[NativeModel, ...] = (
     NativeModel("Scenario", "scenario_model.c", _scenario_functions, _scenario_table),
     NativeModel("Plant", "plant_model.c", _plant_functions, _plant_table, nstate=23),
     NativeModel("Controller", "controller_model.c", _controller_functions, _controller_table, nstate=23,
                 publish_on_enter=False),
+    NativeModel("Allocator", "allocator_model.c", _allocator_functions, _allocator_table, nstate=_memory_size,
+                publish_on_enter=False, laws=_allocator_laws),
 )
 
 
@@ -251,7 +312,7 @@ def variable_table(md: ET.Element, model: NativeModel) -> str:
         f"#define MODEL_IDENTIFIER {_c_string(str(ident))}",
         f"#define MODEL_GUID {_c_string(md.get('guid', ''))}",
         f"#define MODEL_NVARS {len(rows)}",
-        f"#define MODEL_NSTATE {model.nstate}",
+        f"#define MODEL_NSTATE {model.nstate() if callable(model.nstate) else model.nstate}",
         f"#define MODEL_PUBLISH_ON_ENTER {int(model.publish_on_enter)}",
         "static const VarInfo MODEL_VARS[MODEL_NVARS] = {\n" + "\n".join(rows[r] for r in sorted(rows)) + "\n};",
         *named,
@@ -294,7 +355,8 @@ def build_twin(model: NativeModel, python_fmu: Path, out: Path) -> Path:
         for f in ("fmi2_cs.c", "model.h", "model_support.h", "splitmix64.h", model.model_file):
             shutil.copy(NATIVE / f, src / f)
         (src / f"{model.name}_table.h").write_text(variable_table(md, model))
-        (src / f"{model.name}_laws.c").write_text(generated_laws(model.functions()))
+        laws = generated_laws(model.functions())
+        (src / f"{model.name}_laws.c").write_text(model.laws(laws) if model.laws else laws)
         unit = src / f"{ident}.c"
         unit.write_text("\n".join([
             f"/* {model.name}, native: the table, the generated laws, the model file and the FMI layer.",

@@ -130,6 +130,8 @@ def test_twin_builds_from_its_sources_alone_and_flies_the_same(twins, tmp_path, 
                 z.write(f, f.relative_to(unpacked).as_posix())
     runs = [simulate_fmu(str(f), stop_time=5.0, step_size=0.01, output_interval=0.01) for f in (twins[name], rebuilt)]
     for n in runs[0].dtype.names:
+        if n.endswith("_solve_time"):
+            continue  # a clock's reading
         np.testing.assert_allclose(runs[1][n].astype(float), runs[0][n].astype(float), rtol=1e-12, atol=1e-12,
                                    err_msg=n)
 
@@ -230,7 +232,8 @@ def test_controller_twin_flies_the_python_controller(twins, built_fmus, kind, st
     assert np.ptp(runs[1]["l_c"]) > 0.5 and np.ptp(runs[1]["chi_k"]) > 0.5  # the demands moved
 
 
-@pytest.mark.parametrize(("name", "seconds"), [("Scenario", 30.0), ("Plant", 10.0), ("Controller", 10.0)])
+@pytest.mark.parametrize(("name", "seconds"), [("Scenario", 30.0), ("Plant", 10.0), ("Controller", 10.0),
+                                               ("Allocator", 2.0)])
 def test_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_path, name, seconds):
     host = compile_host(tmp_path)
     env = {"PATH": "/usr/bin:/bin"}  # no PYTHONPATH, PYTHONHOME, LD_PRELOAD, VIRTUAL_ENV: nothing of Python
@@ -241,6 +244,8 @@ def test_twin_in_the_c_host_with_no_python_environment(twins, built_fmus, tmp_pa
     assert run.table.shape == (round(seconds / 0.01) + 1,
                                1 + len([v for v in md.modelVariables if v.causality == "output"]))
     for j, name in enumerate(run.columns[1:], start=1):
+        if name.endswith("_solve_time"):
+            continue  # a clock's reading
         np.testing.assert_allclose(run.table[:, j], ref[name].astype(float), rtol=1e-12, atol=1e-12,
                                    err_msg=name)
 
@@ -253,12 +258,18 @@ def _push_controller(k: int) -> dict[str, float]:
     return {"q": 0.05 * np.sin(0.02 * k), "vz": 0.3 * np.cos(0.01 * k)}
 
 
+def _push_allocator(k: int) -> dict[str, float]:
+    return {"m_c": 0.3 * np.sin(0.05 * k), "Vdot_des": 0.2 * np.cos(0.02 * k)}
+
+
 @pytest.mark.parametrize(("name", "starts", "push", "steps", "watched"), [
     ("Plant", [{"vx0": v, "trim_fan_on": True} for v in (10.0, 15.0, 20.0)], _push_plant, 500,
      ["x", "z", "phi", "V"]),
     ("Controller", [{"attitude.K_y": g} for g in (2.0, 3.0, 4.0)], _push_controller, 300,  # its memory
      ["q_c", "m_c", "az_des"]),
     ("Scenario", [{"disturbance_on": True, "seed": s} for s in (1, 2, 3)], None, 700, ["F_xd", "F_yd", "F_zd"]),
+    ("Allocator", [{"V": v} for v in (12.0, 16.0, 20.0)], _push_allocator, 200,  # its memory and solvers
+     ["alpha_c", "Tz_c", "T_L_cmd", "delta_L_cmd"]),
 ])
 def test_twin_loads_many_times_in_one_process(twins, name, starts, push, steps, watched):
     """Three instances and a fourth like the second, stepped interleaved: no instance sees another's state."""
@@ -285,6 +296,8 @@ def test_twin_loads_many_times_in_one_process(twins, name, starts, push, steps, 
      ["x", "y", "z", "phi", "theta", "psi", "V", "T_F", "delta_a"]),
     ("Controller", {}, {"V": 3.0, "vx": 3.0, "q": 0.1, "psi": 0.4},
      ["Vdot_des", "chidot_des", "q_c", "l_c", "m_c", "n_c", "ax_des", "az_des", "chi_k"]),
+    ("Allocator", {}, {"V": 15.0, "Vdot_des": 0.3, "m_c": 0.2, "n_c": 0.05},
+     ["alpha_c", "Tz_c", "T_L_cmd", "T_R_cmd", "delta_L_cmd", "delta_F_cmd", "delta_e_cmd", "stage2_iterations"]),
 ])
 def test_twin_state_saved_serialised_and_replayed_bit_for_bit(twins, name, start, push, names):
     r = FmuRunner(twins[name], "s", start)
@@ -336,6 +349,10 @@ def test_scenario_twin_refuses_bad_parameters_naming_them(twins, start, words):
     ("Controller", {"low_speed.V_course_lo": 9.0}, "low_speed.V_course_lo must be in [0, low_speed.V_course_hi)"),
     ("Controller", {"mass.Ixz": 10.0}, "inertia tensor is not positive definite"),
     ("Controller", {"dob.tau": float("inf")}, "parameter 'dob.tau' = inf is not finite"),
+    ("Allocator", {"stage2.w_slack": -1.0}, "stage2: w_slack and gain_eps must be positive"),
+    ("Allocator", {"self_correction.tau": 0.0}, "self_correction: need factor >= 1, cap >= 1, tau > 0"),
+    ("Allocator", {"stage1.range.beta.lo": 1.0}, "stage1.range.beta: lo must be below hi"),
+    ("Allocator", {"mass.m": -1.0}, "vehicle parameter 'mass.m' = -1 must be > 0"),
 ])
 def test_twin_refuses_bad_parameters_in_its_python_fmus_words(twins, built_fmus, name, start, words):
     """The words of the Python FMU's refusals (the same checks, from the same expressions)."""
@@ -356,10 +373,8 @@ def _refused(fmu: Path, start: dict, words: str) -> None:
 @pytest.mark.parametrize(("variant", "seconds"), [("example1_strategy1_disturbed", 60.0), ("example2", 40.0)])
 def test_the_paper_system_with_the_twins_swapped_in_flies_as_the_python_one(twins, ssp_archives, tmp_path,
                                                                              variant, seconds):
-    """``microraptor run --replace`` of every twin there is: the same flight, through the master, to round-off.
-
-    The allocator stays the Python FMU until its twin exists; example 2 takes the fan on and off.
-    """
+    """``microraptor run --replace`` of all four twins: the same flight, through the master, to round-off
+    (example 2 takes the fan on and off)."""
     swaps = [a for n in sorted(twins) for a in ("--replace", f"{n}={twins[n]}")]
     runs = {}
     for label, extra in (("python", []), ("twins", swaps)):
@@ -493,6 +508,7 @@ def test_twin_refuses_a_bad_input_at_its_step_naming_it_and_the_time(twins, buil
 @pytest.mark.parametrize(("name", "starts"), [
     ("Plant", ({"vx0": 0.0, "trim_fan_on": True}, {"vx0": 3.0, "trim_fan_on": True})),
     ("Controller", ({"attitude.K_y": 2.0}, {"attitude.K_y": 4.0})),
+    ("Allocator", ({"V": 12.0}, {"V": 18.0})),
 ])
 def test_instances_of_one_loaded_twin_initialise_and_step_in_parallel_threads(twins, name, starts):
     """Hosts such as libcosim load an FMU's library once, instantiate it many times and call the

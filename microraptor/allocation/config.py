@@ -15,6 +15,7 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
+from ..data_tables import Check, refuse_violated
 from ..errors import ParameterError
 
 TASKS = ("vertical_takeoff", "hover", "transition", "cruise", "lateral_manoeuvre")
@@ -360,47 +361,74 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
     return cfg
 
 
-def _validate(cfg: AllocationConfig) -> None:
-    stage1, stage2 = cfg.stage1, cfg.stage2
-    if any(not (math.isfinite(c) and c > 0) for c in stage1.correction + stage2.correction):
-        raise ParameterError("allocation data: correction factors must be positive")
-    if not (math.isfinite(stage1.w_slack) and stage1.w_slack > 0):
-        raise ParameterError("stage1: w_slack must be positive")
-    if not (math.isfinite(stage2.w_slack) and stage2.w_slack > 0 and stage2.gain_eps > 0):
-        raise ParameterError("stage2: w_slack and gain_eps must be positive")
-    if not (math.isfinite(stage2.nozzle_pairing) and stage2.nozzle_pairing >= 0.0
-            and math.isfinite(stage2.nozzle_pairing_thrust) and stage2.nozzle_pairing_thrust > 0.0):
-        raise ParameterError("stage2: nozzle_pairing must be >= 0 and nozzle_pairing_thrust > 0 N")
-    if not (math.isfinite(stage1.yaw_reserve_beta) and 0.0 <= stage1.yaw_reserve_beta < math.pi / 2):
-        raise ParameterError("stage1: yaw_reserve_beta must lie in [0, 90) deg")
-    if len(stage1.angle_rate) != 3 or any(not r > 0.0 for r in stage1.angle_rate):
-        raise ParameterError("stage1.angle_rate: need three positive rates (alpha, beta, mu)")
-    if any(not 0.0 < a <= math.pi / 2 for a in stage1.coupling_angles):
-        raise ParameterError("stage1.coupling_angles: need two angles in (0, 90] deg")
-    if not (stage1.yaw_balance == 0.0 or 1.0 <= stage1.yaw_balance < math.inf):
-        raise ParameterError("stage1.yaw_balance must be 0 (no bound) or a finite factor >= 1")
-    if not (math.isfinite(stage1.vane_lift_floor) and stage1.vane_lift_floor >= 0.0):
-        raise ParameterError("stage1.vane_lift_floor must be a finite thrust >= 0 N")
-    if not (math.isfinite(stage1.engine_reserve) and stage1.engine_reserve >= 0.0):
-        raise ParameterError("stage1.engine_reserve must be a finite thrust >= 0 N")
-    if stage1.alpha_balance not in ("minus_gamma", "zero"):
-        raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
-    if not 0.0 <= stage2.fan_off_threshold <= stage2.fan_on_threshold:
-        raise ParameterError("stage2: need 0 <= fan_off_threshold <= fan_on_threshold")
-    if not (0.0 <= stage2.fan_floor < stage2.fan_off_threshold or stage2.fan_floor == stage2.fan_off_threshold == 0.0):
-        raise ParameterError("stage2: need 0 <= fan_floor < fan_off_threshold (or both 0)")
-    if not (math.isfinite(stage2.fan_engage_hold) and stage2.fan_engage_hold >= 0.0):
-        raise ParameterError("stage2.fan_engage_hold must be a finite time >= 0 s")
-    if not (cfg.self_correction.factor >= 1.0 and cfg.self_correction.cap >= 1.0
-            and cfg.self_correction.tau > 0.0):
-        raise ParameterError("self_correction: need factor >= 1, cap >= 1, tau > 0")
+def allocation_checks(cfg: AllocationConfig, strategy: str | None = None) -> list[Check]:
+    """The conditions the allocation data must meet (:data:`~..data_tables.Check`), in checking order.
+
+    Built from floats or CasADi symbols alike (:func:`~.cycle.symbolic_config`), so the native
+    allocator refuses the same data with the same words; a sum of conditions is their "or".
+    """
+    stage1, stage2, sc, ex = cfg.stage1, cfg.stage2, cfg.self_correction, cfg.expert
+    checks: list[Check] = []
+    for task, tm in zip(TASKS, cfg.strategy(strategy).tasks, strict=True):
+        for key in STAGE1_MATRICES + STAGE2_MATRICES:
+            for i, j, v in _upper(getattr(tm, key)):
+                checks.append((v <= 0.0, f"judgement strategy.{task}.{key}.a{i + 1}{j + 1} must be positive", None))
+    for stage, ranges in (("stage1", stage1.ranges), ("stage2", stage2.ranges)):
+        checks += [(r.lo >= r.hi, f"{stage}.range.{r.name}: lo must be below hi", None) for r in ranges]
+    not_positive = 0.0
+    for c in stage1.correction + stage2.correction:
+        not_positive = not_positive + (c <= 0.0)
+    pi2 = math.pi / 2
+    checks += [
+        (not_positive, "allocation data: correction factors must be positive", None),
+        (stage1.w_slack <= 0.0, "stage1: w_slack must be positive", None),
+        ((stage2.w_slack <= 0.0) + (stage2.gain_eps <= 0.0), "stage2: w_slack and gain_eps must be positive", None),
+        ((stage2.nozzle_pairing < 0.0) + (stage2.nozzle_pairing_thrust <= 0.0),
+         "stage2: nozzle_pairing must be >= 0 and nozzle_pairing_thrust > 0 N", None),
+        ((stage1.yaw_reserve_beta < 0.0) + (stage1.yaw_reserve_beta >= pi2),
+         "stage1: yaw_reserve_beta must lie in [0, 90) deg", None),
+        (sum_of(r <= 0.0 for r in stage1.angle_rate),
+         "stage1.angle_rate: need three positive rates (alpha, beta, mu)", None),
+        (sum_of((a <= 0.0) + (a > pi2) for a in stage1.coupling_angles),
+         "stage1.coupling_angles: need two angles in (0, 90] deg", None),
+        ((stage1.yaw_balance != 0.0) * ((stage1.yaw_balance < 1.0) + (stage1.yaw_balance == math.inf)),
+         "stage1.yaw_balance must be 0 (no bound) or a finite factor >= 1", None),
+        (stage1.vane_lift_floor < 0.0, "stage1.vane_lift_floor must be a finite thrust >= 0 N", None),
+        (stage1.engine_reserve < 0.0, "stage1.engine_reserve must be a finite thrust >= 0 N", None),
+        ((stage2.fan_off_threshold < 0.0) + (stage2.fan_off_threshold > stage2.fan_on_threshold),
+         "stage2: need 0 <= fan_off_threshold <= fan_on_threshold", None),
+        ((stage2.fan_floor < 0.0) + (stage2.fan_floor >= stage2.fan_off_threshold)
+         - (stage2.fan_floor == 0.0) * (stage2.fan_off_threshold == 0.0),
+         "stage2: need 0 <= fan_floor < fan_off_threshold (or both 0)", None),
+        (stage2.fan_engage_hold < 0.0, "stage2.fan_engage_hold must be a finite time >= 0 s", None),
+        ((sc.factor < 1.0) + (sc.cap < 1.0) + (sc.tau <= 0.0), "self_correction: need factor >= 1, cap >= 1, tau > 0",
+         None),
+    ]
     for key in ("V_hover", "V_cruise", "gamma_climb", "a_lateral"):
-        lo, hi = getattr(cfg.expert, key)
-        if not lo <= hi:
-            raise ParameterError(f"expert.{key}: the ramp's start {lo} exceeds its end {hi}")
-    if cfg.expert.V_hover[1] > cfg.expert.V_cruise[0]:
-        raise ParameterError("expert: V_hover must end before V_cruise begins")
+        lo, hi = getattr(ex, key)
+        checks.append((lo > hi, f"expert.{key}: the ramp's start exceeds its end", None))
+    checks.append((ex.V_hover[1] > ex.V_cruise[0], "expert: V_hover must end before V_cruise begins", None))
+    return checks
+
+
+def sum_of(values: Any) -> Any:
+    """The sum of conditions (floats: a count; symbols: an expression), the "or" of :func:`allocation_checks`."""
+    total: Any = 0.0
+    for v in values:
+        total = total + v
+    return total
+
+
+def _validate(cfg: AllocationConfig) -> None:
+    if cfg.stage1.alpha_balance not in ("minus_gamma", "zero"):
+        raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     cfg.strategy(None)
+    finite = [*cfg.stage1.correction, *cfg.stage2.correction, cfg.stage1.w_slack, cfg.stage2.w_slack,
+              cfg.stage2.nozzle_pairing, cfg.stage2.nozzle_pairing_thrust, cfg.stage1.yaw_reserve_beta,
+              cfg.stage1.vane_lift_floor, cfg.stage1.engine_reserve, cfg.stage2.fan_engage_hold]
+    if not all(math.isfinite(v) for v in finite):
+        raise ParameterError("allocation data: a tuning value is not finite")
+    refuse_violated(allocation_checks(cfg), {})
 
 
 @lru_cache(maxsize=1)

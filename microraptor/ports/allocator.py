@@ -20,7 +20,7 @@ from ..allocation.config import config_with_flat
 from ..allocation.config import default_config as default_allocation_config
 from ..codegen import compiled_or_none
 from ..signals import Signal
-from .vehicle import not_vehicle, vehicle
+from .vehicle import not_vehicle, vehicle, vehicle_checks_function
 
 ALLOCATOR_INIT_STEP = 0.01
 """Control period (s) of the allocator's outputs at initialisation, before any communication step."""
@@ -38,6 +38,10 @@ ALLOCATOR_CONTROL = (
 ALLOCATOR_OUTPUTS = signals.STAGE1_OUTPUTS + signals.ALLOCATOR_COMMANDS + signals.ALLOCATOR_DIAGNOSTICS
 _ALLOC_STATE = ("V", "gamma", "chi", "alpha", "beta", "mu", "p", "q", "r")
 _EFFECTORS = tuple(s.name for s in signals.PLANT_EFFECTOR_OUTPUTS)
+CYCLE_INPUTS = ("Vdot_des", "chidot_des", "gammadot_des", "ax_des", "ay_des", "az_des", "gamma_k", "chi_k",
+                *_ALLOC_STATE, "fan_on", *_EFFECTORS)
+"""The allocator's inputs to stage 1 of its cycle, in the order of :data:`~.allocation.cycle.STAGE1_INPUTS`
+(the control period follows); stage 2 takes ``l_c, m_c, n_c``."""
 
 
 def make_allocator(values: Mapping[str, Any]) -> TwoStageAllocator | CompiledAllocator:
@@ -56,6 +60,28 @@ def make_allocator(values: Mapping[str, Any]) -> TwoStageAllocator | CompiledAll
         if compiled is not None:
             return compiled
     return TwoStageAllocator(params=vp, config=cfg, backend=backend, alpha_balance=balance)
+
+
+def allocator_functions() -> list[Any]:
+    """The allocator's laws as CasADi functions, for the native allocator (the C of these same expressions).
+
+    ``allocation_stage1`` and ``allocation_stage2`` (:func:`~.allocation.cycle.cycle_functions` of the
+    default data: tuning in :func:`~.allocation.config.flat_table` order, then ``alpha_balance``),
+    ``allocation_checks`` (the tuning to 1 where :func:`~.allocation.config.allocation_checks`
+    refuses it) and ``vehicle_checks``.
+    """
+    import casadi as ca
+
+    from ..allocation.config import allocation_checks
+    from ..allocation.cycle import cycle_functions, symbolic_config
+    from ..ops import checks_function
+
+    cfg = default_allocation_config()
+    f1, f2, _ = cycle_functions(cfg)
+    syms: list[Any] = []
+    symbolic, _ = symbolic_config(cfg, None, lambda n: syms.append(ca.SX.sym(n)) or syms[-1])
+    return [f1, f2, checks_function("allocation_checks", allocation_checks(symbolic), syms),
+            vehicle_checks_function()]
 
 
 def allocator_step(alloc: TwoStageAllocator | CompiledAllocator, inputs: Mapping[str, Any], dt: float
