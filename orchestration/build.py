@@ -4,7 +4,8 @@ The FMU build (:mod:`fmus.build`) makes FMUs and nothing else, then their native
 (:mod:`fmus.build_native`, into ``<fmu-out>/native``; skipped with one warning line where no C
 compiler exists); packing them with
 the SSDs and SSV files of ``ssp/`` into ``build/ssp/<variant>.ssp`` (and an
-unpacked copy beside each) is the orchestration's (:func:`orchestration.variants.pack`).
+unpacked copy beside each) is the orchestration's (:func:`orchestration.variants.pack`), and so is
+``build/ssp/<variant>_native.ssp``, the same system with the four twins, where they were built.
 
     microraptor build [--fmu-out build/fmus] [--ssp-out build/ssp]
     python -m orchestration.build ...        # the same
@@ -16,7 +17,7 @@ import argparse
 from collections.abc import Sequence
 from pathlib import Path
 
-from .variants import ROOT, pack
+from .variants import COMPONENTS, NATIVE_SUFFIX, ROOT, pack
 
 
 def build(fmu_out: Path = ROOT / "build" / "fmus", ssp_out: Path = ROOT / "build" / "ssp",
@@ -26,8 +27,11 @@ def build(fmu_out: Path = ROOT / "build" / "fmus", ssp_out: Path = ROOT / "build
     from fmus.build_native import build_twins
 
     fmus = build_all(fmu_out, quiet=quiet)
-    fmus += build_twins(fmu_out, fmu_out / "native", quiet=quiet)
+    twins = build_twins(fmu_out, fmu_out / "native", quiet=quiet)
     archives = pack(fmu_out, ssp_out)
+    if {p.stem for p in twins} >= set(COMPONENTS):
+        archives += pack(fmu_out / "native", ssp_out, suffix=NATIVE_SUFFIX)
+    fmus += twins
     if not quiet:
         for a in archives:
             print(f"packed {a.relative_to(ROOT) if a.is_relative_to(ROOT) else a}")

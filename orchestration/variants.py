@@ -132,8 +132,13 @@ def write_sources(ssp_dir: Path = SSP) -> list[Path]:
     return written
 
 
-def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP) -> list[Path]:
-    """Pack each variant into ``out_dir/<variant>.ssp`` (and an unpacked ``out_dir/<variant>/``)."""
+NATIVE_SUFFIX = "_native"
+"""The archives of the native twins: ``<variant>_native.ssp``."""
+
+
+def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP, suffix: str = "") -> list[Path]:
+    """Pack each variant into ``out_dir/<variant><suffix>.ssp`` (and an unpacked ``out_dir/<variant><suffix>/``)
+    with the FMUs of ``fmu_dir`` (the native twins' folder makes the ``_native`` archives: the same system)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     archives = []
     for v in VARIANTS:
@@ -148,16 +153,16 @@ def pack(fmu_dir: Path, out_dir: Path, ssp_dir: Path = SSP) -> list[Path]:
             files[f"resources/{c}.fmu"] = fmu
         for f in v.parameter_sets.values():
             files[f"resources/{f}"] = ssp_dir / f
-        unpacked = out_dir / v.name
+        unpacked = out_dir / f"{v.name}{suffix}"
         shutil.rmtree(unpacked, ignore_errors=True)
-        tmp = out_dir / f".{v.name}.ssp.part"
+        tmp = out_dir / f".{v.name}{suffix}.ssp.part"
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             for arc, src in files.items():
                 z.write(src, arc)
                 dst = unpacked / arc
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(src, dst)
-        final = out_dir / f"{v.name}.ssp"
+        final = out_dir / f"{v.name}{suffix}.ssp"
         tmp.replace(final)  # no half-written archive under the final name
         archives.append(final)
     return archives

@@ -61,6 +61,29 @@ def ssp_archives(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathF
     return {p.stem: p for p in pack(next(iter(built_fmus.values())).parent, out)}
 
 
+@pytest.fixture(scope="session")
+def twins(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The native twins of this session's FMUs, built once; map FMU name -> .fmu path."""
+    import shutil
+
+    from fmus.build_native import build_twins
+
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler: the build skips the native twins")
+    out = tmp_path_factory.mktemp("native")
+    return {p.stem: p for p in build_twins(next(iter(built_fmus.values())).parent, out, quiet=True)}
+
+
+@pytest.fixture(scope="session")
+def native_archives(twins: dict[str, Path], ssp_archives: dict[str, Path]) -> dict[str, Path]:
+    """The SSP variants packed with the twins, beside the Python ones; variant -> ``<variant>_native.ssp``."""
+    from orchestration.variants import NATIVE_SUFFIX, pack
+
+    out = next(iter(ssp_archives.values())).parent
+    return {p.stem[:-len(NATIVE_SUFFIX)]: p for p in pack(next(iter(twins.values())).parent, out,
+                                                          suffix=NATIVE_SUFFIX)}
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """A test that needs this checkout's FMUs (``built_fmus``, directly or through another fixture) is
     marked ``fmu`` by that alone, so ``-m "not fmu"`` leaves out every test that builds them."""

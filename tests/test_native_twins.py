@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "native_host"))
 from fmu_driver import FmuRunner, fresh_env  # noqa: E402
 from native import compile_host, run_native  # noqa: E402
 
-from fmus.build_native import MODELS, build_twins  # noqa: E402
+from fmus.build_native import MODELS  # noqa: E402
 from orchestration.results import read_csv  # noqa: E402
 
 TWINS = [m.name for m in MODELS]
@@ -39,14 +39,8 @@ SCENARIO_CASES = (
 )
 
 
-@pytest.fixture(scope="module")
-def twins(built_fmus: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        pytest.skip("no C compiler: the build skips the native twins")
-    out = tmp_path_factory.mktemp("native")
-    built = {p.stem: p for p in build_twins(next(iter(built_fmus.values())).parent, out, quiet=True)}
-    assert sorted(built) == sorted(TWINS)
-    return built
+def test_the_build_writes_a_twin_of_every_fmu(twins: dict[str, Path]) -> None:
+    assert sorted(twins) == sorted(TWINS) == ["Allocator", "Controller", "Plant", "Scenario"]
 
 
 @pytest.mark.parametrize("name", TWINS)

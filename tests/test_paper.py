@@ -54,16 +54,53 @@ def paper_out(ssp_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFa
 
 
 @pytest.fixture(scope="session")
-def paper(paper_out: Path) -> dict[str, np.ndarray]:
+def paper_out_native(native_archives: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The main job on the native archives (``--native``: the same five systems, the four twins in C)."""
+    ssp = next(iter(native_archives.values())).parent
+    out = tmp_path_factory.mktemp("results_native")
+    proc = subprocess.run([sys.executable, "-m", "orchestration.paper", "--native", "--ssp-dir", str(ssp),
+                           "--out", str(out)], capture_output=True, text=True, env=fresh_env(), timeout=3000)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def paper_python(paper_out: Path) -> dict[str, np.ndarray]:
     return load_results(paper_out, list(VARIANTS))
+
+
+@pytest.fixture(scope="session", params=["python", "native"])
+def paper(request: pytest.FixtureRequest) -> dict[str, np.ndarray]:
+    """The five runs through the Python FMUs, and through the native archives: the paper's tests hold for both."""
+    if request.param == "python":
+        return request.getfixturevalue("paper_python")
+    return load_results(request.getfixturevalue("paper_out_native"), list(VARIANTS))
 
 
 @pytest.mark.slow
 @pytest.mark.fmu
-def test_the_report_says_what_the_runs_say(paper_out: Path, paper) -> None:
+def test_the_native_archives_fly_as_the_python_ones(paper_python, paper_out_native: Path) -> None:
+    """Each ``<variant>_native.ssp`` reproduces its Python archive's flight: every plant output over the whole
+    flight within 1e-9 (relative, or absolute near zero), the position within 1e-6 m."""
+    native = load_results(paper_out_native, list(VARIANTS))
+    for v in VARIANTS:
+        a, b = paper_python[v.name], native[v.name]
+        assert len(a) == len(b) == round(v.stop_time / v.step_size) + 1, v.name
+        plant = [n for n in a.dtype.names if n.startswith("Plant.")]
+        assert len(plant) > 20
+        for n in plant:
+            np.testing.assert_allclose(np.asarray(b[n], float), np.asarray(a[n], float), rtol=1e-9, atol=1e-9,
+                                       err_msg=f"{v.name}: {n}")
+        for n in ("Plant.x", "Plant.y", "Plant.z"):
+            assert np.max(np.abs(np.asarray(a[n], float) - np.asarray(b[n], float))) <= 1e-6, (v.name, n)
+
+
+@pytest.mark.slow
+@pytest.mark.fmu
+def test_the_report_says_what_the_runs_say(paper_out: Path, paper_python) -> None:
     """Every number of the run table and of the tracking finding is the runs' own."""
     text = (paper_out / "report.md").read_text()
-    a = analyse(paper)
+    a = analyse(paper_python)
     for name, h in a["health"].items():
         row = next(line for line in text.splitlines() if line.startswith(f"| {name} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]

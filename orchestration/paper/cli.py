@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..variants import VARIANTS
+from ..variants import NATIVE_SUFFIX, VARIANTS
 from .analysis import analyse
 from .figures import figures
 from .report import report
@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ssp-dir", type=Path, default=ROOT / "build" / "ssp")
     ap.add_argument("--out", type=Path, default=ROOT / "results")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--native", action="store_true",
+                    help="run the archives of the native twins (<variant>_native.ssp): the same system in C")
     ap.add_argument("--skip-run", action="store_true", help="re-make figures and report from existing results")
     ap.add_argument("--resume", action="store_true",
                     help="run only the variants whose results are missing or were interrupted")
@@ -59,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [known[n] for n in a.variants]
     summaries: dict[str, dict[str, Any]] = {}
     if not a.skip_run:
-        summaries, interrupted = run_variants(chosen, a.ssp_dir, a.out, a.workers, resume=a.resume)
+        summaries, interrupted = run_variants(chosen, a.ssp_dir, a.out, a.workers, resume=a.resume,
+                                              suffix=NATIVE_SUFFIX if a.native else "")
         if interrupted is not None:
             kept = sum(1 for v in chosen if finished(a.out / f"{v.name}.parquet"))
             print(f"paper: interrupted: {kept} of {len(chosen)} co-simulations finished, results in {a.out}; "

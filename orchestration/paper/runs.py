@@ -32,8 +32,9 @@ def _run_one(archive: str, out: str) -> dict[str, Any]:
 
 
 def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers: int = 2,
-                 resume: bool = False) -> tuple[dict[str, dict[str, Any]], int | None]:
-    """Run each variant's archive into ``out_dir/<variant>.parquet``; return the summaries and the signal.
+                 resume: bool = False, suffix: str = "") -> tuple[dict[str, dict[str, Any]], int | None]:
+    """Run each variant's archive ``<variant><suffix>.ssp`` into ``out_dir/<variant>.parquet``; return the
+    summaries and the signal.
 
     Each co-simulation is a process of its own (``--run-one``), ``workers`` at a time, in a
     session of its own.  SIGINT or SIGTERM here cancels the ones not started and is passed
@@ -42,9 +43,10 @@ def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers:
     file is already there and was not interrupted.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    missing = [v.name for v in variants if not (ssp_dir / f"{v.name}.ssp").exists()]
+    missing = [v.name for v in variants if not (ssp_dir / f"{v.name}{suffix}.ssp").exists()]
     if missing:
-        raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(missing)}.ssp: run microraptor build first")
+        raise SystemExit(f"paper: {ssp_dir} lacks {', '.join(f'{m}{suffix}' for m in missing)}.ssp: "
+                         "run microraptor build first")
     from tqdm import tqdm
 
     from ..interrupts import held
@@ -67,7 +69,7 @@ def run_variants(variants: list[Variant], ssp_dir: Path, out_dir: Path, workers:
                 summary = out_dir / f".{v.name}.summary.json"
                 summary.unlink(missing_ok=True)
                 proc = subprocess.Popen([sys.executable, "-m", "orchestration.paper", "--run-one",
-                                         str(ssp_dir / f"{v.name}.ssp"), str(out_dir / f"{v.name}.parquet"),
+                                         str(ssp_dir / f"{v.name}{suffix}.ssp"), str(out_dir / f"{v.name}.parquet"),
                                          str(summary)], start_new_session=True)
                 running[v.name] = (proc, summary)
             for name, (proc, summary) in list(running.items()):
