@@ -612,3 +612,94 @@ def test_twin_refuses_calls_outside_the_fmi_state_machine(twins, name):
     assert lib.fmi2Instantiate(b"x", 1, b"{00000000-0000-0000-0000-000000000000}", None, ctypes.byref(cb), 0, 0) is None
     assert lib.fmi2Instantiate(b"x", 0, guid, None, ctypes.byref(cb), 0, 0) is None  # fmi2ModelExchange
     assert lib.fmi2Instantiate(b"x", 1, guid, None, None, 0, 0) is None
+
+
+def _closed_loop(archive: Path) -> tuple[list[str], dict[str, FmuRunner], list[tuple[str, str, str, str]]]:
+    """The four twins of ``archive`` instantiated in Initialization Mode with its parameters, and its wiring."""
+    from orchestration.ssp import load
+
+    s = load(str(archive))
+    order = [c.name for c in s.components]
+    runners: dict[str, FmuRunner] = {}
+    for c in s.components:
+        r = FmuRunner(c.path, c.name, initialize=False)
+        r.fmu.setupExperiment(startTime=0.0)
+        r.fmu.enterInitializationMode()
+        r.set({p.name: p.value for p in c.parameters.values()})
+        runners[c.name] = r
+    wires = [(k.start_element, k.start_connector, k.end_element, k.end_connector) for k in s.connections]
+    return order, runners, wires
+
+
+def _sweep(order: list[str], runners: dict[str, FmuRunner], wires: list[tuple[str, str, str, str]],
+           h: float | None) -> None:
+    """One Gauss-Seidel pass: each component takes its inputs from the outputs as they are now, then steps."""
+    for name in order:
+        for src, typ, src_vrs, dst_vrs in _plan(runners, wires, name):
+            get, put = (("getReal", "setReal") if typ == "Real" else ("getBoolean", "setBoolean") if typ == "Boolean"
+                        else ("getInteger", "setInteger"))
+            getattr(runners[name].fmu, put)(dst_vrs, getattr(runners[src].fmu, get)(src_vrs))
+        if h is not None:
+            runners[name].step(h)
+
+
+_PLANS: dict[tuple[int, str], list[tuple[str, str, list[int], list[int]]]] = {}
+
+
+def _plan(runners: dict[str, FmuRunner], wires: list[tuple[str, str, str, str]], name: str
+          ) -> list[tuple[str, str, list[int], list[int]]]:
+    """``name``'s inputs grouped by source and type: (source, type, source references, own references)."""
+    key = (id(runners[name]), name)
+    if key not in _PLANS:
+        groups: dict[tuple[str, str], tuple[list[int], list[int]]] = {}
+        for src, var, dst, dst_var in wires:
+            if dst == name:
+                v = runners[src].vars[var]
+                a, b = groups.setdefault((src, v.type), ([], []))
+                a.append(v.valueReference)
+                b.append(runners[name].vars[dst_var].valueReference)
+        _PLANS[key] = [(src, typ, a, b) for (src, typ), (a, b) in groups.items()]
+    return _PLANS[key]
+
+
+def test_the_four_twins_save_at_100_s_of_example_1_and_replay_to_the_end_bit_for_bit(twins, native_archives):
+    """FMI 2.0 section 2.1.8: ``fmi2GetFMUstate`` of all four at 100 s of Example 1 (strategy 1,
+    disturbed), on to the end, ``fmi2SetFMUstate`` of the four saved states (one through its
+    serialised bytes), and the replay gives every recorded output again, bit for bit."""
+    order, runners, wires = _closed_loop(native_archives["example1_strategy1_disturbed"])
+    watched = {"Plant": ["x", "y", "z", "V", "theta", "T_L", "delta_F"], "Allocator": ["Tz_c", "T_L_cmd"],
+               "Controller": ["m_c"], "Scenario": ["F_xd"]}
+    try:
+        for _ in range(2):
+            _sweep(order, runners, wires, None)  # initialisation: the inputs settle through the loop
+        for r in runners.values():
+            r.fmu.exitInitializationMode()
+        h, save_at, stop = 0.01, 10000, 28000
+
+        def run_on(k0: int) -> list[list[float]]:
+            rows = []
+            for _ in range(k0, stop):
+                _sweep(order, runners, wires, h)
+                rows.append([v for n, names in watched.items() for v in runners[n].get(names)])
+            return rows
+
+        for _ in range(save_at):
+            _sweep(order, runners, wires, h)
+        states = {n: r.fmu.getFMUstate() for n, r in runners.items()}
+        blob = runners["Allocator"].fmu.serializeFMUstate(states["Allocator"])
+        t_saved = {n: r.t for n, r in runners.items()}
+        first = run_on(save_at)
+        assert abs(first[-1][0] - first[0][0]) > 100.0  # the flight went on (x, m)
+        for n, r in runners.items():
+            if n == "Allocator":
+                r.fmu.freeFMUstate(states[n])
+                states[n] = r.fmu.deSerializeFMUstate(blob)
+            r.fmu.setFMUstate(states[n])
+            r.t = t_saved[n]
+        again = run_on(save_at)
+        assert again == first
+        for n, r in runners.items():
+            r.fmu.freeFMUstate(states[n])
+    finally:
+        for r in runners.values():
+            r.close()
