@@ -361,6 +361,10 @@ def config_from_dict(doc: Mapping[str, Any]) -> AllocationConfig:
     return cfg
 
 
+RESCUES = ("", "convexified", "casadi", "slsqp")
+"""The stage-2 rescues: none, the convexified CasADi solver, either back end (the one not in use)."""
+
+
 def allocation_checks(cfg: AllocationConfig, strategy: str | None = None) -> list[Check]:
     """The conditions the allocation data must meet (:data:`~..data_tables.Check`), in checking order.
 
@@ -420,6 +424,8 @@ def sum_of(values: Any) -> Any:
 
 
 def _validate(cfg: AllocationConfig) -> None:
+    if cfg.stage2.rescue_backend not in RESCUES:
+        raise ParameterError(f"stage2.rescue_backend = '{cfg.stage2.rescue_backend}': expected one of {RESCUES}")
     if cfg.stage1.alpha_balance not in ("minus_gamma", "zero"):
         raise ParameterError("stage1.alpha_balance must be 'minus_gamma' or 'zero'")
     cfg.strategy(None)

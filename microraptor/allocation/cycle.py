@@ -65,7 +65,7 @@ from .config import (
 from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, total, when
 from .limits import Window, effector_windows, fan_switch, finite_or, moment_range, surface_handoff
 from .stage1 import engines_thrust, into_cone, nozzle_tangent, stage1_bounds, thrust_at_angles, vane_reach
-from .stage2 import SAT_TOL, SLACK_TOL, component_guess, pairing_weight
+from .stage2 import CONVEXIFIED, SAT_TOL, SLACK_TOL, component_guess, pairing_weight
 
 INF = math.inf
 STATUS = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small", "Maximum_Iterations_Exceeded",
@@ -211,13 +211,15 @@ def _build(cfg: AllocationConfig, strategy: str | None) -> tuple[Any, Any, list[
     kv = iter(range(n_veh))
     vp, _ = symbolic_params(lambda n: VEH[next(kv)])
     veh = [VEH[i] for i in range(n_veh)]
-    S1, S2on, S2off = graph_solvers(cfg)
+    solvers = graph_solvers(cfg)
+    S1 = solvers["stage1"]
+    assert S1 is not None
     strat = c.strategy(None)
 
     y1, m1 = _stage1(c, strat, alpha_balance, vp, veh, S1, MEMORY.unpack(MEM), STAGE1_INPUTS.unpack(IN1), ops)
     f1 = ca.Function("allocation_stage1", [MEM, IN1, TUNE, VEH], [ca.vertcat(*y1), ca.vertcat(*m1)],
                      ["memory", "inputs", "tuning", "vehicle"], ["outputs", "memory_next"])
-    y2, m2 = _stage2(c, strat, vp, veh, S2on, S2off, MEMORY.unpack(MEM), [M2[i] for i in range(3)], ops)
+    y2, m2 = _stage2(c, strat, vp, veh, solvers, MEMORY.unpack(MEM), [M2[i] for i in range(3)], ops)
     f2 = ca.Function("allocation_stage2", [MEM, M2, TUNE, VEH], [ca.vertcat(*y2), ca.vertcat(*m2)],
                      ["memory", "moments", "tuning", "vehicle"], ["outputs", "memory_next"])
     return f1, f2, names
@@ -332,10 +334,10 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     return out, MEMORY.pack(new)
 
 
-def _search(S: GraphSolve, nu: int, p: Any, lbx: list[Any], ubx: list[Any], prev_x: Any, warm: Any,
-            wx: Any, wlx: Any, wlg: Any, guess: Any, name: str, ops: Any) -> list[Any]:
-    """Stage 2's search over its starts (see :meth:`Stage2Allocator._solve_with_restarts`), packed:
-    ``(have, iterations, best solve)``."""
+def _search(S: GraphSolve, rescue: GraphSolve | None, nu: int, p: Any, lbx: list[Any], ubx: list[Any], prev_x: Any,
+            warm: Any, wx: Any, wlx: Any, wlg: Any, guess: Any, name: str, ops: Any) -> list[Any]:
+    """Stage 2's search over its starts and its rescue (see :meth:`Stage2Allocator._solve_with_restarts`),
+    packed: ``(iterations, answer)``."""
     ca = casadi_module()
     n = S.pack_size
     LBX, UBX = ca.vertcat(*lbx), ca.vertcat(*ubx)
@@ -383,14 +385,30 @@ def _search(S: GraphSolve, nu: int, p: Any, lbx: list[Any], ubx: list[Any], prev
         if k >= 2:
             st = ca.vertsplit(state)
             state = ca.vertcat(ops.if_else(done, 1.0, st[0]), *st[1:])
+    if rescue is not None:
+        # last resort, from the component guess: with no acceptable answer, or a cold search that missed
+        st = ca.vertsplit(state)
+        need = ops.or_(st[1] < 0.5, ops.and_(ops.not_(warm), total(st[3:3 + n][nu:S.nx]) > SLACK_TOL))
+
+        def last_resort(state_: Any, x0: Any, pp: Any, lo: Any, hi: Any) -> list[Any]:
+            st_ = ca.vertsplit(state_)
+            have, iters, best = st_[1], st_[2], st_[3:3 + n]
+            lo_l, hi_l = ca.vertsplit(lo), ca.vertsplit(hi)
+            r = rescue(ca.vertcat(*clip(ca.vertsplit(x0), lo_l, hi_l, ops)), pp, lo, hi)
+            e = rescue.exit(r, lo_l, hi_l, ops)
+            take = ops.or_(have < 0.5, ops.and_(e["acceptable"], e["f"] < best[2 * S.nx + 2 * S.ng]))
+            return [st_[0], 1.0, iters + ops.fmax(e["iterations"], 0.0), *select(take, r, best, ops), *st_[3 + n:]]
+
+        state = when(f"{name}_rescue", need, last_resort, [state, guess, p, LBX, UBX], state)
     st = ca.vertsplit(state)
     have, iters = st[1], st[2]
     best, last = st[3:3 + n], st[3 + n:]
-    return [have, iters, *select(have > 0.5, best, last, ops)]
+    return [iters, *select(have > 0.5, best, last, ops)]
 
 
-def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[Any], S_on: GraphSolve,
-            S_off: GraphSolve, mem: dict[str, list[Any]], moments: list[Any], ops: Any) -> tuple[list[Any], list[Any]]:
+def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[Any],
+            solvers: dict[str, GraphSolve | None], mem: dict[str, list[Any]], moments: list[Any], ops: Any
+            ) -> tuple[list[Any], list[Any]]:
     ca = casadi_module()
     c2 = c.stage2
     active = mem["fan_active"][0] > 0.5
@@ -411,31 +429,36 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
     p9 = [Txd, Tyd, Tzd, l_c, n_c, *mr]
     p = ca.vertcat(*p9, *w, *prices, pairing_weight(c2, prev, ops), *veh)
 
-    def model(S: GraphSolve, idx: tuple[int, ...], nslack: int, tag: str) -> Callable[..., list[Any]]:
+    def model(S: GraphSolve, rescue: GraphSolve | None, idx: tuple[int, ...], nslack: int, tag: str
+              ) -> Callable[..., list[Any]]:
         def body(pp: Any, lo: Any, hi: Any, prev6: Any, wflag: Any, wx: Any, wlx: Any, wlg: Any, guess: Any
                  ) -> list[Any]:
             lbx, ubx, prv = ca.vertsplit(lo), ca.vertsplit(hi), ca.vertsplit(prev6)
             prev_x = ca.vertcat(*[prv[i] for i in idx], *([0.0] * nslack))
-            found = _search(S, len(idx), pp, lbx, ubx, prev_x, wflag[0] > 0.5, wx, wlx, wlg, guess,
+            found = _search(S, rescue, len(idx), pp, lbx, ubx, prev_x, wflag[0] > 0.5, wx, wlx, wlg, guess,
                             f"stage2_{tag}", ops)
-            have, iters, sol = found[0], found[1], found[2:]
+            iters, sol = found[0], found[1:]
             e = S.exit(sol, lbx, ubx, ops)
+            ok = ops.if_else(e["acceptable"], 1.0, 0.0)
             cand = list(prv)
             for j, i in enumerate(idx):
-                cand[i] = ops.if_else(have > 0.5, e["x"][j], prv[i])
-            return [have, iters, ops.if_else(e["success"], 1.0, 0.0), e["status"], *cand, *e["x"], *e["lam_x"],
+                cand[i] = ops.if_else(ok > 0.5, e["x"][j], prv[i])
+            return [ok, iters, ops.if_else(e["success"], 1.0, 0.0), e["status"], *cand, *e["x"], *e["lam_x"],
                     *e["lam_g"]]
         return body
 
+    S_on, S_off = solvers["on"], solvers["off"]
+    assert S_on is not None and S_off is not None
     results = []
-    for S, idx, nslack, tag, run in ((S_on, _ON_IDX, STAGE2_NSLACK_ON, "on", active),
-                                     (S_off, _OFF_IDX, STAGE2_NSLACK_OFF, "off", ops.not_(active))):
+    for S, rescue, idx, nslack, tag, run in (
+            (S_on, solvers["on_rescue"], _ON_IDX, STAGE2_NSLACK_ON, "on", active),
+            (S_off, solvers["off_rescue"], _OFF_IDX, STAGE2_NSLACK_OFF, "off", ops.not_(active))):
         lbx = [wins[i].lo for i in idx] + [0.0] * nslack
         ubx = [wins[i].hi for i in idx] + [INF] * nslack
         guess = component_guess(vp, p9, tag == "on", nslack, ops)
         size = 10 + 2 * S.nx + S.ng
         # only the active model's search runs
-        res = when(f"stage2_{tag}", run, model(S, idx, nslack, tag),
+        res = when(f"stage2_{tag}", run, model(S, rescue, idx, nslack, tag),
                     [p, lbx, ubx, prev[:6], mem[f"{tag}_warm"], mem[f"{tag}_x"], mem[f"{tag}_lam_x"],
                      mem[f"{tag}_lam_g"], guess], ca.DM.zeros(size))
         results.append(ca.vertsplit(res))
@@ -501,14 +524,19 @@ __all__ = ["MEMORY", "STAGE1_INPUTS", "STAGE1_OUTPUTS", "STAGE2_OUTPUTS", "STATU
 
 
 # --------------------------------------------------------------------------- compiled and run
-def half_source(fn: Any) -> str:
+def half_source(fn: Any, rescue: bool) -> str:
     """C of one half (:func:`cycle_functions`), its solvers patched to report their exits."""
     from ..codegen import generate_c
     from .backends.casadi_codegen import with_exit_diagnostics
 
-    nlps = [stage1_nlp(default_aero)] if fn.name() == "allocation_stage1" else [stage2_nlp_fan_on(),
-                                                                                 stage2_nlp_fan_off()]
-    return with_exit_diagnostics(generate_c(fn), nlps)
+    return with_exit_diagnostics(generate_c(fn), half_solvers(fn.name(), rescue))
+
+
+def half_solvers(name: str, rescue: bool) -> list[NLPDefinition]:
+    """The NLPs of the solves in the half ``name`` (stage 2: fan on and off, and their rescues)."""
+    if name == "allocation_stage1":
+        return [stage1_nlp(default_aero)]
+    return [stage2_nlp_fan_on(), stage2_nlp_fan_off()] * (2 if rescue else 1)
 
 
 def cycle_libraries(cfg: AllocationConfig, strategy: str | None = None, compile_into: Any = None) -> list[Any]:
@@ -518,7 +546,7 @@ def cycle_libraries(cfg: AllocationConfig, strategy: str | None = None, compile_
     f1, f2, _ = cycle_functions(cfg, strategy)
     out = []
     for fn in (f1, f2):
-        src = half_source(fn)
+        src = half_source(fn, cfg.stage2.rescue_backend == CONVEXIFIED)
         lib = codegen.library_name(fn.name(), src)
         out.append(codegen.find_or_compile(lib, lambda s=src: s, compile_into, fn.name()))
     return out

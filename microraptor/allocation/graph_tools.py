@@ -91,11 +91,11 @@ def total(values: Sequence[Any]) -> Any:
 class GraphSolve:
     """One nlpsol of an NLP inside the graph, its exit read from the patched ``lam_p``."""
 
-    def __init__(self, nlp: NLPDefinition, options: dict[str, Any], max_iter: int, tol_pr: float, tol_du: float
-                 ) -> None:
+    def __init__(self, nlp: NLPDefinition, options: dict[str, Any], max_iter: int, tol_pr: float, tol_du: float,
+                 tag: str = "") -> None:
         ca = casadi_module()
         self.nlp = nlp
-        self.fn = ca.nlpsol(f"{nlp.name}_sqp_c", "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
+        self.fn = ca.nlpsol(f"{nlp.name}{tag}_sqp_c", "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                             options)
         self.max_iter, self.tol_pr, self.tol_du = max_iter, tol_pr, tol_du
         self.nx, self.ng = nlp.nx, nlp.ng
@@ -137,15 +137,24 @@ class GraphSolve:
                 "acceptable": acceptable, **s}
 
 
-def graph_solvers(cfg: AllocationConfig) -> tuple[GraphSolve, GraphSolve, GraphSolve]:
+def graph_solvers(cfg: AllocationConfig) -> dict[str, GraphSolve | None]:
+    """The cycle's solves: ``stage1``, ``on`` and ``off`` (stage 2 fan on and off), and their
+    ``on_rescue`` and ``off_rescue`` (the :data:`~.stage2.CONVEXIFIED` rescue, where configured)."""
     from .backends.casadi_codegen import _SQP_DEFAULTS
     from .backends.casadi_sqp import solver_options
+    from .stage2 import CONVEXIFIED, convexified
 
-    opts = solver_options(cfg.casadi_options)
-    mi = int(opts.get("max_iter", _SQP_DEFAULTS["max_iter"]))
-    tp, td = float(opts.get("tol_pr", _SQP_DEFAULTS["tol_pr"])), float(opts.get("tol_du", _SQP_DEFAULTS["tol_du"]))
-    return tuple(GraphSolve(nlp, opts, mi, tp, td)  # type: ignore[return-value]
-                 for nlp in (stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off()))
+    def solve(nlp: NLPDefinition, c: AllocationConfig, tag: str = "") -> GraphSolve:
+        opts = solver_options(c.casadi_options)
+        mi = int(opts.get("max_iter", _SQP_DEFAULTS["max_iter"]))
+        tp, td = float(opts.get("tol_pr", _SQP_DEFAULTS["tol_pr"])), float(opts.get("tol_du", _SQP_DEFAULTS["tol_du"]))
+        return GraphSolve(nlp, opts, mi, tp, td, tag)
+
+    rescue = cfg.stage2.rescue_backend == CONVEXIFIED
+    return {"stage1": solve(stage1_nlp(default_aero), cfg), "on": solve(stage2_nlp_fan_on(), cfg),
+            "off": solve(stage2_nlp_fan_off(), cfg),
+            "on_rescue": solve(stage2_nlp_fan_on(), convexified(cfg), "_convexified") if rescue else None,
+            "off_rescue": solve(stage2_nlp_fan_off(), convexified(cfg), "_convexified") if rescue else None}
 
 
 def clip(x: Sequence[Any], lo: Sequence[Any], hi: Sequence[Any], ops: Any) -> list[Any]:

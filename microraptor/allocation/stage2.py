@@ -69,10 +69,12 @@ class Stage2Allocator:
         self._nlp_off = stage2_nlp_fan_off()
         self._solver_on = backend_for(self.backend, self._nlp_on, self.config)
         self._solver_off = backend_for(self.backend, self._nlp_off, self.config)
-        rescue = self.config.stage2.rescue_backend
-        use = rescue and rescue != self.backend
-        self._solver_on_rescue = backend_for(rescue, self._nlp_on, self.config) if use else None
-        self._solver_off_rescue = backend_for(rescue, self._nlp_off, self.config) if use else None
+        rescue, cfg = self.config.stage2.rescue_backend, self.config
+        if rescue == CONVEXIFIED:  # the CasADi solver with its Hessian made convex
+            rescue, cfg = "casadi", convexified(self.config)
+        use = rescue and (rescue != self.backend or cfg is not self.config)
+        self._solver_on_rescue = backend_for(rescue, self._nlp_on, cfg) if use else None
+        self._solver_off_rescue = backend_for(rescue, self._nlp_off, cfg) if use else None
         c = self.config.stage2
         self.sc = ahp.SelfCorrectingAHP(c.correction, (3, 3), c.ranges, self.config.self_correction)
         self._schedule = ahp.TaskSchedule(self._strategy, 2)
@@ -246,6 +248,19 @@ class Stage2Allocator:
         return replace(sol, solve_time=total_time, iterations=total_iter)
 
 
+CONVEXIFIED = "convexified"
+"""The stage-2 rescue ``rescue_backend = "convexified"``: sqpmethod with the exact Hessian of each QP made
+positive definite by clipping its eigenvalues, which converges from corners where the plain exact
+Hessian is indefinite and the QP finds no descent (an idle engine and a vane on its stop)."""
+
+_CONVEXIFY = {"convexify_strategy": "eigen-clip"}
+
+
+def convexified(cfg: AllocationConfig) -> AllocationConfig:
+    """``cfg`` with the CasADi solver options of the :data:`CONVEXIFIED` rescue."""
+    return replace(cfg, casadi_options={**cfg.casadi_options, **_CONVEXIFY})
+
+
 def pairing_weight(c: Stage2Config, prev: Sequence[Any], ops: Any = MATH) -> Any:
     """Weight ``k_pair`` of the nozzle-pairing term for this cycle (see ``_problems._pairing``).
 
@@ -299,4 +314,4 @@ def _saturated(x: float, w: Window) -> bool:
     return w.hi > w.lo and w.at_bound(x, SAT_TOL * (1.0 + abs(x)))
 
 
-__all__ = ["Stage2Allocator", "pairing_weight", "component_guess"]
+__all__ = ["Stage2Allocator", "CONVEXIFIED", "convexified", "pairing_weight", "component_guess"]

@@ -18,6 +18,7 @@ from ..allocation.allocator import solver_choice
 from ..allocation.compiled import CompiledAllocator
 from ..allocation.config import config_with_flat
 from ..allocation.config import default_config as default_allocation_config
+from ..allocation.stage2 import CONVEXIFIED
 from ..codegen import compiled_or_none
 from ..signals import Signal
 from .vehicle import not_vehicle, vehicle, vehicle_checks_function
@@ -54,7 +55,7 @@ def make_allocator(values: Mapping[str, Any]) -> TwoStageAllocator | CompiledAll
     cfg = config_with_flat(default_allocation_config(), not_vehicle(values, (s.name for s in ALLOCATOR_CONTROL)))
     backend, cfg = solver_choice(cfg, int(values.get("solver_backend", 0)))
     vp, balance = vehicle(values), ALPHA_BALANCE[int(values.get("alpha_balance", 0))]
-    if backend == "casadi" and not cfg.stage2.rescue_backend:
+    if backend == "casadi" and cfg.stage2.rescue_backend in ("", CONVEXIFIED):
         compiled = compiled_or_none(str(cfg.casadi_options.get("codegen", "auto")), "allocation cycle",
                                     lambda: CompiledAllocator(params=vp, config=cfg, alpha_balance=balance))
         if compiled is not None:
