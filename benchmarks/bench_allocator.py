@@ -1,4 +1,4 @@
-"""Per-cycle cost of the two-stage allocator along an Example 1-like trajectory: CasADi SQP vs SLSQP.
+"""Per-cycle cost of the two-stage allocator along an Example 1-like trajectory: the compiled cycle, CasADi SQP, SLSQP.
 
 The reference of Eq. 21 (vertical take-off, three transitions) is sampled every
 ``--stride`` seconds; each sample is one control cycle of period ``--dt``.  The
@@ -9,7 +9,9 @@ The moments demanded are those that trim the airframe pitching moment plus a
 small roll/yaw wobble.  Prints the median and p99 per cycle (stage 1 + stage 2)
 of each back end and the ratios against the SLSQP baseline of the same run:
 ``casadi-i`` is sqpmethod interpreted by CasADi, ``casadi-c`` the same solver as
-generated, compiled C (the default where a C compiler or a bundled library is found).
+generated, compiled C, both driven by the float allocator's Python, and ``cycle`` the whole
+allocation cycle as compiled graphs (one call a stage: what the FMUs and the reference loop run
+where a C compiler or a bundled library is found).
 
 Run: ``python benchmarks/bench_allocator.py [--stride 0.1] [--dt 0.01] [--strategy strategy1]``
 """
@@ -31,6 +33,7 @@ from microraptor.allocation import (
     TranslationalDemand,
     TwoStageAllocator,
 )
+from microraptor.allocation.compiled import CompiledAllocator
 from microraptor.allocation.config import default_config
 from microraptor.params import default_params
 
@@ -47,7 +50,11 @@ def run(backend: str, times: np.ndarray, dt: float, strategy: str, codegen: str 
     aero = FullEnvelopeAero(vp.aero, vp.geometry, vp.environment)
     cfg = default_config()
     cfg = replace(cfg, casadi_options={**cfg.casadi_options, "codegen": codegen})
-    alloc = TwoStageAllocator(params=vp, config=cfg, strategy=strategy, backend=backend)
+    alloc: TwoStageAllocator | CompiledAllocator
+    if backend == "cycle":
+        alloc = CompiledAllocator(params=vp, config=cfg, strategy=strategy)
+    else:
+        alloc = TwoStageAllocator(params=vp, config=cfg, strategy=strategy, backend=backend)
     v0, _ = reference(times[0])
     eff = EffectorState(6.0, 6.0, 20.0, -1.2, -1.2, 0.0, 0.0, 0.0)
     alpha, beta, mu = 0.0, 0.0, 0.0
@@ -61,7 +68,8 @@ def run(backend: str, times: np.ndarray, dt: float, strategy: str, codegen: str 
         _, m_A, _ = aero.airframe_moments(V, alpha, beta, 0.0, 0.0, 0.0)
         moments = MomentDemand(0.05 * math.sin(0.7 * t), -m_A, 0.02 * math.cos(0.5 * t))
         t0 = time.perf_counter()
-        r = alloc.step(TranslationalDemand(Vdot, 0.0, 0.0), moments, state, True, eff, dt)
+        demand = TranslationalDemand(Vdot, 0.0, 0.0, (float(a[0]), float(a[1]), float(a[2])), gamma, 0.0)
+        r = alloc.step(demand, moments, state, True, eff, dt)
         cycle.append(time.perf_counter() - t0)
         alpha, beta, mu = r.stage1.alpha_c, r.stage1.beta_c, r.stage1.mu_c
         eff = r.commands
@@ -83,11 +91,12 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="runs of each back end, interleaved (best shown)")
     args = ap.parse_args()
     times = np.arange(0.0, args.t_end, args.stride)
-    runs: dict[str, list[dict[str, float]]] = {"slsqp": [], "casadi-i": [], "casadi-c": []}
+    runs: dict[str, list[dict[str, float]]] = {"slsqp": [], "casadi-i": [], "casadi-c": [], "cycle": []}
     for _ in range(args.repeat):  # interleaved: this machine's speed drifts by tens of per cent
         runs["slsqp"].append(run("slsqp", times, args.dt, args.strategy))
         runs["casadi-i"].append(run("casadi", times, args.dt, args.strategy, codegen="never"))
         runs["casadi-c"].append(run("casadi", times, args.dt, args.strategy, codegen="always"))
+        runs["cycle"].append(run("cycle", times, args.dt, args.strategy))
     # the run with the best median of each back end; the spread of the medians is shown beside it
     res = {b: min(r, key=lambda x: x["median_us"]) for b, r in runs.items()}
     spread = {b: (min(x["median_us"] for x in r), max(x["median_us"] for x in r)) for b, r in runs.items()}

@@ -31,7 +31,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 H = 0.01
-TWINS = ("Scenario", "Plant", "Controller")
+TWINS = ("Scenario", "Plant", "Controller", "Allocator")
 
 # One FMU, stepped in this child process: prints the per-step times (s) as JSON pairs
 # (set + doStep + get, doStep alone).
