@@ -540,13 +540,18 @@ def half_solvers(name: str, rescue: bool) -> list[NLPDefinition]:
 
 
 def cycle_libraries(cfg: AllocationConfig, strategy: str | None = None, compile_into: Any = None) -> list[Any]:
-    """Library files of the two halves (found, or compiled; :mod:`microraptor.codegen`)."""
+    """Library files of the two halves (found, or compiled; :mod:`microraptor.codegen`).
+
+    Named by the core's sources and the data the graphs are built from (:func:`graph_key`), so a
+    library is found without building its graph; the graph and its C are made only to compile it.
+    """
     from .. import codegen
 
-    f1, f2, _ = cycle_functions(cfg, strategy)
+    key = codegen.package_fingerprint() + repr(graph_key(cfg)) + " ".join(p.name for p in flat_table(cfg, strategy))
+    rescue = cfg.stage2.rescue_backend == CONVEXIFIED
     out = []
-    for fn in (f1, f2):
-        src = half_source(fn, cfg.stage2.rescue_backend == CONVEXIFIED)
-        lib = codegen.library_name(fn.name(), src)
-        out.append(codegen.find_or_compile(lib, lambda s=src: s, compile_into, fn.name()))
+    for k, name in enumerate(("allocation_stage1", "allocation_stage2")):
+        lib = codegen.library_name(name, key + name)
+        out.append(codegen.find_or_compile(lib, lambda k=k: half_source(cycle_functions(cfg, strategy)[k], rescue),
+                                           compile_into, name))
     return out

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ..aero import default_aero
@@ -23,14 +23,17 @@ class Layout:
     """Named slices of a packed vector."""
 
     names: tuple[tuple[str, int], ...]
+    slices: dict[str, slice] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        out, k = {}, 0
+        for n, size in self.names:
+            out[n] = slice(k, k + size)
+            k += size
+        object.__setattr__(self, "slices", out)
 
     def offset(self, name: str) -> int:
-        k = 0
-        for n, size in self.names:
-            if n == name:
-                return k
-            k += size
-        raise KeyError(name)
+        return self.slices[name].start  # type: ignore[no-any-return]
 
     def size(self, name: str) -> int:
         return dict(self.names)[name]
@@ -40,7 +43,10 @@ class Layout:
         return sum(size for _, size in self.names)
 
     def unpack(self, v: Any) -> dict[str, list[Any]]:
-        return {n: [v[self.offset(n) + i] for i in range(size)] for n, size in self.names}
+        """The named parts of ``v``: an array's as floats, a symbol's as its elements."""
+        if hasattr(v, "tolist"):
+            return {n: v[sl].tolist() for n, sl in self.slices.items()}
+        return {n: [v[i] for i in range(sl.start, sl.stop)] for n, sl in self.slices.items()}
 
     def pack(self, values: dict[str, Sequence[Any]]) -> list[Any]:
         out: list[Any] = []
