@@ -15,6 +15,9 @@ from .config import AllocationConfig
 FEAS_TOL = 1e-8  # N, N m, rad: constraint violation of an accepted stalled solve
 EXACT_TOL = 1e-7  # N, N m: largest miss of an exact answer (stage 1's Eq. 2, stage 2's wrench)
 STALL_STATUSES = ("Search_Direction_Becomes_Too_Small",)
+# An answer short of convergence that is still a command where it is feasible: a stall, or the
+# iteration limit (the convexified rescue creeps to a corner's optimum in many short steps).
+UNCONVERGED_STATUSES = (*STALL_STATUSES, "Maximum_Iterations_Exceeded")
 
 _CACHE: dict[tuple[Any, ...], NLPBackend] = {}
 
@@ -64,7 +67,8 @@ def finite_array(a: np.ndarray) -> bool:
 
 def acceptable(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx: np.ndarray, allow_stall: bool = True
                ) -> bool:
-    """A usable answer: converged, or (``allow_stall``) stalled at a point feasible to FEAS_TOL.
+    """A usable answer: converged, or (``allow_stall``) stalled or at the iteration limit at a point
+    feasible to FEAS_TOL.
 
     Both stages solve elastic problems, so every stall point satisfies the bounds and the
     constraints with their slacks; the status is reported as is.
@@ -73,4 +77,4 @@ def acceptable(nlp: NLPDefinition, sol: NLPSolution, lbx: np.ndarray, ubx: np.nd
         return False
     if sol.success:
         return True
-    return allow_stall and sol.status in STALL_STATUSES and primal_violation(nlp, sol, lbx, ubx) <= FEAS_TOL
+    return allow_stall and sol.status in UNCONVERGED_STATUSES and primal_violation(nlp, sol, lbx, ubx) <= FEAS_TOL

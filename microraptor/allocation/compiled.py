@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import codegen as _codegen
-from ..errors import InputError
+from ..errors import InputError, MicroraptorError
 from ..params import VehicleParams, default_params
 from .config import AllocationConfig, default_config, flat_table
 from .cycle import MEMORY, STAGE1_OUTPUTS, STAGE2_OUTPUTS, STATUS, cycle_libraries
@@ -47,7 +47,10 @@ class _Half:
     def __call__(self) -> float:
         t0 = time.perf_counter()
         self.trigger()
-        return time.perf_counter() - t0
+        elapsed = time.perf_counter() - t0
+        if self.buf.ret() != 0:
+            raise MicroraptorError(f"the compiled {self.fn.name()} failed (status {self.buf.ret()})")
+        return elapsed
 
 
 @dataclass

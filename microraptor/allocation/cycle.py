@@ -10,7 +10,8 @@ and stage-2 helpers, the NLPs of :mod:`._problems`), as two CasADi functions of 
   self-correction;
 * ``allocation_stage2(memory, moments, tuning, vehicle) -> (outputs, memory)``: the stage-2
   search over its starts (warm, component guess, previous command, middle of the windows; a
-  stall just off the box once more from inside it), Eq. 19 and Eq. 20, the self-correction.
+  stall just off the box once more from inside it) and its convexified rescue, Eq. 19 and
+  Eq. 20, the self-correction.
 
 The memory (:data:`MEMORY`) holds everything a cycle leaves for the next: the previous
 commands, the warm starts, the self-correction's log multipliers, the fan switch, and what the
@@ -21,9 +22,10 @@ data in :func:`~.config.flat_table` order, then ``alpha_balance`` (0: -gamma, 1:
 A solve's exit (converged, stalled, iteration limit) is read as the compiled solver reports it:
 the solver's C is patched to leave its iteration count and the infeasibilities it tested in
 ``lam_p`` (:mod:`.backends.casadi_codegen`), so the graph's decisions are the compiled back
-end's to the bit.  The graph is therefore only meaningful compiled (:func:`cycle_library`); the
-interpreted CasADi and the SLSQP back ends run the cycle on floats.  The stage-2 rescue by
-SLSQP has no graph form: the graph is used only where no rescue is configured.
+end's to the bit.  The graph is therefore only meaningful compiled (:func:`cycle_libraries`); the
+interpreted CasADi and the SLSQP back ends run the cycle on floats, and so does an SLSQP rescue,
+which has no graph form.  Each branch is a function of its own arguments that runs only where it
+is taken (:func:`~.graph_tools.when`), so a cycle solves no more than the float allocator does.
 """
 
 from __future__ import annotations
@@ -352,10 +354,11 @@ def _search(S: GraphSolve, rescue: GraphSolve | None, nu: int, p: Any, lbx: list
         sol = S(x0c, pp, lo, hi, lx, lg)
         e = S.exit(sol, lo_l, hi_l, ops)
         iters = iters + ops.fmax(e["iterations"], 0.0)
-        # a stall just off the box (the last QP step a few 1e-5 past a bound): once more from inside it
+        # a stall just off the box: once more from inside it, by the convexified rescue where it is one
         again = ops.and_(e["stall"], ops.not_(e["acceptable"]))
         inside = ca.vertcat(*clip(e["x"], lo_l, hi_l, ops))
-        sol = ca.vertsplit(when(f"{name}_again", again, lambda xx, p2, a2, b2: S(xx, p2, a2, b2),
+        resolve = rescue if rescue is not None else S
+        sol = ca.vertsplit(when(f"{name}_again", again, lambda xx, p2, a2, b2: resolve(xx, p2, a2, b2),
                                  [inside, pp, lo, hi], ca.vertcat(*sol)))
         e2 = S.exit(sol, lo_l, hi_l, ops)
         iters = iters + ops.if_else(again, ops.fmax(e2["iterations"], 0.0), 0.0)

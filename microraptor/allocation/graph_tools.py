@@ -126,7 +126,8 @@ class GraphSolve:
                 "du_inf": pack[2 * nx + 2 * ng + 3]}
 
     def exit(self, pack: Sequence[Any], lbx: Sequence[Any], ubx: Sequence[Any], ops: Any) -> dict[str, Any]:
-        """``finite``, ``success``, ``stall``, ``status`` and ``acceptable`` (a stall feasible to FEAS_TOL)."""
+        """``finite``, ``success``, ``stall``, ``status`` and ``acceptable`` (converged, or stalled or at the
+        iteration limit at a point feasible to FEAS_TOL: :func:`~._common.acceptable`)."""
         s = self.parts(pack)
         finite = ops.fabs(total([*s["x"], *s["g"], *s["lam_x"], *s["lam_g"], s["f"]])) < INF
         success = ops.and_(finite, ops.and_(s["pr_inf"] < self.tol_pr, s["du_inf"] < self.tol_du))
@@ -138,7 +139,7 @@ class GraphSolve:
             viol = ops.fmax(viol, ops.fmax(lo - g, g - hi))
         for x, lo, hi in zip(s["x"], lbx, ubx, strict=True):
             viol = ops.fmax(viol, ops.fmax(lo - x, x - hi))
-        acceptable = ops.and_(finite, ops.or_(success, ops.and_(stall, viol <= FEAS_TOL)))
+        acceptable = ops.and_(finite, ops.or_(success, viol <= FEAS_TOL))  # converged, or a feasible command
         return {"finite": finite, "success": success, "stall": stall, "status": status,
                 "acceptable": acceptable, **s}
 

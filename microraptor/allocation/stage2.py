@@ -222,9 +222,12 @@ class Stage2Allocator:
             total_time += sol.solve_time
             total_iter += max(sol.iterations, 0)
             if sol.status in STALL_STATUSES and not _acceptable(solver, sol, lbx, ubx) and finite_array(sol.x):
-                # a stall just off the box (the last QP step a few 1e-5 past a bound, seen at a
-                # corner where one engine idles): once more from the point put back in the box
-                sol = solver.solve(np.clip(sol.x, lbx, ubx), p, lbx, ubx)
+                # a stall just off the box (the last QP steps past a bound, at a corner where one
+                # engine idles or sits at full thrust): once more from the point put back in the box,
+                # by the convexified solver where it is the rescue (the exact Hessian is indefinite there)
+                rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
+                again = rescue if rescue is not None and self.config.stage2.rescue_backend == CONVEXIFIED else solver
+                sol = again.solve(np.clip(sol.x, lbx, ubx), p, lbx, ubx)
                 total_time += sol.solve_time
                 total_iter += max(sol.iterations, 0)
             if _acceptable(solver, sol, lbx, ubx):
@@ -235,7 +238,8 @@ class Stage2Allocator:
                 if float(np.sum(best.x[len(idx):])) <= SLACK_TOL:
                     break
         if best is None or (warm is None and float(np.sum(best.x[len(idx):])) > SLACK_TOL):
-            # Last resort: SLSQP (a different SQP, with its own line search) from the component guess.
+            # Last resort: the rescue solver (another SQP, or this one with a convex Hessian) from the
+            # component guess.
             rescue = self._solver_on_rescue if fan_active else self._solver_off_rescue
             if rescue is not None:
                 assert guess is not None  # the search went past the warm start, to the component guess

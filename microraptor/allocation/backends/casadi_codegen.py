@@ -52,6 +52,10 @@ def _marker(np_: int) -> tuple[str, str]:
     return anchor, patched
 
 
+_CONVEXIFY_FAILS = "if (casadi_convexify_eval(&cvx_config, d->Bk,d->Bk,d->iw,w)) return 1;"
+_CONVEXIFY_ENDS = "if (casadi_convexify_eval(&cvx_config, d->Bk,d->Bk,d->iw,w)) break;"
+
+
 def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, Any]) -> str:
     """C source of ``nlp``'s sqpmethod solver (``solver_name``), with the exit diagnostics added."""
     import casadi as ca
@@ -63,9 +67,13 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
 
 def with_exit_diagnostics(src: str, nlps: Sequence[NLPDefinition]) -> str:
     """``src`` (C that holds one sqpmethod of each of ``nlps``) with every one of them leaving its
-    exit diagnostics in ``lam_p``; :class:`CodegenUnavailable` where the C has another shape."""
+    exit diagnostics in ``lam_p``, and ending its loop where a convexified Hessian cannot be
+    decomposed; :class:`CodegenUnavailable` where the C has another shape."""
     import casadi as ca
 
+    # A Hessian whose eigen-decomposition does not converge (the convexified solver) ends the SQP loop at
+    # the iterate it has, which the exit reports as not converged, instead of failing the whole call.
+    src = src.replace(_CONVEXIFY_FAILS, _CONVEXIFY_ENDS)
     found = 0
     for np_ in sorted({nlp.np for nlp in nlps}):
         if np_ < 3:
