@@ -42,19 +42,10 @@ static int check_parameters(ModelContext *ctx) {
     double c[N_TUNING], p[N_PARAMS];
     pack_tuning(ctx->v, c);
     pack_params(ctx->v, p);
-    {
-        double violated[N_TUNING_CHECKS], work_[CONTROLLER_CHECKS_SZ_W + 1];
-        double *outs_[1] = {violated};
-        CALL(controller_checks, CONTROLLER_CHECKS, c);
-        if (refuse_violated(ctx, violated, N_TUNING_CHECKS, TUNING_CHECK_MESSAGES, TUNING_CHECK_ABOUT) != 0)
-            return -1;
-    }
-    {
-        double violated[N_CHECKS], work_[VEHICLE_CHECKS_SZ_W + 1];
-        double *outs_[1] = {violated};
-        CALL(vehicle_checks, VEHICLE_CHECKS, p);
-        return refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
-    }
+    REFUSE_VIOLATED(controller_checks, CONTROLLER_CHECKS, c, N_TUNING_CHECKS, TUNING_CHECK_MESSAGES,
+                    TUNING_CHECK_ABOUT);
+    REFUSE_VIOLATED(vehicle_checks, VEHICLE_CHECKS, p, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
+    return 0;
 }
 
 int model_initialize(ModelContext *ctx) {

@@ -19,6 +19,16 @@
         if (f(arg_, res_, iw_, work_, 0) != 0) return fail(ctx, #f);      \
     } while (0)
 
+/* Runs the generated check function `f` (sizes F_SZ_*, n checks) on `data` and refuses with the
+ * message of the first one violated (MESSAGES, ABOUT of the table): -1 from the caller. */
+#define REFUSE_VIOLATED(f, F, data, n, MESSAGES, ABOUT)                                   \
+    do {                                                                                  \
+        double violated_[n], work_[F##_SZ_W + 1];                                         \
+        double *outs_[1] = {violated_};                                                   \
+        CALL(f, F, data);                                                                 \
+        if (refuse_violated(ctx, violated_, n, MESSAGES, ABOUT) != 0) return -1;          \
+    } while (0)
+
 static inline int fail(ModelContext *ctx, const char *what) {
     snprintf(ctx->message, MESSAGE_SIZE, "the generated function %s failed", what);
     return -1;

@@ -25,10 +25,8 @@ static int publish(ModelContext *ctx) {
 }
 
 static int check_vehicle(ModelContext *ctx, const double *p) {
-    double violated[N_CHECKS], work_[VEHICLE_CHECKS_SZ_W + 1];
-    double *outs_[1] = {violated};
-    CALL(vehicle_checks, VEHICLE_CHECKS, p);
-    return refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
+    REFUSE_VIOLATED(vehicle_checks, VEHICLE_CHECKS, p, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
+    return 0;
 }
 
 /* The trim (x, a, commands, theta, residual, excess) at the velocity, position and fan choice;

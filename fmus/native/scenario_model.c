@@ -36,15 +36,9 @@ static void outputs_at(ModelContext *ctx, double t) {
 }
 
 int model_initialize(ModelContext *ctx) {
-    double data[N_DATA], violated[N_CHECKS];
-    const double *arg[SCENARIO_CHECKS_SZ_ARG];
-    double *res[SCENARIO_CHECKS_SZ_RES], w[SCENARIO_CHECKS_SZ_W + 1];
-    casadi_int iw[SCENARIO_CHECKS_SZ_IW + 1];
+    double data[N_DATA];
     pack_data(ctx->v, data);
-    arg[0] = data;
-    res[0] = violated;
-    scenario_checks(arg, res, iw, w, 0);
-    if (refuse_violated(ctx, violated, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT) != 0) return -1;
+    REFUSE_VIOLATED(scenario_checks, SCENARIO_CHECKS, data, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);
     if (!isfinite(ctx->time)) {
         snprintf(ctx->message, MESSAGE_SIZE, "scenario time t = %g is not finite", ctx->time);
         return -1;
