@@ -102,14 +102,12 @@ class CompiledAllocator:
                        demand.chi_k, state.V, state.gamma, state.chi, state.alpha, state.beta, state.mu, state.p,
                        state.q, state.r, 1.0 if fan_enable else 0.0, *measured.as_tuple(), dt]
         elapsed = h()
-        self._memory = h.memory_next.copy()
+        self._memory[:] = h.memory_next
         self._pending = True
-        o = STAGE1_OUTPUTS.unpack(h.outputs)
-        x = [float(v) for v in o["command"]]
-        info = _info(self.backend, o, elapsed)
+        o = STAGE1_OUTPUTS.unpack(h.outputs)  # floats already
         bad = tuple(n for n, f in zip(_STAGE1_NAMES, o["out_of_range"], strict=True) if f > 0.5)
-        return Stage1Result(*x, tuple(float(v) for v in o["weights"]), tuple(float(v) for v in o["memberships"]),
-                            bad, o["fan_active"][0] > 0.5, float(o["residual"][0]), info)
+        return Stage1Result(*o["command"], tuple(o["weights"]), tuple(o["memberships"]), bad,
+                            o["fan_active"][0] > 0.5, o["residual"][0], _info(self.backend, o, elapsed))
 
     def stage2(self, moments: MomentDemand) -> Stage2Result:
         if not self._pending:
@@ -118,15 +116,13 @@ class CompiledAllocator:
         h.memory[:] = self._memory
         h.inputs[:] = [moments.l_c, moments.m_c, moments.n_c]
         elapsed = h()
-        self._memory = h.memory_next.copy()
+        self._memory[:] = h.memory_next
         self._pending = False
-        o = STAGE2_OUTPUTS.unpack(h.outputs)
-        info = _info(self.backend, o, elapsed)
+        o = STAGE2_OUTPUTS.unpack(h.outputs)  # floats already
         bad = tuple(n for n, f in zip(_EFFECTOR_NAMES, o["out_of_range"], strict=True) if f > 0.5)
-        return Stage2Result(EffectorState(*(float(v) for v in o["commands"])), Wrench(*map(float, o["demand"])),
-                            Wrench(*map(float, o["achieved"])), tuple(v > 0.5 for v in o["saturated"]),
-                            tuple(float(v) for v in o["moment_range"]), tuple(float(v) for v in o["weights"]),
-                            bad, o["fan_active"][0] > 0.5, info)
+        return Stage2Result(EffectorState(*o["commands"]), Wrench(*o["demand"]), Wrench(*o["achieved"]),
+                            tuple(v > 0.5 for v in o["saturated"]), tuple(o["moment_range"]), tuple(o["weights"]),
+                            bad, o["fan_active"][0] > 0.5, _info(self.backend, o, elapsed))
 
     def step(self, demand: TranslationalDemand, moments: MomentDemand, state: FlightState,
              fan_enable: bool, measured: EffectorState, dt: float) -> AllocationResult:
