@@ -4,7 +4,8 @@
    Real outputs; median and p99 per step over ``--steps`` steps, ``--repeat`` rounds interleaved
    (Python, twin, Python, twin, ...), and the ratio Python / twin of the medians of each round.
 2. Example 1 through our master (``microraptor run``, whole command, fresh process), with the
-   Python FMUs and with every twin there is swapped in by ``--replace``, interleaved; and through
+   Python FMUs and with the four twins swapped in by ``--replace`` (results as CSV, and as Parquet),
+   interleaved; and through
    libcosim (its own clock around the run), the twins swapped in by their elements' ``source``.
 
 Each FMU runs in a fresh process that has not imported the checkout's core (the Python FMUs
@@ -83,9 +84,9 @@ def _step_times(fmu: Path, steps: int) -> np.ndarray:
     return np.array(json.loads(proc.stdout.splitlines()[-1])) * 1e6  # us
 
 
-def _run_system(ssp: Path, stop: float, extra: list[str], cwd: str) -> float:
+def _run_system(ssp: Path, stop: float, extra: list[str], cwd: str, output: str = "r.csv") -> float:
     cmd = [sys.executable, "-m", "orchestration.cli", "run", str(ssp), "--stop-time", str(stop),
-           "--output-file", str(Path(cwd) / "r.csv"), "--no-progress", "--quiet", *extra]
+           "--output-file", str(Path(cwd) / output), "--no-progress", "--quiet", *extra]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), cwd=cwd, timeout=3600)
     wall = time.perf_counter() - t0
@@ -151,11 +152,13 @@ def main() -> int:
 
     print(f"2. {a.variant}, {a.stop_time:g} s through our master (whole command, fresh process)")
     swaps = [x for n in TWINS for x in ("--replace", f"{n}={native / f'{n}.fmu'}")]
-    walls: dict[str, list[float]] = {"python FMUs": [], "twins swapped in": []}
+    walls: dict[str, list[float]] = {"python FMUs": [], "twins swapped in": [], "twins, Parquet": []}
     with tempfile.TemporaryDirectory(prefix="mr_bench_") as tmp:
         for _ in range(a.repeat):
             walls["python FMUs"].append(_run_system(ssp / f"{a.variant}.ssp", a.stop_time, [], tmp))
             walls["twins swapped in"].append(_run_system(ssp / f"{a.variant}.ssp", a.stop_time, swaps, tmp))
+            walls["twins, Parquet"].append(_run_system(ssp / f"{a.variant}.ssp", a.stop_time, swaps, tmp,
+                                                       "r.parquet"))
     for label, w in walls.items():
         print(f"   {label:17s} best {min(w):6.2f} s, median {np.median(w):6.2f} s: "
               f"{a.stop_time / np.median(w):5.1f}x real time")
@@ -173,7 +176,6 @@ def main() -> int:
     for label, w in lc.items():
         print(f"   {label:17s} best {min(w):6.2f} s, median {np.median(w):6.2f} s: "
               f"{a.stop_time / np.median(w):5.1f}x real time")
-    print("   (the allocator stays the Python FMU: its twin does not exist yet)")
     return 0
 
 
