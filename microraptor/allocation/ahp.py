@@ -144,7 +144,7 @@ def log_priorities(m: Sequence[Sequence[Any]], ops: Any = MATH) -> list[Any]:
     would round differently.
     """
     n = len(m)
-    return [ops.log(ops.fmax(ops.exp(_sum([ops.log(v) for v in row]) / n), 1e-300)) for row in m]
+    return [ops.log(ops.fmax(ops.exp(ordered_sum([ops.log(v) for v in row]) / n), 1e-300)) for row in m]
 
 
 def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Sequence[tuple[int, int]],
@@ -158,18 +158,18 @@ def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Seque
     geometric mean is log-linear in the judgements, so blending the task matrices by their
     weighted geometric mean blends their log priorities linearly.
     """
-    total = _sum(memberships)
-    rows = [_sum([mu * t[j] for mu, t in zip(memberships, table, strict=True)]) / total + logs[j]
+    total = ordered_sum(memberships)
+    rows = [ordered_sum([mu * t[j] for mu, t in zip(memberships, table, strict=True)]) / total + logs[j]
             for j in range(len(logs))]
     top = rows[0]
     for v in rows[1:]:
         top = ops.fmax(top, v)
     e = [ops.exp(v - top) for v in rows]
-    gsum = _sum(e[:n_group])
+    gsum = ordered_sum(e[:n_group])
     A = [c * v / gsum for c, v in zip(correction, e[:n_group], strict=True)]
     out = []
     for k, (a, b) in enumerate(blocks):
-        share = A[k] / _sum(e[n_group + a:n_group + b])
+        share = A[k] / ordered_sum(e[n_group + a:n_group + b])
         out += [v * share for v in e[n_group + a:n_group + b]]
     return out
 
@@ -218,7 +218,7 @@ def correction_update(group_log: Sequence[Any], sub_log: Sequence[Sequence[Any]]
     return g_new, s_new, ops.if_else(bad, True, ops.if_else(gone, False, corrected))
 
 
-def _sum(values: Sequence[Any]) -> Any:
+def ordered_sum(values: Sequence[Any]) -> Any:
     """Left-to-right sum (the same rounding on floats and symbols)."""
     total = values[0]
     for v in values[1:]:
@@ -336,6 +336,6 @@ def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: 
 __all__ = [
     "RANDOM_INDEX", "row_geometric_means", "priority_vector", "consistency_ratio", "consistent_matrix",
     "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships", "memberships_of",
-    "log_priorities", "schedule_weights", "out_of_range_flags", "correction_update",
+    "log_priorities", "schedule_weights", "ordered_sum", "out_of_range_flags", "correction_update",
     "SelfCorrectingAHP", "scheduled_matrices", "TaskSchedule",
 ]

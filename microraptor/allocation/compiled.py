@@ -2,8 +2,8 @@
 call of generated C a stage (:mod:`.cycle`).
 
 Where the cycle can be compiled (a C compiler, or a library already built) and the configuration
-is one the graphs hold (CasADi's sqpmethod, no SLSQP rescue), :func:`make_two_stage` gives this
-allocator; elsewhere the float one, whose answers are the same cycle by cycle (tested).
+is one the graphs hold (CasADi's sqpmethod, no SLSQP rescue), :func:`~..ports.allocator.make_allocator`
+gives this allocator; elsewhere the float one, whose answers are the same cycle by cycle (tested).
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ from typing import Any
 from ..aero import default_aero
 from ._common import FEAS_TOL
 from ._problems import stage1_nlp, stage2_nlp_fan_off, stage2_nlp_fan_on
+from .ahp import ordered_sum
 from .backends.nlp import NLPDefinition
 from .config import AllocationConfig
 
@@ -88,10 +89,8 @@ def largest(values: Sequence[Any], ops: Any) -> Any:
 
 
 def total(values: Sequence[Any]) -> Any:
-    total = values[0]
-    for v in values[1:]:
-        total = total + v
-    return total
+    """Left-to-right sum (:func:`~.ahp.ordered_sum`: the float allocator's order)."""
+    return ordered_sum(values)
 
 
 class GraphSolve:
