@@ -81,12 +81,6 @@ static int check_parameters(ModelContext *ctx) {
                  "Allocator runs the compiled CasADi cycle (solver_backend 0, or 2: the same solver)");
         return -1;
     }
-    for (int i = 0; i < N_TUNING; i++)
-        if (!isfinite(c[i])) {
-            snprintf(ctx->message, MESSAGE_SIZE, "allocation parameter '%s' = %g is not finite",
-                     MODEL_VARS[TUNING_VRS[i]].name, c[i]);
-            return -1;
-        }
     REFUSE_VIOLATED(allocation_checks, ALLOCATION_CHECKS, c, N_TUNING_CHECKS, TUNING_CHECK_MESSAGES,
                     TUNING_CHECK_ABOUT);
     REFUSE_VIOLATED(vehicle_checks, VEHICLE_CHECKS, p, N_CHECKS, CHECK_MESSAGES, CHECK_ABOUT);

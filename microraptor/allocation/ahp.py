@@ -147,6 +147,18 @@ def log_priorities(m: Sequence[Sequence[Any]], ops: Any = MATH) -> list[Any]:
     return [ops.log(ops.fmax(ops.exp(ordered_sum([ops.log(v) for v in row]) / n), 1e-300)) for row in m]
 
 
+def schedule_table(strategy: Strategy, stage: int, ops: Any = MATH
+                   ) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
+    """What :func:`schedule_weights` takes of a strategy's stage-1 or stage-2 matrices: per task its log
+    priorities (group, then each subordinate matrix), the group's size, the subordinates' index ranges."""
+    mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
+    table = [[*log_priorities(m[0], ops), *(x for sub in m[1] for x in log_priorities(sub, ops))] for m in mats]
+    edges = [0]
+    for sub in mats[0][1]:
+        edges.append(edges[-1] + len(sub))
+    return table, len(mats[0][0]), list(zip(edges[:-1], edges[1:], strict=True))
+
+
 def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Sequence[tuple[int, int]],
                      memberships: Sequence[Any], logs: Sequence[Any], correction: Sequence[Any],
                      ops: Any = MATH) -> list[Any]:
@@ -305,11 +317,7 @@ class TaskSchedule:
     """
 
     def __init__(self, strategy: Strategy, stage: int) -> None:
-        mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
-        self.table = [[*log_priorities(m[0]), *(x for sub in m[1] for x in log_priorities(sub))] for m in mats]
-        self.n_group = len(mats[0][0])
-        edges = np.cumsum([0] + [len(sub) for sub in mats[0][1]]).tolist()
-        self.blocks = list(zip(edges[:-1], edges[1:], strict=True))
+        self.table, self.n_group, self.blocks = schedule_table(strategy, stage)
         self._last: tuple[tuple[float, ...], np.ndarray] | None = None
 
     def weights(self, memberships: Sequence[float] | np.ndarray, sc: SelfCorrectingAHP) -> np.ndarray:
@@ -336,6 +344,6 @@ def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: 
 __all__ = [
     "RANDOM_INDEX", "row_geometric_means", "priority_vector", "consistency_ratio", "consistent_matrix",
     "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships", "memberships_of",
-    "log_priorities", "schedule_weights", "ordered_sum", "out_of_range_flags", "correction_update",
+    "log_priorities", "schedule_table", "schedule_weights", "ordered_sum", "out_of_range_flags", "correction_update",
     "SelfCorrectingAHP", "scheduled_matrices", "TaskSchedule",
 ]

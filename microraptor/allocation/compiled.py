@@ -18,9 +18,11 @@ import numpy as np
 from .. import codegen as _codegen
 from ..errors import InputError, MicroraptorError
 from ..params import VehicleParams, default_params
+from ._problems import STAGE1_X
 from .config import AllocationConfig, default_config, flat_table
 from .cycle import MEMORY, STAGE1_OUTPUTS, STAGE2_OUTPUTS, STATUS, cycle_libraries
 from .records import (
+    EFFECTOR_NAMES,
     AllocationResult,
     EffectorState,
     FlightState,
@@ -31,9 +33,6 @@ from .records import (
     TranslationalDemand,
     Wrench,
 )
-
-_STAGE1_NAMES = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
-_EFFECTOR_NAMES = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
 
 
 class _Half:
@@ -105,7 +104,7 @@ class CompiledAllocator:
         self._memory[:] = h.memory_next
         self._pending = True
         o = STAGE1_OUTPUTS.unpack(h.outputs)  # floats already
-        bad = tuple(n for n, f in zip(_STAGE1_NAMES, o["out_of_range"], strict=True) if f > 0.5)
+        bad = tuple(n for n, f in zip(STAGE1_X, o["out_of_range"], strict=True) if f > 0.5)
         return Stage1Result(*o["command"], tuple(o["weights"]), tuple(o["memberships"]), bad,
                             o["fan_active"][0] > 0.5, o["residual"][0], _info(self.backend, o, elapsed))
 
@@ -119,7 +118,7 @@ class CompiledAllocator:
         self._memory[:] = h.memory_next
         self._pending = False
         o = STAGE2_OUTPUTS.unpack(h.outputs)  # floats already
-        bad = tuple(n for n, f in zip(_EFFECTOR_NAMES, o["out_of_range"], strict=True) if f > 0.5)
+        bad = tuple(n for n, f in zip(EFFECTOR_NAMES[:6], o["out_of_range"], strict=True) if f > 0.5)
         return Stage2Result(EffectorState(*o["commands"]), Wrench(*o["demand"]), Wrench(*o["achieved"]),
                             tuple(v > 0.5 for v in o["saturated"]), tuple(o["moment_range"]), tuple(o["weights"]),
                             bad, o["fan_active"][0] > 0.5, _info(self.backend, o, elapsed))

@@ -44,6 +44,7 @@ from ..propulsion import effector_wrench
 from . import ahp
 from ._common import EXACT_TOL
 from ._problems import (
+    STAGE1_X,
     STAGE2_NSLACK_OFF,
     STAGE2_NSLACK_ON,
     eq2_function,
@@ -66,6 +67,7 @@ from .config import (
 )
 from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, total, when
 from .limits import Window, effector_windows, fan_switch, finite_or, moment_range, surface_handoff
+from .records import EFFECTOR_NAMES
 from .stage1 import engines_thrust, into_cone, nozzle_tangent, stage1_bounds, thrust_at_angles, vane_reach
 from .stage2 import CONVEXIFIED, SAT_TOL, SLACK_TOL, component_guess, pairing_weight
 
@@ -74,18 +76,12 @@ STATUS = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small", "Maximum_Iter
           "Non_Finite_Result")
 """A solve's exit by its code in the graph's outputs."""
 
-EFFECTORS = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F", "delta_a", "delta_e")
 _ON_IDX, _OFF_IDX = (0, 1, 2, 3, 4, 5), (0, 1, 3, 4)
 
 
-def _solver_sizes(nlp: NLPDefinition) -> tuple[int, int]:
-    return nlp.nx, nlp.ng
-
-
 def _memory_layout() -> Layout:
-    n1, g1 = _solver_sizes(stage1_nlp(default_aero))
-    non, gon = _solver_sizes(stage2_nlp_fan_on())
-    noff, goff = _solver_sizes(stage2_nlp_fan_off())
+    s1, on, off = stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off()
+    n1, g1, non, gon, noff, goff = s1.nx, s1.ng, on.nx, on.ng, off.nx, off.ng
     return Layout((
         ("s1_has", 1), ("s1_cmd", 6), ("s1_warm", 1), ("s1_x", n1), ("s1_lam_x", n1), ("s1_lam_g", g1),
         ("gk_has", 1), ("gk", 1), ("sc1_group", 3), ("sc1_sub", 9), ("sc1_on", 1),
@@ -105,7 +101,7 @@ MEMORY = _memory_layout()
 STAGE1_INPUTS = Layout((("demand", 8), ("state", 9), ("fan_on", 1), ("measured", 8), ("dt", 1)))
 """Stage 1's inputs: ``(Vdot_des, chidot_des, gammadot_des, ax_des, ay_des, az_des, gamma_k, chi_k)``,
 the flight state ``(V, gamma, chi, alpha, beta, mu, p, q, r)``, the fan enable, the measured
-effectors (:data:`EFFECTORS`) and the control period (s)."""
+effectors (:data:`~.records.EFFECTOR_NAMES`) and the control period (s)."""
 
 STAGE1_OUTPUTS = Layout((("command", 6), ("weights", 9), ("memberships", 5), ("out_of_range", 6),
                          ("fan_active", 1), ("residual", 1), ("success", 1), ("status", 1),
@@ -168,16 +164,6 @@ def graph_key(cfg: AllocationConfig) -> tuple[Any, ...]:
     ranges = tuple((r.name, r.group, r.index) for r in cfg.stage1.ranges + cfg.stage2.ranges)
     return (fixed(cfg.stage1, "stage1"), fixed(cfg.stage2, "stage2"), ranges,
             tuple(sorted((k, repr(v)) for k, v in cfg.casadi_options.items())))
-
-
-def _table(strategy: Strategy, stage: int, ops: Any) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
-    mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
-    table = [[*ahp.log_priorities(m[0], ops), *(x for sub in m[1] for x in ahp.log_priorities(sub, ops))]
-             for m in mats]
-    edges = [0]
-    for sub in mats[0][1]:
-        edges.append(edges[-1] + len(sub))
-    return table, len(mats[0][0]), list(zip(edges[:-1], edges[1:], strict=True))
 
 
 # --------------------------------------------------------------------------- the two halves
@@ -251,7 +237,7 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     a_k = frames.matvec(frames.L_kg(gk, ck, ops), d[3:6])
     dp = [V, gk, ck, *a_k]
     memb = ahp.memberships_of(c.expert, V, gamma, dp[4], ops)
-    table, ng, blocks = _table(strat, 1, ops)
+    table, ng, blocks = ahp.schedule_table(strat, 1, ops)
     w = ahp.schedule_weights(table, ng, blocks, memb, [*mem["sc1_group"], *mem["sc1_sub"]], c1.correction, ops)
     has1 = mem["s1_has"][0] > 0.5
     angles0 = select(has1, mem["s1_cmd"][:3], st[3:6], ops)
@@ -306,7 +292,7 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     T = select(T_ok, T0, prev_T, ops)
     fb = into_cone(clip([a, b, m, *T], lbx[:6], ubx[:6], ops), vp, c1, c2.fan_floor, active > 0.5, reach, ops)
     x = select(ok, xs, fb, ops)
-    names = ("alpha", "beta", "mu", "Tx", "Ty", "Tz")
+    names = STAGE1_X
     values = dict(zip(names, x, strict=True))
     ranges = [r for r in c1.ranges if r.name in values]
     flags = ahp.out_of_range_flags(ranges, values, ops)
@@ -425,7 +411,7 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
     Txd, Tyd, Tzd = (finite_or(v, 0.0, ops) for v in mem["forces"])
     Tyd = ops.if_else(active, Tyd, 0.0)
     mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7], ops)
-    table, ng, blocks = _table(strat, 2, ops)
+    table, ng, blocks = ahp.schedule_table(strat, 2, ops)
     w = ahp.schedule_weights(table, ng, blocks, mem["memberships"], [*mem["sc2_group"], *mem["sc2_sub"]],
                              c2.correction, ops)
     prices = [c2.w_slack, c2.w_slack * c2.moment_priority]
@@ -486,14 +472,14 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
     sat = [bit(saturated(cmd[i], wins[i])) for i in range(6)] + [
         bit(ops.fabs(l_c - l_T - l_s) > 1e-9 * (1.0 + ops.fabs(l_c))),
         bit(ops.fabs(m_c - m_T - m_s) > 1e-9 * (1.0 + ops.fabs(m_c)))]
-    values = dict(zip(EFFECTORS[:6], cmd[:6], strict=True))
+    values = dict(zip(EFFECTOR_NAMES[:6], cmd[:6], strict=True))
     ranges = [r for r in c2.ranges if r.name in values]
     flags = ahp.out_of_range_flags(ranges, values, ops)
     g_log, s_log, corrected = ahp.correction_update(mem["sc2_group"], [mem["sc2_sub"][:3], mem["sc2_sub"][3:]],
                                                     mem["sc2_on"][0] > 0.5, ranges, flags, c.self_correction, dt, ops)
     oor = [0.0] * 6
     for rg, f in zip(ranges, flags, strict=True):
-        oor[EFFECTORS.index(rg.name)] = bit(f)
+        oor[EFFECTOR_NAMES.index(rg.name)] = bit(f)
     demand = [Txd, Tyd, Tzd, l_c, m_c, n_c]
     miss = largest([ops.fabs(a - b) for a, b in zip(achieved, demand, strict=True)], ops)
     exact = ops.and_(ops.and_(ok, success > 0.5), miss <= EXACT_TOL)

@@ -146,15 +146,13 @@ class GraphSolve:
 def graph_solvers(cfg: AllocationConfig) -> dict[str, GraphSolve | None]:
     """The cycle's solves: ``stage1``, ``on`` and ``off`` (stage 2 fan on and off), and their
     ``on_rescue`` and ``off_rescue`` (the :data:`~.stage2.CONVEXIFIED` rescue, where configured)."""
-    from .backends.casadi_codegen import _SQP_DEFAULTS
+    from .backends.casadi_codegen import exit_rules
     from .backends.casadi_sqp import solver_options
     from .stage2 import CONVEXIFIED, convexified
 
     def solve(nlp: NLPDefinition, c: AllocationConfig, tag: str = "") -> GraphSolve:
         opts = solver_options(c.casadi_options)
-        mi = int(opts.get("max_iter", _SQP_DEFAULTS["max_iter"]))
-        tp, td = float(opts.get("tol_pr", _SQP_DEFAULTS["tol_pr"])), float(opts.get("tol_du", _SQP_DEFAULTS["tol_du"]))
-        return GraphSolve(nlp, opts, mi, tp, td, tag)
+        return GraphSolve(nlp, opts, *exit_rules(opts), tag)
 
     rescue = cfg.stage2.rescue_backend == CONVEXIFIED
     return {"stage1": solve(stage1_nlp(default_aero), cfg), "on": solve(stage2_nlp_fan_on(), cfg),

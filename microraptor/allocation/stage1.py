@@ -26,7 +26,7 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from . import ahp
 from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
-from ._problems import STAGE1_NSLACK, STAGE1_P, eq2_function, eq2_residual, fan_share, stage1_nlp
+from ._problems import STAGE1_NSLACK, STAGE1_P, STAGE1_X, eq2_function, eq2_residual, fan_share, stage1_nlp
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Stage1Config, Strategy, default_config
 from .records import FlightState, SolveInfo, Stage1Result, TranslationalDemand
@@ -424,7 +424,7 @@ class Stage1Allocator:
             x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]), fan_active,  # fan off: Ty = 0
                                 nozzle_reach)
             self._x, self._lam_x, self._lam_g = None, None, None
-        values = {"alpha": x[0], "beta": x[1], "mu": x[2], "Tx": x[3], "Ty": x[4], "Tz": x[5]}
+        values = dict(zip(STAGE1_X, x, strict=True))
         bad = self.sc.update(values, dt)
         resid = max(abs(v) for v in self.eq2_miss(demand, state, x, dp))  # Eq. 2 miss (N)
         # success: a converged answer that meets Eq. 2 exactly (zero slack); an elastic answer that

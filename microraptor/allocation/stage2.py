@@ -36,7 +36,7 @@ from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Stage2Config, Strategy, default_config
 from .limits import Window, effector_windows, moment_range, surface_handoff
-from .records import EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench, wrench_miss
+from .records import EFFECTOR_NAMES, EffectorState, MomentDemand, SolveInfo, Stage2Result, Wrench, wrench_miss
 
 INF = math.inf
 SAT_TOL = 1e-9
@@ -168,8 +168,7 @@ class Stage2Allocator:
             abs(l_c - l_T - l_s) > 1e-9 * (1.0 + abs(l_c)),
             abs(m_c - m_T - m_s) > 1e-9 * (1.0 + abs(m_c)),
         )
-        names = ("T_L", "T_R", "T_F", "delta_L", "delta_R", "delta_F")
-        bad = self.sc.update({n: cmd[i] for i, n in enumerate(names)}, dt)
+        bad = self.sc.update({n: cmd[i] for i, n in enumerate(EFFECTOR_NAMES[:6])}, dt)
         commands = EffectorState(*cmd)
         self.previous = commands
         # success: a converged answer that meets the whole demand (forces, and the moments with the

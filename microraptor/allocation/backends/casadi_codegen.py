@@ -32,10 +32,18 @@ import numpy as np
 from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_name, load
 from .nlp import NLPDefinition, NLPSolution, bind_buffer
 
-__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "generate_source", "library_for", "with_exit_diagnostics"]
+__all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "exit_rules", "generate_source", "library_for",
+           "with_exit_diagnostics"]
 
 # sqpmethod's defaults for the options its exit test reads
 _SQP_DEFAULTS = {"max_iter": 50, "tol_pr": 1e-6, "tol_du": 1e-6}
+
+
+def exit_rules(options: Mapping[str, Any]) -> tuple[int, float, float]:
+    """``(max_iter, tol_pr, tol_du)`` of sqpmethod ``options``: what its exit test reads."""
+    d = _SQP_DEFAULTS
+    return (int(options.get("max_iter", d["max_iter"])), float(options.get("tol_pr", d["tol_pr"])),
+            float(options.get("tol_du", d["tol_du"])))
 
 
 def _marker(np_: int) -> tuple[str, str]:
@@ -106,9 +114,7 @@ class CasadiCodegenBackend:
     def __init__(self, nlp: NLPDefinition, options: Mapping[str, Any]) -> None:
         self.definition = nlp
         opts = dict(options)
-        self._max_iter = int(opts.get("max_iter", _SQP_DEFAULTS["max_iter"]))
-        self._tol_pr = float(opts.get("tol_pr", _SQP_DEFAULTS["tol_pr"]))
-        self._tol_du = float(opts.get("tol_du", _SQP_DEFAULTS["tol_du"]))
+        self._max_iter, self._tol_pr, self._tol_du = exit_rules(opts)
         solver_name, self.library = library_for(nlp, opts)
         self._lib = _Loaded(solver_name, self.library, nlp)
         self.solver = self._lib.function
