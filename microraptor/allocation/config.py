@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, fields, replace
 from functools import lru_cache
 from importlib import resources
@@ -368,7 +368,7 @@ RESCUES = ("", "convexified", "casadi", "slsqp")
 def allocation_checks(cfg: AllocationConfig, strategy: str | None = None) -> list[Check]:
     """The conditions the allocation data must meet (:data:`~..data_tables.Check`), in checking order.
 
-    Built from floats or CasADi symbols alike (:func:`~.cycle.symbolic_config`), so the native
+    Built from floats or CasADi symbols alike (:func:`config_of_flat`), so the native
     allocator refuses the same data with the same words; a sum of conditions is their "or".
     """
     stage1, stage2, sc, ex = cfg.stage1, cfg.stage2, cfg.self_correction, cfg.expert
@@ -491,60 +491,63 @@ def flat_table(cfg: AllocationConfig, strategy: str | None = None) -> tuple[Flat
     return tuple(out)
 
 
-def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strategy: str | None = None,
-                     name: str = "custom") -> AllocationConfig:
-    """``cfg`` with the flat values applied; the judgement matrices start from ``strategy``.
+def config_of_flat(cfg: AllocationConfig, value: Callable[[str], Any], strategy: str | None = None,
+                   name: str = "custom") -> AllocationConfig:
+    """``cfg`` with each value of :func:`flat_table` (``strategy``'s matrices) replaced by ``value(flat name)``:
+    floats, or CasADi symbols for the allocation cycle's graphs; no check (:func:`config_with_flat` checks).
 
-    The result's default strategy is the new one, called ``name``.
+    Judgement matrices are rebuilt from their upper triangles (``a_ji = 1 / a_ij``); the other data
+    (bounds, range names) stay. The result's default strategy is the new one, called ``name``.
     """
-    known = {p.name for p in flat_table(cfg, strategy)}
-    for k in values:
-        if k not in known:
-            raise ParameterError(f"unknown allocation parameter '{k}'")
-
-    def get(key: str, default: float) -> float:
-        v = float(values.get(key, default))
-        if not math.isfinite(v):
-            raise ParameterError(f"allocation parameter '{key}' = {v} is not finite")
-        return v
-
-    def matrix(task: str, key: str, m: Matrix) -> Matrix:
-        a = [list(r) for r in m]
-        for i, j, v in _upper(m):
-            x = get(f"strategy.{task}.{key}.a{i + 1}{j + 1}", v)
-            if x <= 0.0:
-                raise ParameterError(f"judgement strategy.{task}.{key}.a{i + 1}{j + 1} must be positive")
-            a[i][j], a[j][i] = x, 1.0 / x
+    def matrix(task: str, key: str, n: int) -> tuple[tuple[Any, ...], ...]:
+        a: list[list[Any]] = [[1.0] * n for _ in range(n)]
+        for i in range(n):
+            for j in range(i + 1, n):
+                x = value(f"strategy.{task}.{key}.a{i + 1}{j + 1}")
+                a[i][j], a[j][i] = x, 1.0 / x
         return tuple(tuple(r) for r in a)
 
-    base = cfg.strategy(strategy)
-    tasks = tuple(TaskMatrices(**{k: matrix(t, k, getattr(tm, k)) for k in STAGE1_MATRICES + STAGE2_MATRICES})
-                  for t, tm in zip(TASKS, base.tasks, strict=True))
+    tasks = tuple(TaskMatrices(**{k: matrix(t, k, len(getattr(tm, k))) for k in STAGE1_MATRICES + STAGE2_MATRICES})
+                  for t, tm in zip(TASKS, cfg.strategy(strategy).tasks, strict=True))
 
     def ranges(stage: str, rs: tuple[VariableRange, ...]) -> tuple[VariableRange, ...]:
-        out = []
-        for r in rs:
-            lo, hi = get(f"{stage}.range.{r.name}.lo", r.lo), get(f"{stage}.range.{r.name}.hi", r.hi)
-            if not lo < hi:
-                raise ParameterError(f"{stage}.range.{r.name}: lo must be below hi")
-            out.append(VariableRange(r.name, lo, hi, r.group, r.index))
-        return tuple(out)
+        return tuple(replace(r, lo=value(f"{stage}.range.{r.name}.lo"), hi=value(f"{stage}.range.{r.name}.hi"))
+                     for r in rs)
 
     def tuned(record: str) -> Any:
-        rec = getattr(cfg, record)
         changes: dict[str, Any] = {}
         for field_name, group in _fields_of(record).items():
-            old = getattr(rec, field_name)
-            new = [get(tn.flat, old if tn.index is None else old[tn.index]) for tn in group]
-            new = [(1.0 if v > 0.5 else 0.0) if tn.switch else v for tn, v in zip(group, new, strict=True)]
-            changes[field_name] = new[0] if group[0].index is None else tuple(new)
-        return replace(rec, **changes)
+            vals = [value(tn.flat) for tn in group]
+            changes[field_name] = vals[0] if group[0].index is None else tuple(vals)
+        return replace(getattr(cfg, record), **changes)
 
-    new = replace(cfg, default_strategy=name,
-                  stage1=replace(tuned("stage1"), ranges=ranges("stage1", cfg.stage1.ranges)),
-                  stage2=replace(tuned("stage2"), ranges=ranges("stage2", cfg.stage2.ranges)),
-                  self_correction=tuned("self_correction"), expert=tuned("expert"),
-                  strategies={**cfg.strategies, name: Strategy(name, tasks)})
+    return replace(cfg, default_strategy=name,
+                   stage1=replace(tuned("stage1"), ranges=ranges("stage1", cfg.stage1.ranges)),
+                   stage2=replace(tuned("stage2"), ranges=ranges("stage2", cfg.stage2.ranges)),
+                   self_correction=tuned("self_correction"), expert=tuned("expert"),
+                   strategies={**cfg.strategies, name: Strategy(name, tasks)})
+
+
+def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strategy: str | None = None,
+                     name: str = "custom") -> AllocationConfig:
+    """``cfg`` with the flat values applied (:func:`config_of_flat`), checked; the judgement matrices start
+    from ``strategy``.  A name of no flat value, or a value not finite, is refused."""
+    table = flat_table(cfg, strategy)
+    for k in values:
+        if k not in {p.name for p in table}:
+            raise ParameterError(f"unknown allocation parameter '{k}'")
+    flat: dict[str, float] = {}
+    for p in table:
+        v = float(values.get(p.name, p.value))
+        if not math.isfinite(v):
+            raise ParameterError(f"allocation parameter '{p.name}' = {v} is not finite")
+        flat[p.name] = v
+    for tn in TUNABLES:
+        if tn.switch:
+            flat[tn.flat] = 1.0 if flat[tn.flat] > 0.5 else 0.0
+    judgements = [(v, k) for k, v in flat.items() if k.startswith("strategy.")]
+    refuse_violated([(v <= 0.0, f"judgement {k} must be positive", None) for v, k in judgements], flat)  # before 1 / a
+    new = config_of_flat(cfg, flat.__getitem__, strategy, name)
     _validate(new)
     return new
 
@@ -552,5 +555,5 @@ def config_with_flat(cfg: AllocationConfig, values: Mapping[str, float], strateg
 __all__ = [
     "TASKS", "VariableRange", "TaskMatrices", "Strategy", "ExpertRules", "SelfCorrection",
     "Stage1Config", "Stage2Config", "AllocationConfig", "config_from_dict", "default_config",
-    "Tunable", "TUNABLES", "FlatParam", "flat_table", "config_with_flat",
+    "Tunable", "TUNABLES", "FlatParam", "flat_table", "config_of_flat", "config_with_flat",
 ]

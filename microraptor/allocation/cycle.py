@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import fields, replace
+from dataclasses import fields
 from typing import Any
 
 from .. import frames
@@ -53,18 +53,7 @@ from ._problems import (
     stage2_nlp_fan_on,
 )
 from .backends.nlp import NLPDefinition
-from .config import (
-    STAGE1_MATRICES,
-    STAGE2_MATRICES,
-    TASKS,
-    TUNABLES,
-    AllocationConfig,
-    Strategy,
-    TaskMatrices,
-    VariableRange,
-    _fields_of,
-    flat_table,
-)
+from .config import AllocationConfig, Strategy, _fields_of, config_of_flat, flat_table
 from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, total, when
 from .limits import Window, effector_windows, fan_switch, finite_or, moment_range, surface_handoff
 from .records import EFFECTOR_NAMES
@@ -111,49 +100,6 @@ STAGE2_OUTPUTS = Layout((("commands", 8), ("demand", 6), ("achieved", 6), ("satu
                          ("success", 1), ("status", 1), ("iterations", 1), ("fallback", 1)))
 
 
-# --------------------------------------------------------------------------- the tuning as symbols
-def symbolic_config(cfg: AllocationConfig, strategy: str | None, sym: Callable[[str], Any]
-                    ) -> tuple[AllocationConfig, list[str]]:
-    """``cfg`` with every value of :func:`flat_table` (``strategy``'s matrices) a symbol ``sym(name)``.
-
-    Judgement matrices are rebuilt from their upper triangles (``a_ji = 1 / a_ij``, as
-    :func:`~.config.config_with_flat` does); the other data (bounds, range names) stay numbers.
-    Returns the config (its default strategy the symbolic one) and the flat names in order.
-    """
-    names = [p.name for p in flat_table(cfg, strategy)]
-    s = {n: sym(n) for n in names}
-
-    def matrix(task: str, key: str, n: int) -> tuple[tuple[Any, ...], ...]:
-        a: list[list[Any]] = [[1.0] * n for _ in range(n)]
-        for i in range(n):
-            for j in range(i + 1, n):
-                x = s[f"strategy.{task}.{key}.a{i + 1}{j + 1}"]
-                a[i][j], a[j][i] = x, 1.0 / x
-        return tuple(tuple(r) for r in a)
-
-    base = cfg.strategy(strategy)
-    tasks = tuple(TaskMatrices(**{k: matrix(t, k, len(getattr(tm, k))) for k in STAGE1_MATRICES + STAGE2_MATRICES})
-                  for t, tm in zip(TASKS, base.tasks, strict=True))
-
-    def ranges(stage: str, rs: tuple[VariableRange, ...]) -> tuple[VariableRange, ...]:
-        return tuple(replace(r, lo=s[f"{stage}.range.{r.name}.lo"], hi=s[f"{stage}.range.{r.name}.hi"]) for r in rs)
-
-    def tuned(record: str) -> Any:
-        changes = {}
-        for field_name, group in _fields_of(record).items():
-            vals = [s[tn.flat] for tn in group]
-            changes[field_name] = vals[0] if group[0].index is None else tuple(vals)
-        return replace(getattr(cfg, record), **changes)
-
-    assert {tn.flat for tn in TUNABLES} <= set(names)
-    out = replace(cfg, default_strategy="symbolic",
-                  stage1=replace(tuned("stage1"), ranges=ranges("stage1", cfg.stage1.ranges)),
-                  stage2=replace(tuned("stage2"), ranges=ranges("stage2", cfg.stage2.ranges)),
-                  self_correction=tuned("self_correction"), expert=tuned("expert"),
-                  strategies={"symbolic": Strategy("symbolic", tasks)})
-    return out, names
-
-
 def graph_key(cfg: AllocationConfig) -> tuple[Any, ...]:
     """What the graphs are built from besides their inputs: the data :func:`flat_table` leaves out."""
     def fixed(rec: Any, record: str) -> tuple[Any, ...]:
@@ -193,8 +139,9 @@ def _build(cfg: AllocationConfig, strategy: str | None) -> tuple[Any, Any, list[
     MEM, IN1 = ca.MX.sym("memory", MEMORY.length), ca.MX.sym("inputs", STAGE1_INPUTS.length)
     M2 = ca.MX.sym("moments", 3)
     TUNE, VEH = ca.MX.sym("tuning", n_tune), ca.MX.sym("vehicle", n_veh)
-    k = iter(range(n_tune))
-    c, names = symbolic_config(cfg, strategy, lambda n: TUNE[next(k)])
+    index = {p.name: i for i, p in enumerate(tnames)}
+    names = list(index)
+    c = config_of_flat(cfg, lambda n: TUNE[index[n]], strategy)
     alpha_balance = TUNE[n_tune - 1]
     kv = iter(range(n_veh))
     vp, _ = symbolic_params(lambda n: VEH[next(kv)])
@@ -509,7 +456,7 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
 
 
 __all__ = ["MEMORY", "STAGE1_INPUTS", "STAGE1_OUTPUTS", "STAGE2_OUTPUTS", "STATUS", "cycle_functions",
-           "symbolic_config", "graph_key"]
+           "graph_key"]
 
 
 # --------------------------------------------------------------------------- compiled and run

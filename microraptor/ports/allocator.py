@@ -73,15 +73,15 @@ def allocator_functions() -> list[Any]:
     """
     import casadi as ca
 
-    from ..allocation.config import allocation_checks
-    from ..allocation.cycle import cycle_functions, symbolic_config
+    from ..allocation.config import allocation_checks, config_of_flat, flat_table
+    from ..allocation.cycle import cycle_functions
     from ..ops import checks_function
 
     cfg = default_allocation_config()
     f1, f2, _ = cycle_functions(cfg)
-    syms: list[Any] = []
-    symbolic, _ = symbolic_config(cfg, None, lambda n: syms.append(ca.SX.sym(n)) or syms[-1])
-    return [f1, f2, checks_function("allocation_checks", allocation_checks(symbolic), syms),
+    syms = {p.name: ca.SX.sym(p.name) for p in flat_table(cfg)}
+    symbolic = config_of_flat(cfg, syms.__getitem__)
+    return [f1, f2, checks_function("allocation_checks", allocation_checks(symbolic), list(syms.values())),
             vehicle_checks_function()]
 
 
