@@ -166,14 +166,14 @@ def _allocator_functions() -> list[Any]:
 
 def _allocator_laws(src: str) -> str:
     """The generated solvers of the cycle made to report their exits, as the cycle reads them."""
-    from microraptor.allocation.backends.casadi_codegen import with_exit_diagnostics
+    from microraptor.allocation.backends.casadi_codegen import patched_solvers
     from microraptor.allocation.config import default_config
     from microraptor.allocation.cycle import half_solvers
     from microraptor.allocation.stage2 import CONVEXIFIED
 
     rescue = default_config().stage2.rescue_backend == CONVEXIFIED
     nlps = half_solvers("allocation_stage1", rescue) + half_solvers("allocation_stage2", rescue)
-    return with_exit_diagnostics(src, nlps)
+    return patched_solvers(src, nlps)
 
 
 # the Allocator's outputs in the order its model file writes them

@@ -197,3 +197,40 @@ def test_unloadable_library_is_passed_over(tmp_path: Path, monkeypatch: pytest.M
         be = CasadiCodegenBackend(nlp, opts)
     assert be.library == tmp_path / "cache" / good.name
     assert "cannot load" in caplog.text and str(bad) in caplog.text
+
+
+def test_reused_factorizations_change_no_bit(tmp_path: Path) -> None:
+    """qrqp keeps the factors of an unchanged active set (the patch of ``patched_solvers``): along a
+    warm-started chain of stage-2 problems its answers, multipliers and iteration counts are the
+    unpatched solver's, bit for bit."""
+    import casadi as ca
+
+    from microraptor.allocation.backends import casadi_codegen
+    from microraptor.codegen import compile_c, generate_c, load
+    from microraptor.params import default_params
+
+    nlp = stage2_nlp_fan_on()
+    solver = ca.nlpsol("reuse_check", "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
+                       solver_options(CFG.casadi_options))
+    plain = generate_c(solver)
+    reused = casadi_codegen._reuse_factorizations(plain)
+    assert reused.count("fact_valid") > plain.count("fact_valid")
+    fns = []
+    for name, src in (("plain", plain), ("reused", reused)):
+        compile_c(src, tmp_path / f"{name}.so")
+        fns.append(load("reuse_check", tmp_path / f"{name}.so"))
+    p = np.zeros(nlp.np)
+    p[5:9] = (-1.0, 1.0, -1.0, 1.0)
+    p[9:18] = (1.0, 1.0, 1.0, 10.0, 10.0, 10.0, 100.0, 500.0, 1.0)
+    p[18:] = list(default_params().to_flat().values())
+    lbx = np.array([0.0, 0.0, 0.0, -1.6, -1.6, -0.5] + [0.0] * (nlp.nx - 6))
+    ubx = np.array([25.0, 25.0, 40.0, 0.3, 0.3, 0.5] + [math.inf] * (nlp.nx - 6))
+    warm = [{"x0": np.array([5.0, 5.0, 10.0, -0.5, -0.5, 0.0] + [0.0] * (nlp.nx - 6))} for _ in fns]
+    for k in range(40):  # a demand that sweeps into and out of the box: the active set changes
+        p[:5] = (6.0 + 8.0 * math.sin(0.2 * k), 0.8 * math.cos(0.3 * k), -30.0 - 12.0 * math.sin(0.15 * k),
+                 0.1 * math.sin(0.5 * k), 0.05)
+        outs = [{n: np.asarray(v).ravel() for n, v in fn(p=p, lbx=lbx, ubx=ubx, lbg=nlp.lbg, ubg=nlp.ubg,
+                                                          **w).items()} for fn, w in zip(fns, warm, strict=True)]
+        for n in outs[0]:
+            assert np.array_equal(outs[0][n], outs[1][n]), (k, n)
+        warm = [{"x0": o["x"], "lam_x0": o["lam_x"], "lam_g0": o["lam_g"]} for o in outs]

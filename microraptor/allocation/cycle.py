@@ -463,9 +463,9 @@ __all__ = ["MEMORY", "STAGE1_INPUTS", "STAGE1_OUTPUTS", "STAGE2_OUTPUTS", "STATU
 def half_source(fn: Any, rescue: bool) -> str:
     """C of one half (:func:`cycle_functions`), its solvers patched to report their exits."""
     from ..codegen import generate_c
-    from .backends.casadi_codegen import with_exit_diagnostics
+    from .backends.casadi_codegen import patched_solvers
 
-    return with_exit_diagnostics(generate_c(fn), half_solvers(fn.name(), rescue))
+    return patched_solvers(generate_c(fn), half_solvers(fn.name(), rescue))
 
 
 def half_solvers(name: str, rescue: bool) -> list[NLPDefinition]:

@@ -16,6 +16,10 @@ unwritten and is reported as ``Solver_Failed``; a non-finite result is never a s
 NaN itself (a NaN makes its infeasibility norms read 0).  When the C source does not have
 the expected shape (another CasADi version), no library is made and
 :class:`~microraptor.codegen.CodegenUnavailable` is raised.
+
+The QP solver is patched to reuse its factors where an active-set iteration ends on the active
+set it factorised last (``_QRQP_PATCHES``): the same numbers, a quarter fewer instructions a
+cycle of the allocation.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from ...codegen import CodegenUnavailable, find_or_compile, generate_c, library_
 from .nlp import NLPDefinition, NLPSolution, bind_buffer
 
 __all__ = ["CasadiCodegenBackend", "CodegenUnavailable", "exit_rules", "generate_source", "library_for",
-           "with_exit_diagnostics"]
+           "patched_solvers"]
 
 # sqpmethod's defaults for the options its exit test reads
 _SQP_DEFAULTS = {"max_iter": 50, "tol_pr": 1e-6, "tol_du": 1e-6}
@@ -60,6 +64,57 @@ def _marker(np_: int) -> tuple[str, str]:
     return anchor, patched
 
 
+# qrqp refactorises its KKT matrix at every active-set iteration, also when the active set is
+# the one it factorised last (each QP's closing check, where the step kept it): the matrix is
+# then the same, and so are its factors.  The patched solver keeps the active set of its last
+# factorisation and reuses the factors where it is unchanged (the same numbers, bit for bit; about
+# half of the factorisations of a warm-started cycle).  A singular step overwrites the factors.
+_QRQP_CACHE_NZ = 256  # the longest active set kept (QPs with more entries refactorise every time)
+_QRQP_PATCHES = (
+    ("  casadi_int iter;\n};",
+     "  casadi_int iter;\n"
+     "  /* the active set (lam != 0) of the last factorisation of this QP, and its singularity */\n"
+     f"  int fact_valid;\n  casadi_int fact_sing, fact_imina;\n  casadi_real fact_mina;\n"
+     f"  unsigned char fact_active[{_QRQP_CACHE_NZ}];\n}};"),
+    ("  d->tau = 0.;\n  d->sing = 0;\n", "  d->tau = 0.;\n  d->sing = 0;\n  d->fact_valid = 0;\n"),
+    ("  casadi_qrqp_kkt(d);\n  casadi_qr(p->sp_kkt, d->nz_kkt, d->w, p->sp_v, d->nz_v, p->sp_r,\n"
+     "            d->nz_r, d->beta, p->prinv, p->pc);\n"
+     "  d->sing = casadi_qr_singular(&d->mina, &d->imina, d->nz_r, p->sp_r, p->pc, 1e-12);\n}",
+     "  if (d->fact_valid) {\n"
+     "    casadi_int i, same = 1;\n"
+     "    for (i = 0; same && i < p->qp->nz; ++i) same = d->fact_active[i] == (d->lam[i] != 0);\n"
+     "    if (same) {\n"
+     "      d->sing = d->fact_sing;\n      d->mina = d->fact_mina;\n      d->imina = d->fact_imina;\n"
+     "      return;\n    }\n  }\n"
+     "  casadi_qrqp_kkt(d);\n  casadi_qr(p->sp_kkt, d->nz_kkt, d->w, p->sp_v, d->nz_v, p->sp_r,\n"
+     "            d->nz_r, d->beta, p->prinv, p->pc);\n"
+     "  d->sing = casadi_qr_singular(&d->mina, &d->imina, d->nz_r, p->sp_r, p->pc, 1e-12);\n"
+     f"  d->fact_valid = p->qp->nz <= {_QRQP_CACHE_NZ};\n"
+     "  if (d->fact_valid) {\n"
+     "    casadi_int i;\n"
+     "    for (i = 0; i < p->qp->nz; ++i) d->fact_active[i] = d->lam[i] != 0;\n"
+     "    d->fact_sing = d->sing;\n    d->fact_mina = d->mina;\n    d->fact_imina = d->imina;\n"
+     "  }\n}"),
+    ("    casadi_trans(d->nz_kkt, p->sp_kkt, d->nz_v, p->sp_kkt, d->iw);\n",
+     "    d->fact_valid = 0;\n    casadi_trans(d->nz_kkt, p->sp_kkt, d->nz_v, p->sp_kkt, d->iw);\n"),
+)
+
+
+def _reuse_factorizations(src: str) -> str:
+    """``src`` with qrqp reusing the factors of an unchanged active set (see ``_QRQP_PATCHES``);
+    :class:`CodegenUnavailable` where qrqp's C has another shape."""
+    import casadi as ca
+
+    if "casadi_qrqp_factorize" not in src:
+        return src
+    for anchor, patched in _QRQP_PATCHES:
+        if src.count(anchor) != 1:
+            raise CodegenUnavailable(f"the qrqp C that CasADi {getattr(ca, '__version__', '?')} generates does not "
+                                     "have the expected factorisation; use the interpreted solver")
+        src = src.replace(anchor, patched)
+    return src
+
+
 _CONVEXIFY_FAILS = "if (casadi_convexify_eval(&cvx_config, d->Bk,d->Bk,d->iw,w)) return 1;"
 _CONVEXIFY_ENDS = "if (casadi_convexify_eval(&cvx_config, d->Bk,d->Bk,d->iw,w)) break;"
 
@@ -70,13 +125,14 @@ def generate_source(nlp: NLPDefinition, solver_name: str, options: Mapping[str, 
 
     solver = ca.nlpsol(solver_name, "sqpmethod", {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                        dict(options))
-    return with_exit_diagnostics(generate_c(solver), [nlp])
+    return patched_solvers(generate_c(solver), [nlp])
 
 
-def with_exit_diagnostics(src: str, nlps: Sequence[NLPDefinition]) -> str:
+def patched_solvers(src: str, nlps: Sequence[NLPDefinition]) -> str:
     """``src`` (C that holds one sqpmethod of each of ``nlps``) with every one of them leaving its
-    exit diagnostics in ``lam_p``, and ending its loop where a convexified Hessian cannot be
-    decomposed; :class:`CodegenUnavailable` where the C has another shape."""
+    exit diagnostics in ``lam_p``, ending its loop where a convexified Hessian cannot be
+    decomposed, and its QPs reusing the factors of an unchanged active set;
+    :class:`CodegenUnavailable` where the C has another shape."""
     import casadi as ca
 
     # A Hessian whose eigen-decomposition does not converge (the convexified solver) ends the SQP loop at
@@ -94,7 +150,7 @@ def with_exit_diagnostics(src: str, nlps: Sequence[NLPDefinition]) -> str:
         raise CodegenUnavailable(
             f"{names}: the C that CasADi {getattr(ca, '__version__', '?')} generates for sqpmethod does not "
             "have the expected exit block; use the interpreted solver")
-    return src
+    return _reuse_factorizations(src)
 
 
 def library_for(nlp: NLPDefinition, options: Mapping[str, Any], compile_into: Path | None = None
