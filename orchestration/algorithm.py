@@ -123,8 +123,8 @@ class FixedStepAlgorithm:
         if sorted(self._order) != list(range(n)):
             raise SspError("the execution order must name every component exactly once")
         # per destination slave and type: vrs tuple and (src slave, type, position, transform)
-        self._plans = self._make_plans(ex, ex.links)
-        self._init_plans = self._make_plans(ex, [lk for lk in ex.links if not lk.delayed])
+        self._plans = self._bound_plans(ex, self._make_plans(ex, ex.links))
+        self._init_plans = self._bound_plans(ex, self._make_plans(ex, [lk for lk in ex.links if not lk.delayed]))
         # per slave and type: the input values last set while stepping (an FMU keeps the value of
         # an input until it is set again, so an unchanged batch is not sent again)
         self._sent: list[dict[str, list[Any]]] = [{} for _ in range(n)]
@@ -142,6 +142,14 @@ class FixedStepAlgorithm:
             vrs.append(lk.dst_var.vr)
             srcs.append((lk.src, lk.src_var.type, pos, lk.transform))
         return [{t: (tuple(v), s) for t, (v, s) in p.items()} for p in plans]
+
+    @staticmethod
+    def _bound_plans(ex: Execution, plans: list[Any]) -> list[Any]:
+        """The plans with each source as (its value list, position, transform): the lists of
+        :attr:`Execution.values` are updated in place, so a batch is gathered without looking them up."""
+        values = ex.values
+        return [{t: (vrs, [(values[s][st], p, tf) for s, st, p, tf in srcs],
+                     all(tf is None for *_, tf in srcs)) for t, (vrs, srcs) in plan.items()} for plan in plans]
 
     def _check_last_steps(self, ex: Execution, stop_ns: int) -> None:
         """Refuse a stop time inside the step of an FMU that cannot shorten its last step.
@@ -166,11 +174,13 @@ class FixedStepAlgorithm:
         While stepping (no ``plans``), a batch equal to the one last set is skipped: the FMU
         still holds it.
         """
-        values = ex.values
         slave = ex.slaves[i]
         sent = self._sent[i] if plans is None else None
-        for typ, (vrs, srcs) in (plans or self._plans)[i].items():
-            vals = [values[s][t][p] if tf is None else tf(values[s][t][p]) for s, t, p, tf in srcs]
+        for typ, (vrs, srcs, plain) in (plans or self._plans)[i].items():
+            if plain:
+                vals = [src[p] for src, p, _ in srcs]
+            else:
+                vals = [src[p] if tf is None else tf(src[p]) for src, p, tf in srcs]
             if sent is not None:
                 if sent.get(typ) == vals:
                     continue

@@ -84,6 +84,8 @@ class Execution:
         self._bound_specs: list[tuple[int, str, Bound]] = []
         self._exposed: list[dict[str, list[int]]] = []
         self.values: list[dict[str, list[Any]]] = []
+        """Per slave and type, its exposed variables' latest values: lists made once and updated in
+        place, so that the algorithm and the observers bind to them when the run starts."""
         self._out_pos: list[dict[tuple[str, int], int]] = []
         self._index: dict[str, int] = {}
         self.stop_ns: int | None = None
@@ -219,7 +221,7 @@ class Execution:
         slave = self.slaves[i]
         vals = self.values[i]
         for typ, vrs in self._out_vrs[i].items():
-            vals[typ] = got = slave.get(typ, vrs)
+            vals[typ][:] = got = slave.get(typ, vrs)
             if typ == "Real" and self.check_finite and not math.isfinite(sum(got)):
                 bad = next(k for k, x in enumerate(got) if not math.isfinite(x))
                 name = next(v.name for v in slave.variables.values() if v.type == "Real" and v.vr == vrs[bad])

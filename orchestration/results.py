@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import time as _time
+from itertools import chain
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,7 +87,7 @@ class TimeSeriesObserver:
         self.columns: list[str] = []
         self.types: list[str] = []
         self._times: list[float] = []
-        self._rows: list[list[Any]] = []
+        self._rows: list[tuple[Any, ...]] = []
         self._csv: Any = None
         self._last_flush = 0.0
         self.error: BaseException | None = None
@@ -113,6 +114,8 @@ class TimeSeriesObserver:
             if unknown:
                 raise OrchestrationError(f"cannot record unknown component(s): {', '.join(sorted(unknown))}")
         self._handles = handles
+        self._sources: list[list[Any]] | None = None
+        self._flat_pos: list[int] = []
         # CSV columns (after time) that hold Booleans (written as 1/0) or Strings (quoted where they
         # must be); the rest are str() of the value
         self._literal_cols = [k for k, t in enumerate(self.types) if t in ("Boolean", "String")]
@@ -122,6 +125,16 @@ class TimeSeriesObserver:
             self._write(csv_header(["time", *self.columns]))
             self._flush()
             self._last_flush = _time.monotonic()
+
+    def _bind(self, execution: Any) -> None:
+        """Bind to the execution's value lists (made once it has initialised, updated in place)."""
+        values, lists, start = execution.values, [], {}
+        for i, t, _ in self._handles:
+            if (i, t) not in start:
+                start[(i, t)] = sum(map(len, lists))
+                lists.append(values[i][t])
+        self._sources = lists
+        self._flat_pos = [start[(i, t)] + p for i, t, p in self._handles]
 
     def _write(self, text: str) -> None:
         """Write ``text`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
@@ -164,12 +177,16 @@ class TimeSeriesObserver:
     def record(self, execution: Any) -> None:
         if execution.step_count % self.interval:
             return
-        values = execution.values
-        row = [values[i][t][p] for i, t, p in self._handles]
+        if self._sources is None:
+            self._bind(execution)
+        # every value list the columns read from, whole, in one flat tuple (a copy made in C);
+        # the columns are picked from these at the end, and for each CSV row
+        flat = tuple(chain.from_iterable(self._sources))
         t = execution.time_ns / NS_PER_S
         self._times.append(t)
-        self._rows.append(row)
+        self._rows.append(flat)
         if self._csv is not None:
+            row = [flat[k] for k in self._flat_pos]
             if self._literal_cols:
                 text = list(map(str, row))
                 for k in self._literal_cols:
@@ -202,8 +219,10 @@ class TimeSeriesObserver:
         dtype = [("time", np.float64)] + [(c, _DTYPE[t]) for c, t in pairs]
         out = np.empty(len(self._times), dtype=dtype)
         out["time"] = self._times
-        for k, c in enumerate(self.columns):
-            out[c] = [r[k] for r in self._rows]
+        if self._rows:
+            cols = list(zip(*self._rows, strict=True))
+            for c, k in zip(self.columns, self._flat_pos, strict=True):
+                out[c] = cols[k]
         return out
 
 

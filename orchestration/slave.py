@@ -253,6 +253,7 @@ class FmuSlave:
         self._fmu: Any = None
         self._c: Any = None
         self._cache: dict[tuple[str, tuple[int, ...], str], Any] = {}
+        self._by_id: dict[tuple[int, str, str], Any] = {}
         self._state = "loaded"
 
     # -- FMI plumbing ---------------------------------------------------------
@@ -351,17 +352,25 @@ class FmuSlave:
         self._errors.clear()
 
     def _buffers(self, typ: str, vrs: tuple[int, ...], direction: str) -> Any:
+        # Found by the tuple's identity first (the master passes the same tuples every step, and
+        # hashing a long tuple each call costs more than the FMI call), else by its value.
+        entry = self._by_id.get((id(vrs), typ, direction))
+        if entry is not None and entry[5] is vrs:
+            return entry
         key = (typ, vrs, direction)
         entry = self._cache.get(key)
         if entry is None:
             n = len(vrs)
             fname = f"fmi2{direction}{typ}"
-            entry = ((ctypes.c_uint * n)(*vrs), n, (_CTYPE[typ] * n)(), self._fns[fname], fname)
+            entry = ((ctypes.c_uint * n)(*vrs), n, (_CTYPE[typ] * n)(), self._fns[fname], fname, vrs)
             self._cache[key] = entry
+        if len(self._by_id) > 256:  # a caller that builds its tuples anew each call
+            self._by_id.clear()
+        self._by_id[(id(vrs), typ, direction)] = entry
         return entry
 
     def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
-        vr_arr, n, buf, fn, fname = self._buffers(typ, vrs, "Get")
+        vr_arr, n, buf, fn, fname, _ = self._buffers(typ, vrs, "Get")
         status = fn(self._c, vr_arr, n, buf)
         if status:
             if status != 1:
@@ -370,11 +379,11 @@ class FmuSlave:
         if typ == "Real" or typ == "Integer":
             return buf[:]
         if typ == "Boolean":
-            return [v != 0 for v in buf]
+            return list(map(bool, buf))
         return [(v or b"").decode("utf-8") for v in buf]
 
     def set(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None:
-        vr_arr, n, buf, fn, fname = self._buffers(typ, vrs, "Set")
+        vr_arr, n, buf, fn, fname, _ = self._buffers(typ, vrs, "Set")
         if typ == "Real" or typ == "Integer":
             buf[:] = values
         elif typ == "Boolean":
