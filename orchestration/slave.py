@@ -127,6 +127,15 @@ _ABANDONED_DIRS: list[str] = []
 """Their extraction folders, removed when the process ends (see :func:`_remove_abandoned_dirs`)."""
 
 
+_FMI2_TRUE = ctypes.c_int(1)
+
+
+def _untyped(fn: Any) -> Any:
+    """The FMI function ``fn`` (a ctypes function with argument types) called with ready ctypes
+    arguments: no conversion of each argument at every call (half the cost of a call per step)."""
+    return ctypes.CFUNCTYPE(ctypes.c_int)(ctypes.cast(fn, ctypes.c_void_p).value)
+
+
 def _remove_abandoned_dirs() -> None:
     """At exit: delete the extraction folders of abandoned instances.
 
@@ -341,6 +350,8 @@ class FmuSlave:
             raise SimulationError(f"Component {self.name!r}: fmi2Instantiate failed{self._reason()}") from exc
         self._c = self._fmu.component
         self._fns = self._fmu._functions
+        self._cv = ctypes.c_void_p(self._c)
+        self._do_step = _untyped(self._fns["fmi2DoStep"])
         self._state = "instantiated"
 
     def enter_initialization(self) -> None:
@@ -362,7 +373,8 @@ class FmuSlave:
         if entry is None:
             n = len(vrs)
             fname = f"fmi2{direction}{typ}"
-            entry = ((ctypes.c_uint * n)(*vrs), n, (_CTYPE[typ] * n)(), self._fns[fname], fname, vrs)
+            entry = ((ctypes.c_uint * n)(*vrs), ctypes.c_size_t(n), (_CTYPE[typ] * n)(), _untyped(self._fns[fname]),
+                     fname, vrs)
             self._cache[key] = entry
         if len(self._by_id) > 256:  # a caller that builds its tuples anew each call
             self._by_id.clear()
@@ -371,7 +383,7 @@ class FmuSlave:
 
     def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
         vr_arr, n, buf, fn, fname, _ = self._buffers(typ, vrs, "Get")
-        status = fn(self._c, vr_arr, n, buf)
+        status = fn(self._cv, vr_arr, n, buf)
         if status:
             if status != 1:
                 self._fail(fname, status, f" for {self._names(vrs, typ)}")
@@ -390,7 +402,7 @@ class FmuSlave:
             buf[:] = [1 if v else 0 for v in values]
         else:
             buf[:] = [str(v).encode("utf-8") for v in values]
-        status = fn(self._c, vr_arr, n, buf)
+        status = fn(self._cv, vr_arr, n, buf)
         if status:
             if status != 1:
                 self._fail(fname, status, f" for {self._culprit(typ, vrs, values)}")
@@ -421,7 +433,7 @@ class FmuSlave:
             Any other status above Warning (``fmi2Pending``: the step is cancelled first).
         """
         self.time = t
-        status = self._fns["fmi2DoStep"](self._c, t, h, 1)
+        status = self._do_step(self._cv, ctypes.c_double(t), ctypes.c_double(h), _FMI2_TRUE)
         if status:
             if status == 2 and self._status_true(FMI2_TERMINATED):
                 self._errors.clear()
