@@ -1,4 +1,4 @@
-"""Observers and results: time series, CSV (as fmpy writes it), Parquet, progress, run summary.
+"""Observers and results: time series, CSV (in fmpy's layout), Parquet, progress, run summary.
 
 Columns are named ``Element.variable``; the first column is ``time`` (s),
 computed from the execution's integer ticks.  Results are NumPy structured
@@ -59,6 +59,41 @@ def csv_header(names: Sequence[str]) -> str:
     return ",".join(map(_quoted, names)) + "\n"
 
 
+def csv_lines(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> bytes:
+    """The CSV lines (UTF-8) of equally long ``columns``, ``types`` (keys of :data:`_DTYPE`) one a column.
+
+    Each value as :func:`_csv_literal` writes it, the numbers by Arrow's CSV writer (C, several
+    times faster than ``str()`` of each float): the shortest text that reads back as the same
+    double.  It differs from ``str()`` only in where it starts an exponent (``0.00001`` for
+    ``1e-05``, ``1e+10`` for ``10000000000.0``: the same numbers) and in writing an integral Real
+    without ``.0``; a column whose every value in the batch is integral is written by ``str()``, so
+    that a reader still takes it for Reals.  With a String column, every value is ``str()``'s.
+    """
+    if not columns or not len(columns[0]):
+        return b""
+    if "String" in types:
+        rows = zip(*columns, strict=True)
+        return "".join(",".join(map(_csv_literal, row)) + "\n" for row in rows).encode("utf-8")
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    arrays = []
+    for values, typ in zip(columns, types, strict=True):
+        x = np.asarray(values, dtype=np.float64)  # exact for Integer (int32) and Boolean values
+        if typ == "Integer":
+            arrays.append(pa.array(x.astype(np.int64)))
+        elif typ == "Boolean":
+            arrays.append(pa.array(x.astype(np.int8)))  # 1/0
+        elif np.isfinite(x).all() and (x == np.trunc(x)).all():
+            arrays.append(pa.array(list(map(str, x.tolist())), pa.string()))
+        else:
+            arrays.append(pa.array(x))
+    table = pa.Table.from_arrays(arrays, names=[str(k) for k in range(len(arrays))])
+    sink = pa.BufferOutputStream()
+    pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False, quoting_style="none"))
+    return sink.getvalue().to_pybytes()
+
+
 class TimeSeriesObserver:
     """Record chosen variables (default: every output of every component) at each base step.
 
@@ -70,20 +105,20 @@ class TimeSeriesObserver:
     interval_steps
         Record every ``interval_steps``-th base step (and always the start).
     csv_path
-        If given, rows are also streamed to this CSV file and flushed at least
-        every ``flush_seconds`` (s) and on finish, so a run that fails midway
-        keeps what it recorded.
+        If given, rows are also streamed to this CSV file: the rows recorded since the last
+        write are formatted together (:func:`csv_lines`), written and flushed at least every
+        ``flush_seconds`` (s) and on finish, so a run that fails midway keeps what it recorded,
+        in whole rows.
     """
 
     def __init__(self, variables: Mapping[str, Sequence[str]] | None = None, *, interval_steps: int = 1,
-                 csv_path: str | Path | None = None, flush_seconds: float = 1.0, chunk: int = 4096) -> None:
+                 csv_path: str | Path | None = None, flush_seconds: float = 1.0) -> None:
         if interval_steps < 1:
             raise OrchestrationError("interval_steps must be >= 1")
         self.requested = variables
         self.interval = interval_steps
         self.csv_path = Path(csv_path) if csv_path is not None else None
         self.flush_seconds = flush_seconds
-        self.chunk = chunk
         self.columns: list[str] = []
         self.types: list[str] = []
         self._times: list[float] = []
@@ -96,7 +131,7 @@ class TimeSeriesObserver:
         self.kept_until: float | None = None
         """Time (s) of the last row known to be in the CSV file, None before the first."""
         self._kept_bytes = 0
-        self._pending_until: float | None = None
+        self._written = 0  # rows in the CSV file (written, and flushed unless a write failed)
 
     def attach(self, execution: Any) -> None:
         handles = []
@@ -116,13 +151,10 @@ class TimeSeriesObserver:
         self._handles = handles
         self._sources: list[list[Any]] | None = None
         self._flat_pos: list[int] = []
-        # CSV columns (after time) that hold Booleans (written as 1/0) or Strings (quoted where they
-        # must be); the rest are str() of the value
-        self._literal_cols = [k for k, t in enumerate(self.types) if t in ("Boolean", "String")]
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-            self._csv = open(self.csv_path, "w", encoding="utf-8")
-            self._write(csv_header(["time", *self.columns]))
+            self._csv = open(self.csv_path, "wb")
+            self._write(csv_header(["time", *self.columns]).encode("utf-8"))
             self._flush()
             self._last_flush = _time.monotonic()
 
@@ -136,21 +168,29 @@ class TimeSeriesObserver:
         self._sources = lists
         self._flat_pos = [start[(i, t)] + p for i, t, p in self._handles]
 
-    def _write(self, text: str) -> None:
-        """Write ``text`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
+    def _write(self, data: bytes) -> None:
+        """Write ``data`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
         try:
-            self._csv.write(text)
+            self._csv.write(data)
         except OSError as exc:
             self._failed(exc)
 
     def _flush(self) -> None:
-        """Put what was written on disk; from then on it is what the file is known to hold."""
+        """Write the rows recorded since the last flush and put them on disk; from then on they
+        are what the file is known to hold."""
+        rows = self._rows[self._written:]
+        if rows:
+            cols = list(zip(*rows, strict=True))
+            self._write(csv_lines([self._times[self._written:], *(cols[k] for k in self._flat_pos)],
+                                  ["Real", *self.types]))
         try:
             self._csv.flush()
             self._kept_bytes = self._csv.tell()
         except OSError as exc:
             self._failed(exc)
-        self.kept_until = self._pending_until
+        self._written = len(self._rows)
+        if self._written:
+            self.kept_until = self._times[self._written - 1]
 
     def _failed(self, exc: OSError) -> None:
         """A write failed: the file is cut at the last row known to be whole, and the run stops."""
@@ -181,20 +221,9 @@ class TimeSeriesObserver:
             self._bind(execution)
         # every value list the columns read from, whole, in one flat tuple (a copy made in C);
         # the columns are picked from these at the end, and for each CSV row
-        flat = tuple(chain.from_iterable(self._sources))
-        t = execution.time_ns / NS_PER_S
-        self._times.append(t)
-        self._rows.append(flat)
+        self._times.append(execution.time_ns / NS_PER_S)
+        self._rows.append(tuple(chain.from_iterable(self._sources)))
         if self._csv is not None:
-            row = [flat[k] for k in self._flat_pos]
-            if self._literal_cols:
-                text = list(map(str, row))
-                for k in self._literal_cols:
-                    text[k] = _csv_literal(row[k])
-                self._write(f"{t},{','.join(text)}\n")
-            else:
-                self._write(f"{t},{','.join(map(str, row))}\n")
-            self._pending_until = t
             now = _time.monotonic()
             if now - self._last_flush > self.flush_seconds:
                 self._flush()
@@ -227,12 +256,12 @@ class TimeSeriesObserver:
 
 
 def write_csv(path: str | Path, result: np.ndarray) -> None:
-    """Write a structured array as fmpy does: quoted header, ``str()`` of each value (Booleans 1/0)."""
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(csv_header(result.dtype.names))
-        cols = [result[n].tolist() for n in result.dtype.names]
-        for row in zip(*cols, strict=False):
-            f.write(",".join(map(_csv_literal, row)) + "\n")
+    """Write a structured array as fmpy does: quoted header, then each value as :func:`csv_lines` writes it."""
+    kinds = {"f": "Real", "i": "Integer", "u": "Integer", "b": "Boolean"}
+    names = result.dtype.names
+    with open(path, "wb") as f:
+        f.write(csv_header(names).encode("utf-8"))
+        f.write(csv_lines([result[n] for n in names], [kinds.get(result.dtype[n].kind, "String") for n in names]))
 
 
 def read_csv(path: str | Path) -> np.ndarray:
