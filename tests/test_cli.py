@@ -159,3 +159,30 @@ def test_info_lists_components_connectors_and_parameters(ssd_dir: Path,
     assert "inputs (2): u:Real, enable:Boolean" in text
     assert f"tau = {TAU!r}" in text
     assert "A.y -> B.u" in text and "execution order: A -> B" in text
+
+
+def test_csv_numbers_read_back_as_the_same_doubles_and_types(tmp_path: Path) -> None:
+    """The CSV writer's numbers (Arrow's formatter) read back bit for bit by our reader and by fmpy's;
+    an all-integral Real column stays a Real column, Booleans are 1/0, a String is quoted where it
+    must be (RFC 4180 section 2, rules 6 and 7)."""
+    from fmpy.util import read_csv as fmpy_read_csv
+
+    from orchestration.results import write_csv
+
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal(500) * 10.0 ** rng.integers(-30, 30, 500)
+    x[:8] = (0.0, -0.0, 1.0, 1e-5, 1e-7, 1e16, 123456789012.0, 5e-324)
+    res = np.zeros(500, dtype=[("time", "f8"), ("x", "f8"), ("whole", "f8"), ("n", "i4"), ("b", "?")])
+    res["time"], res["x"], res["whole"] = np.arange(500) * 0.01, x, np.arange(500) % 7
+    res["n"], res["b"] = np.arange(500) - 250, np.arange(500) % 3 == 0
+    write_csv(tmp_path / "r.csv", res)
+    for back in (read_csv(str(tmp_path / "r.csv")), fmpy_read_csv(str(tmp_path / "r.csv"))):
+        np.testing.assert_array_equal(back["x"], x)
+        assert back["whole"].dtype.kind == "f" and back["time"].dtype.kind == "f"
+        np.testing.assert_array_equal(back["whole"], res["whole"])
+        np.testing.assert_array_equal(back["n"], res["n"])
+    assert {line.split(",")[4] for line in (tmp_path / "r.csv").read_text().splitlines()[1:]} == {"0", "1"}
+    s = np.zeros(2, dtype=[("time", "f8"), ("s", object)])
+    s["s"] = ['a,"b"', "plain"]
+    write_csv(tmp_path / "s.csv", s)
+    assert (tmp_path / "s.csv").read_text().splitlines()[1:] == ['0.0,"a,""b"""', "0.0,plain"]
