@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time as _time
 from itertools import chain
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -69,11 +69,18 @@ def csv_lines(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> bytes:
     without ``.0``; a column whose every value in the batch is integral is written by ``str()``, so
     that a reader still takes it for Reals.  With a String column, every value is ``str()``'s.
     """
+    return _csv_encoder(columns, types)()
+
+
+def _csv_encoder(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> Callable[[], bytes]:
+    """:func:`csv_lines` in two parts: the table, gathered now (from Python objects), and the
+    function that writes it as text (in C, without Python's lock: another thread may call it)."""
     if not columns or not len(columns[0]):
-        return b""
+        return lambda: b""
     if "String" in types:
         rows = zip(*columns, strict=True)
-        return "".join(",".join(map(_csv_literal, row)) + "\n" for row in rows).encode("utf-8")
+        text = "".join(",".join(map(_csv_literal, row)) + "\n" for row in rows).encode("utf-8")
+        return lambda: text
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
@@ -89,9 +96,13 @@ def csv_lines(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> bytes:
         else:
             arrays.append(pa.array(x))
     table = pa.Table.from_arrays(arrays, names=[str(k) for k in range(len(arrays))])
-    sink = pa.BufferOutputStream()
-    pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False, quoting_style="none"))
-    return sink.getvalue().to_pybytes()
+
+    def encode() -> bytes:
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False, quoting_style="none"))
+        return sink.getvalue().to_pybytes()
+
+    return encode
 
 
 class TimeSeriesObserver:
@@ -131,7 +142,9 @@ class TimeSeriesObserver:
         self.kept_until: float | None = None
         """Time (s) of the last row known to be in the CSV file, None before the first."""
         self._kept_bytes = 0
-        self._written = 0  # rows in the CSV file (written, and flushed unless a write failed)
+        self._written = 0  # rows handed to the CSV writer
+        self._writer: Any = None  # the CSV writer's thread (a one-thread executor), made at the first flush
+        self._pending: Any = None  # the batch it writes now (a future)
 
     def attach(self, execution: Any) -> None:
         handles = []
@@ -175,22 +188,45 @@ class TimeSeriesObserver:
         except OSError as exc:
             self._failed(exc)
 
-    def _flush(self) -> None:
-        """Write the rows recorded since the last flush and put them on disk; from then on they
-        are what the file is known to hold."""
+    def _flush(self, wait: bool = False) -> None:
+        """Hand the rows recorded since the last flush to the writer thread, which formats them
+        (:func:`csv_lines`), writes them and puts them on disk, while the run goes on; from then on
+        they are what the file is known to hold.  The batch before it is done first: a failed write
+        stops the run here (the file cut at the last batch that was written whole).  ``wait``: this
+        batch too."""
+        self._settle()
         rows = self._rows[self._written:]
-        if rows:
-            cols = list(zip(*rows, strict=True))
-            self._write(csv_lines([self._times[self._written:], *(cols[k] for k in self._flat_pos)],
-                                  ["Real", *self.types]))
+        cols = list(zip(*rows, strict=True)) if rows else []
+        encode = _csv_encoder([self._times[self._written:], *(cols[k] for k in self._flat_pos)] if rows else [],
+                              ["Real", *self.types])
+        self._written = len(self._rows)
+        until = self._times[-1] if self._times else None
+        csv = self._csv
+
+        def job() -> tuple[int, float | None]:
+            csv.write(encode())
+            csv.flush()
+            return csv.tell(), until
+
+        if self._writer is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._writer = ThreadPoolExecutor(1, thread_name_prefix="csv-writer")
+        self._pending = self._writer.submit(job)
+        if wait:
+            self._settle()
+
+    def _settle(self) -> None:
+        """Wait for the batch in the writer thread; take what it kept, or stop the run if it failed."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
         try:
-            self._csv.flush()
-            self._kept_bytes = self._csv.tell()
+            self._kept_bytes, until = pending.result()
         except OSError as exc:
             self._failed(exc)
-        self._written = len(self._rows)
-        if self._written:
-            self.kept_until = self._times[self._written - 1]
+        if until is not None:
+            self.kept_until = until
 
     def _failed(self, exc: OSError) -> None:
         """A write failed: the file is cut at the last row known to be whole, and the run stops."""
@@ -231,16 +267,20 @@ class TimeSeriesObserver:
 
     def finish(self, execution: Any, error: BaseException | None) -> None:
         self.error = error
-        if self._csv is not None:
-            try:
-                self._flush()
-            except OutputError:
-                return  # write_error says why; the run's end reports it
-            csv, self._csv = self._csv, None
-            try:
-                csv.close()
-            except OSError as exc:
-                self.write_error = exc
+        try:
+            if self._csv is not None:
+                try:
+                    self._flush(wait=True)
+                except OutputError:
+                    return  # write_error says why; the run's end reports it
+                csv, self._csv = self._csv, None
+                try:
+                    csv.close()
+                except OSError as exc:
+                    self.write_error = exc
+        finally:
+            if self._writer is not None:
+                self._writer.shutdown()
 
     def result(self) -> np.ndarray:
         """The recorded series as a structured array whose first field is ``time``."""
