@@ -361,7 +361,7 @@ def _frame(memory: Sequence[Any], s: FlightState, ls: LowSpeed, ops: Any) -> tup
 
 def _limit_norm(v: Sequence[Any], limit: Any, ops: Any) -> list[Any]:
     """``v`` scaled down to the Euclidean norm ``limit`` where it is longer."""
-    n = ops.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
+    n = ops.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])  # products: CasADi's squares (** is pow())
     return [ops.if_else(n > limit, x * limit / ops.if_else(n > limit, n, 1.0), x) for x in v]
 
 

@@ -21,8 +21,14 @@ def _if_else(cond: Any, a: Any, b: Any) -> Any:
     return a if cond else b
 
 
+def _hypot(x: Any, y: Any) -> Any:
+    # not math.hypot: CPython computes it its own way, C's hypot (the compiled graphs') another, and
+    # the two differ in the last bit now and then; this formula rounds alike on floats and symbols
+    return math.sqrt(x * x + y * y)
+
+
 MATH = SimpleNamespace(
-    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2, hypot=math.hypot,
+    sin=math.sin, cos=math.cos, tan=math.tan, sqrt=math.sqrt, atan2=math.atan2, hypot=_hypot,
     asin=math.asin, exp=math.exp, expm1=math.expm1, log=math.log, fmod=math.fmod, fabs=abs, fmin=min, fmax=max,
     clip=_clip, floor=lambda x: float(math.floor(x)), if_else=_if_else,
     and_=lambda a, b: bool(a) and bool(b), or_=lambda a, b: bool(a) or bool(b), not_=lambda a: not a,
@@ -40,8 +46,11 @@ def casadi_ops() -> SimpleNamespace:
     def clip(x: Any, lo: Any, hi: Any) -> Any:
         return ca.fmin(ca.fmax(x, lo), hi)
 
+    def hypot(x: Any, y: Any) -> Any:  # as the floats' (see _hypot)
+        return ca.sqrt(x * x + y * y)
+
     return SimpleNamespace(
-        sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, hypot=ca.hypot, asin=ca.asin,
+        sin=ca.sin, cos=ca.cos, tan=ca.tan, sqrt=ca.sqrt, atan2=ca.atan2, hypot=hypot, asin=ca.asin,
         exp=ca.exp, expm1=ca.expm1, log=ca.log, fmod=ca.fmod, fabs=ca.fabs, fmin=ca.fmin, fmax=ca.fmax, clip=clip,
         floor=ca.floor, if_else=ca.if_else, and_=ca.logic_and, or_=ca.logic_or, not_=ca.logic_not, name="casadi",
     )

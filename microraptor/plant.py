@@ -143,7 +143,7 @@ def substep(x: Sequence[Any], a: Sequence[Any], u: Sequence[Any], d: Sequence[An
         return rigid_body_derivative(xs, F, M, vp)
 
     xn = _rk4(f, x, h)
-    qn = ops.sqrt(xn[6] ** 2 + xn[7] ** 2 + xn[8] ** 2 + xn[9] ** 2)
+    qn = ops.sqrt(xn[6] * xn[6] + xn[7] * xn[7] + xn[8] * xn[8] + xn[9] * xn[9])  # products, as CasADi squares
     for i in range(6, 10):
         xn[i] = xn[i] / qn
     return xn, a_new

@@ -36,10 +36,12 @@ def _loop(name: str, kind: str) -> ReferenceLoop:
     return loop
 
 
-@pytest.mark.parametrize("name, stop, tol", [("example1_strategy1", 10.0, 0.0), ("example2", 20.0, 1e-10)])
-def test_the_compiled_cycle_flies_as_the_float_allocator(name: str, stop: float, tol: float) -> None:
-    """Bit for bit over 10 s of Example 1; to round-off over 20 s of Example 2, whose convexified
-    re-solves (from 16.8 s) round differently in the last bits, inside the graph and alone."""
+@pytest.mark.parametrize("name, stop", [("example1_strategy1", 10.0), ("example1_strategy2_disturbed", 60.0),
+                                        ("example2", 40.0)])
+def test_the_compiled_cycle_flies_as_the_float_allocator(name: str, stop: float) -> None:
+    """Bit for bit, through the disturbed hover's rescues and the whole of Example 2: the laws round
+    alike on floats and in the graphs (squares as products, ``hypot`` as one formula)."""
+    tol = 0.0
     graph, floats = _loop(name, "graph").run(stop), _loop(name, "float").run(stop)
     diff = {k: float(np.max(np.abs(graph.columns[k] - floats.columns[k]))) for k in graph.columns}
     assert max(diff.values()) <= tol, {k: d for k, d in diff.items() if d > tol}
@@ -79,3 +81,21 @@ def test_reset_gives_a_fresh_allocator_and_the_halves_keep_their_order() -> None
     d, _, st, eff = _cycle_inputs(0)
     with pytest.raises(InputError, match="dt"):
         alloc.stage1(d, st, True, eff, 0.0)
+
+
+def test_warm_starts_moved_on_by_their_last_change_converge_in_one_iteration() -> None:
+    """The predicted warm start (``predicted_start``): along a flight most stage-1 and stage-2 solves
+    converge in one SQP iteration (from the last solution alone they take two)."""
+    loop = _loop("example1_strategy1", "graph")
+    step, iters = loop.allocator.step, []
+
+    def counted(*args: object, **kwargs: object) -> object:
+        r = step(*args, **kwargs)
+        iters.append((r.stage1.info.iterations, r.stage2.info.iterations))
+        return r
+
+    loop.allocator.step = counted  # type: ignore[method-assign]
+    loop.run(10.0)
+    it = np.array(iters[5:], float)  # past the take-off's first cycles
+    assert len(it) > 900
+    assert np.all(np.mean(it == 1, axis=0) > 0.8), np.mean(it == 1, axis=0)  # 0.96, 0.89 (without: 0, 0)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..codegen import bind
+from ..ops import MATH
 from .backends import NLPBackend, NLPDefinition, NLPSolution, make_backend, primal_violation
 from .config import AllocationConfig
 
@@ -54,6 +55,18 @@ class BufferedFunction:
             self._in[i][:] = a
         self._trigger()
         return self._out[0].copy()
+
+
+def predicted_start(x: Sequence[Any], x_prev: Sequence[Any], has_prev: Any, ops: Any = MATH) -> list[Any]:
+    """A warm start: the last solution ``x`` moved on by its last change, ``2 x - x_prev`` (``x``
+    where ``has_prev`` is false: no solution of the cycle before it to take the change from).
+
+    The problems move smoothly from one control cycle to the next, so the last change predicts this
+    one to second order; from there the SQP's first step lands within its tolerance, and most solves
+    converge in one iteration instead of two (the same optimum, to that tolerance).  Each stage puts
+    the start into this cycle's box as it does any start.
+    """
+    return [ops.if_else(has_prev, 2.0 * a - b, a) for a, b in zip(x, x_prev, strict=True)]
 
 
 def all_finite(values: Iterable[float]) -> bool:

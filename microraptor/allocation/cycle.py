@@ -42,7 +42,7 @@ from ..params import VehicleParams
 from ..plant import symbolic_params
 from ..propulsion import effector_wrench
 from . import ahp
-from ._common import EXACT_TOL
+from ._common import EXACT_TOL, predicted_start
 from ._problems import (
     STAGE1_X,
     STAGE2_NSLACK_OFF,
@@ -73,10 +73,12 @@ def _memory_layout() -> Layout:
     n1, g1, non, gon, noff, goff = s1.nx, s1.ng, on.nx, on.ng, off.nx, off.ng
     return Layout((
         ("s1_has", 1), ("s1_cmd", 6), ("s1_warm", 1), ("s1_x", n1), ("s1_lam_x", n1), ("s1_lam_g", g1),
+        ("s1_x_prev", n1), ("s1_prev", 1),
         ("gk_has", 1), ("gk", 1), ("sc1_group", 3), ("sc1_sub", 9), ("sc1_on", 1),
         ("s2_has", 1), ("s2_cmd", 8),
-        ("on_warm", 1), ("on_x", non), ("on_lam_x", non), ("on_lam_g", gon),
-        ("off_warm", 1), ("off_x", noff), ("off_lam_x", noff), ("off_lam_g", goff),
+        ("on_warm", 1), ("on_x", non), ("on_lam_x", non), ("on_lam_g", gon), ("on_x_prev", non), ("on_prev", 1),
+        ("off_warm", 1), ("off_x", noff), ("off_lam_x", noff), ("off_lam_g", goff), ("off_x_prev", noff),
+        ("off_prev", 1),
         ("sc2_group", 2), ("sc2_sub", 6), ("sc2_on", 1),
         ("fan_active", 1), ("fan_held", 1), ("engines_short", 1),
         # what stage 2 takes from stage 1 of the same cycle
@@ -202,15 +204,20 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     eq2 = eq2_function(default_aero)
     vehv = ca.vertcat(*veh)
 
-    def start(x6: Sequence[Any]) -> list[Any]:
-        x0 = clip([finite_or(v, 0.0, ops) for v in x6], lbx[:6], ubx[:6], ops)
-        x0 = into_cone(x0, vp, c1, c2.fan_floor, active > 0.5, reach, ops)
+    def start(x: Sequence[Any]) -> list[Any]:
+        """As :meth:`Stage1Allocator.solve_raw` starts: six variables, and slacks at the Eq. 2
+        residual there; a warm start (all of ``x``) keeps its slacks."""
+        x = [finite_or(v, 0.0, ops) for v in x]
+        x0 = into_cone(clip(x[:6], lbx[:6], ubx[:6], ops), vp, c1, c2.fan_floor, active > 0.5, reach, ops)
+        if len(x) > 6:
+            return [*x0, *(ops.fmax(v, 0.0) for v in x[6:])]
         r = eq2(ca.vertcat(*x0), ca.vertcat(*dp), vehv)
         return [*x0, *(ops.fmax(r[i], 0.0) for i in range(3)), *(ops.fmax(-r[i], 0.0) for i in range(3))]
 
     cold_x = start([*angles0, *T0])
     warm = mem["s1_warm"][0] > 0.5
-    x0 = select(warm, start(mem["s1_x"][:6]), cold_x, ops)
+    x0 = select(warm, start(predicted_start(mem["s1_x"], mem["s1_x_prev"], mem["s1_prev"][0] > 0.5, ops)),
+                cold_x, ops)
     zero_x, zero_g = [0.0] * S1.nx, [0.0] * S1.ng
     lam_x0 = select(warm, mem["s1_lam_x"], zero_x, ops)
     lam_g0 = select(warm, mem["s1_lam_g"], zero_g, ops)
@@ -261,6 +268,7 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     new = dict(mem)
     new.update({
         "s1_has": [1.0], "s1_cmd": x, "s1_warm": [bit(ok)],
+        "s1_x_prev": select(ok, mem["s1_x"], zero_x, ops), "s1_prev": [bit(ops.and_(ok, warm))],
         "s1_x": select(ok, e["x"], zero_x, ops), "s1_lam_x": select(ok, e["lam_x"], zero_x, ops),
         "s1_lam_g": select(ok, e["lam_g"], zero_g, ops), "gk_has": [1.0], "gk": [gk],
         "sc1_group": g_log, "sc1_sub": [v for s in s_log for v in s], "sc1_on": [bit(corrected)],
@@ -395,8 +403,9 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
         size = 10 + 2 * S.nx + S.ng
         # only the active model's search runs
         res = when(f"stage2_{tag}", run, model(S, rescue, idx, nslack, tag),
-                    [p, lbx, ubx, prev[:6], mem[f"{tag}_warm"], mem[f"{tag}_x"], mem[f"{tag}_lam_x"],
-                     mem[f"{tag}_lam_g"], guess], ca.DM.zeros(size))
+                    [p, lbx, ubx, prev[:6], mem[f"{tag}_warm"],
+                     predicted_start(mem[f"{tag}_x"], mem[f"{tag}_x_prev"], mem[f"{tag}_prev"][0] > 0.5, ops),
+                     mem[f"{tag}_lam_x"], mem[f"{tag}_lam_g"], guess], ca.DM.zeros(size))
         results.append(ca.vertsplit(res))
     R_on, R_off = results
     head = select(active, R_on[:10], R_off[:10], ops)
@@ -444,6 +453,11 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
 
     def warm(key: str, keep: Any, upd: Any, vals: Sequence[Sequence[Any]]) -> None:
         new[f"{key}_warm"] = [ops.if_else(keep, mem[f"{key}_warm"][0], bit(upd))]
+        # the solution before the new one, where the two follow on (see predicted_start)
+        new[f"{key}_x_prev"] = [ops.if_else(keep, o, ops.if_else(upd, x, 0.0))
+                                for o, x in zip(mem[f"{key}_x_prev"], mem[f"{key}_x"], strict=True)]
+        new[f"{key}_prev"] = [ops.if_else(keep, mem[f"{key}_prev"][0],
+                                          bit(ops.and_(upd, mem[f"{key}_warm"][0] > 0.5)))]
         for part, v in zip(("x", "lam_x", "lam_g"), vals, strict=True):
             new[f"{key}_{part}"] = [ops.if_else(keep, o, ops.if_else(upd, x, 0.0))
                                     for o, x in zip(mem[f"{key}_{part}"], v, strict=True)]

@@ -25,7 +25,7 @@ from ..aero import AeroFactory, default_aero
 from ..ops import MATH
 from ..params import VehicleParams, default_params
 from . import ahp
-from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for
+from ._common import EXACT_TOL, BufferedFunction, acceptable, backend_for, predicted_start
 from ._problems import STAGE1_NSLACK, STAGE1_P, STAGE1_X, eq2_function, eq2_residual, fan_share, stage1_nlp
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Stage1Config, Strategy, default_config
@@ -225,6 +225,7 @@ class Stage1Allocator:
         """Forget the previous output, the warm start and every self-correction."""
         self.previous: Stage1Result | None = None
         self._x: np.ndarray | None = None
+        self._x_prev: np.ndarray | None = None  # the solution before it, if the two follow on
         self._lam_x: np.ndarray | None = None
         self._lam_g: np.ndarray | None = None
         self._gk_prev: float | None = None
@@ -292,7 +293,9 @@ class Stage1Allocator:
         No state change.  With ``dt`` (s) the wind angles stay within their rate window
         about ``angles0`` (``stage1.angle_rate``, hard bounds): the S1 term of Eq. 7 prices
         a change, the window bounds it.  ``x0`` may hold the six allocation variables
-        only; the slacks then start at the Eq. 2 residual there (a feasible start).
+        only; the slacks then start at the Eq. 2 residual there (a feasible start).  Given
+        with its slacks (a warm start), they are kept: a start made feasible by slack would
+        pass the SQP's convergence test with the warm multipliers (it tests no complementarity).
         ``bounds``: these box bounds, when the caller already has them (:meth:`_bounds`
         of the same ``fan_active``, frame, ``angles0`` and ``dt``); ``demand_p``: the
         cycle's :meth:`eq2_parameters`, likewise.  ``nozzle_reach``: see :meth:`_coupling`.
@@ -309,12 +312,15 @@ class Stage1Allocator:
             a, b, m = angles0
             x0 = np.array([a, b, m, *thrust_for_angles(demand, state, a, b, m, self.params,
                                                         self.aero_factory)])
-        x0 = np.where(np.isfinite(x0), x0, 0.0)[:6]
+        x0 = np.where(np.isfinite(x0), x0, 0.0)
         lbx, ubx = bounds if bounds is not None else self._bounds(
             fan_active, gk, None if dt is None else (angles0, dt), state.V, float(x0[5]))
-        x0 = self._into_cone(np.clip(x0, lbx[:6], ubx[:6]), fan_active, nozzle_reach)
-        r = self._eq2(x0, demand_p)
-        x0 = np.concatenate([x0, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
+        x6 = self._into_cone(np.clip(x0[:6], lbx[:6], ubx[:6]), fan_active, nozzle_reach)
+        if x0.size > 6:  # slacks given (a warm start): kept, non-negative
+            x0 = np.concatenate([x6, np.maximum(x0[6:], 0.0)])
+        else:
+            r = self._eq2(x6, demand_p)
+            x0 = np.concatenate([x6, np.maximum(r, 0.0), np.maximum(-r, 0.0)])
         if lam_x0 is not None and lam_x0.size != x0.size:
             lam_x0 = None
         return self._solver.solve(x0, p, lbx, ubx, lam_x0, lam_g0)
@@ -398,7 +404,9 @@ class Stage1Allocator:
         # the vane's reach from the last command's Tz (the first cycle: the thrust that meets Eq. 2 at angles0)
         Tz_ref = prev.Tz_c if prev else thrust_for_angles(demand, state, *angles0, self.params, self.aero_factory)[2]
         window = self._bounds(fan_active, gk, (angles0, dt), state.V, Tz_ref)
-        sol = self.solve_raw(demand, state, w, angles0, fan_active, self._x, self._lam_x, self._lam_g, dt,
+        x0 = None if self._x is None else np.array(predicted_start(
+            self._x, self._x if self._x_prev is None else self._x_prev, self._x_prev is not None))
+        sol = self.solve_raw(demand, state, w, angles0, fan_active, x0, self._lam_x, self._lam_g, dt,
                              bounds=window, demand_p=dp, nozzle_reach=nozzle_reach)
         ok = self._acceptable(sol, *window, allow_stall=False)
         if not ok:
@@ -413,6 +421,7 @@ class Stage1Allocator:
             x = sol.x[:6].copy()
             if not fan_active:
                 x[4] = 0.0  # the solver returns the fixed bound to round-off
+            self._x_prev = self._x
             self._x, self._lam_x, self._lam_g = sol.x, sol.lam_x, sol.lam_g
         else:
             # Last resort: hold the previous angles with the thrust that meets Eq. 2 there, clipped
@@ -423,7 +432,7 @@ class Stage1Allocator:
                 T = prev_T(prev)
             x = self._into_cone(np.clip(np.array([a, b, m, *T]), lbx[:6], ubx[:6]), fan_active,  # fan off: Ty = 0
                                 nozzle_reach)
-            self._x, self._lam_x, self._lam_g = None, None, None
+            self._x, self._x_prev, self._lam_x, self._lam_g = None, None, None, None
         values = dict(zip(STAGE1_X, x, strict=True))
         bad = self.sc.update(values, dt)
         resid = max(abs(v) for v in self.eq2_miss(demand, state, x, dp))  # Eq. 2 miss (N)

@@ -31,7 +31,7 @@ from ..ops import MATH
 from ..params import VehicleParams, default_params
 from ..propulsion import effector_wrench
 from . import ahp
-from ._common import EXACT_TOL, STALL_STATUSES, acceptable, backend_for, finite_array
+from ._common import EXACT_TOL, STALL_STATUSES, acceptable, backend_for, finite_array, predicted_start
 from ._problems import STAGE2_NSLACK_OFF, STAGE2_NSLACK_ON, STAGE2_P, stage2_nlp_fan_off, stage2_nlp_fan_on
 from .backends import NLPBackend, NLPSolution
 from .config import AllocationConfig, Stage2Config, Strategy, default_config
@@ -100,6 +100,7 @@ class Stage2Allocator:
         """Forget the previous command, the warm starts and every self-correction."""
         self.previous: EffectorState | None = None
         self._warm: dict[bool, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._warm_prev: dict[bool, np.ndarray] = {}  # the solution before the warm one, if the two follow on
         self.sc.reset()
 
     def weights(self, memberships: Sequence[float]) -> np.ndarray:
@@ -152,9 +153,15 @@ class Stage2Allocator:
         if ok:
             for j, i in enumerate(idx):
                 cand[i] = float(sol.x[j])
+            last = self._warm.get(fan_active)
             self._warm[fan_active] = (sol.x, sol.lam_x, sol.lam_g)
+            if last is None:
+                self._warm_prev.pop(fan_active, None)
+            else:
+                self._warm_prev[fan_active] = last[0]
         else:
             self._warm.pop(fan_active, None)
+            self._warm_prev.pop(fan_active, None)
         # Eq. 19: final position/rate clamp of the engine and fan commands (an inactive fan's window is {0}).
         cmd = [wins[i].clamp(cand[i]) for i in range(6)]
         Tx, Ty, Tz, l_T, m_T, n_T = (float(v) for v in effector_wrench(cmd[0], cmd[1], cmd[2], cmd[3], cmd[4],
@@ -198,6 +205,10 @@ class Stage2Allocator:
         component guess, after a cold start all of them) and the lowest cost kept.  Restarts
         cost time only when a solve fails or the demand is not met."""
         warm = self._warm.get(fan_active)
+        if warm is not None:
+            before = self._warm_prev.get(fan_active)
+            warm = (np.array(predicted_start(warm[0], warm[0] if before is None else before, before is not None)),
+                    warm[1], warm[2])
         guess: np.ndarray | None = None  # the component guess, made when the search gets to it
 
         def starts() -> Iterator[tuple[np.ndarray, np.ndarray | None, np.ndarray | None]]:
@@ -273,7 +284,10 @@ def pairing_weight(c: Stage2Config, prev: Sequence[Any], ops: Any = MATH) -> Any
     (hover), leaving their split to the moments.
     """
     T = 0.5 * (ops.fmax(prev[0], 0.0) + ops.fmax(prev[1], 0.0))
-    return ops.if_else(c.nozzle_pairing <= 0.0, 0.0, c.nozzle_pairing / (1.0 + (T / c.nozzle_pairing_thrust) ** 2))
+    r = T / c.nozzle_pairing_thrust
+    # r * r, not r ** 2: CasADi squares by a product, Python's ** by pow(), which differs in the
+    # last bit now and then (a law must round alike on floats and in the compiled cycle)
+    return ops.if_else(c.nozzle_pairing <= 0.0, 0.0, c.nozzle_pairing / (1.0 + r * r))
 
 
 def component_guess(vp: VehicleParams, p: Sequence[Any], fan_active: bool, nslack: int, ops: Any = MATH
