@@ -1,4 +1,4 @@
-"""Observers and results: time series, CSV (in fmpy's layout), Parquet, progress, run summary.
+"""Observers and results: time series, CSV (as fmpy writes it), Parquet, progress, run summary.
 
 Columns are named ``Element.variable``; the first column is ``time`` (s),
 computed from the execution's integer ticks.  Results are NumPy structured
@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time as _time
 from itertools import chain
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,52 +59,6 @@ def csv_header(names: Sequence[str]) -> str:
     return ",".join(map(_quoted, names)) + "\n"
 
 
-def csv_lines(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> bytes:
-    """The CSV lines (UTF-8) of equally long ``columns``, ``types`` (keys of :data:`_DTYPE`) one a column.
-
-    Each value as :func:`_csv_literal` writes it, the numbers by Arrow's CSV writer (C, several
-    times faster than ``str()`` of each float): the shortest text that reads back as the same
-    double.  It differs from ``str()`` only in where it starts an exponent (``0.00001`` for
-    ``1e-05``, ``1e+10`` for ``10000000000.0``: the same numbers) and in writing an integral Real
-    without ``.0``; a column whose every value in the batch is integral is written by ``str()``, so
-    that a reader still takes it for Reals.  With a String column, every value is ``str()``'s.
-    """
-    return _csv_encoder(columns, types)()
-
-
-def _csv_encoder(columns: Sequence[Sequence[Any]], types: Sequence[str]) -> Callable[[], bytes]:
-    """:func:`csv_lines` in two parts: the table, gathered now (from Python objects), and the
-    function that writes it as text (in C, without Python's lock: another thread may call it)."""
-    if not columns or not len(columns[0]):
-        return lambda: b""
-    if "String" in types:
-        rows = zip(*columns, strict=True)
-        text = "".join(",".join(map(_csv_literal, row)) + "\n" for row in rows).encode("utf-8")
-        return lambda: text
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
-    arrays = []
-    for values, typ in zip(columns, types, strict=True):
-        x = np.asarray(values, dtype=np.float64)  # exact for Integer (int32) and Boolean values
-        if typ == "Integer":
-            arrays.append(pa.array(x.astype(np.int64)))
-        elif typ == "Boolean":
-            arrays.append(pa.array(x.astype(np.int8)))  # 1/0
-        elif np.isfinite(x).all() and (x == np.trunc(x)).all():
-            arrays.append(pa.array(list(map(str, x.tolist())), pa.string()))
-        else:
-            arrays.append(pa.array(x))
-    table = pa.Table.from_arrays(arrays, names=[str(k) for k in range(len(arrays))])
-
-    def encode() -> bytes:
-        sink = pa.BufferOutputStream()
-        pacsv.write_csv(table, sink, pacsv.WriteOptions(include_header=False, quoting_style="none"))
-        return sink.getvalue().to_pybytes()
-
-    return encode
-
-
 class TimeSeriesObserver:
     """Record chosen variables (default: every output of every component) at each base step.
 
@@ -116,20 +70,20 @@ class TimeSeriesObserver:
     interval_steps
         Record every ``interval_steps``-th base step (and always the start).
     csv_path
-        If given, rows are also streamed to this CSV file: the rows recorded since the last
-        write are formatted together (:func:`csv_lines`), written and flushed at least every
-        ``flush_seconds`` (s) and on finish, so a run that fails midway keeps what it recorded,
-        in whole rows.
+        If given, rows are also streamed to this CSV file and flushed at least
+        every ``flush_seconds`` (s) and on finish, so a run that fails midway
+        keeps what it recorded.
     """
 
     def __init__(self, variables: Mapping[str, Sequence[str]] | None = None, *, interval_steps: int = 1,
-                 csv_path: str | Path | None = None, flush_seconds: float = 1.0) -> None:
+                 csv_path: str | Path | None = None, flush_seconds: float = 1.0, chunk: int = 4096) -> None:
         if interval_steps < 1:
             raise OrchestrationError("interval_steps must be >= 1")
         self.requested = variables
         self.interval = interval_steps
         self.csv_path = Path(csv_path) if csv_path is not None else None
         self.flush_seconds = flush_seconds
+        self.chunk = chunk
         self.columns: list[str] = []
         self.types: list[str] = []
         self._times: list[float] = []
@@ -142,9 +96,7 @@ class TimeSeriesObserver:
         self.kept_until: float | None = None
         """Time (s) of the last row known to be in the CSV file, None before the first."""
         self._kept_bytes = 0
-        self._written = 0  # rows handed to the CSV writer
-        self._writer: Any = None  # the CSV writer's thread (a one-thread executor), made at the first flush
-        self._pending: Any = None  # the batch it writes now (a future)
+        self._pending_until: float | None = None
 
     def attach(self, execution: Any) -> None:
         handles = []
@@ -164,10 +116,13 @@ class TimeSeriesObserver:
         self._handles = handles
         self._sources: list[list[Any]] | None = None
         self._flat_pos: list[int] = []
+        # CSV columns (after time) that hold Booleans (written as 1/0) or Strings (quoted where they
+        # must be); the rest are str() of the value
+        self._literal_cols = [k for k, t in enumerate(self.types) if t in ("Boolean", "String")]
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-            self._csv = open(self.csv_path, "wb")
-            self._write(csv_header(["time", *self.columns]).encode("utf-8"))
+            self._csv = open(self.csv_path, "w", encoding="utf-8")
+            self._write(csv_header(["time", *self.columns]))
             self._flush()
             self._last_flush = _time.monotonic()
 
@@ -181,52 +136,21 @@ class TimeSeriesObserver:
         self._sources = lists
         self._flat_pos = [start[(i, t)] + p for i, t, p in self._handles]
 
-    def _write(self, data: bytes) -> None:
-        """Write ``data`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
+    def _write(self, text: str) -> None:
+        """Write ``text`` to the CSV file (buffered: on disk after the next :meth:`_flush`)."""
         try:
-            self._csv.write(data)
+            self._csv.write(text)
         except OSError as exc:
             self._failed(exc)
 
-    def _flush(self, wait: bool = False) -> None:
-        """Hand the rows recorded since the last flush to the writer thread, which formats them
-        (:func:`csv_lines`), writes them and puts them on disk, while the run goes on; from then on
-        they are what the file is known to hold.  The batch before it is done first: a failed write
-        stops the run here (the file cut at the last batch that was written whole).  ``wait``: this
-        batch too."""
-        self._settle()
-        rows = self._rows[self._written:]
-        cols = list(zip(*rows, strict=True)) if rows else []
-        encode = _csv_encoder([self._times[self._written:], *(cols[k] for k in self._flat_pos)] if rows else [],
-                              ["Real", *self.types])
-        self._written = len(self._rows)
-        until = self._times[-1] if self._times else None
-        csv = self._csv
-
-        def job() -> tuple[int, float | None]:
-            csv.write(encode())
-            csv.flush()
-            return csv.tell(), until
-
-        if self._writer is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._writer = ThreadPoolExecutor(1, thread_name_prefix="csv-writer")
-        self._pending = self._writer.submit(job)
-        if wait:
-            self._settle()
-
-    def _settle(self) -> None:
-        """Wait for the batch in the writer thread; take what it kept, or stop the run if it failed."""
-        pending, self._pending = self._pending, None
-        if pending is None:
-            return
+    def _flush(self) -> None:
+        """Put what was written on disk; from then on it is what the file is known to hold."""
         try:
-            self._kept_bytes, until = pending.result()
+            self._csv.flush()
+            self._kept_bytes = self._csv.tell()
         except OSError as exc:
             self._failed(exc)
-        if until is not None:
-            self.kept_until = until
+        self.kept_until = self._pending_until
 
     def _failed(self, exc: OSError) -> None:
         """A write failed: the file is cut at the last row known to be whole, and the run stops."""
@@ -257,9 +181,20 @@ class TimeSeriesObserver:
             self._bind(execution)
         # every value list the columns read from, whole, in one flat tuple (a copy made in C);
         # the columns are picked from these at the end, and for each CSV row
-        self._times.append(execution.time_ns / NS_PER_S)
-        self._rows.append(tuple(chain.from_iterable(self._sources)))
+        flat = tuple(chain.from_iterable(self._sources))
+        t = execution.time_ns / NS_PER_S
+        self._times.append(t)
+        self._rows.append(flat)
         if self._csv is not None:
+            row = [flat[k] for k in self._flat_pos]
+            if self._literal_cols:
+                text = list(map(str, row))
+                for k in self._literal_cols:
+                    text[k] = _csv_literal(row[k])
+                self._write(f"{t},{','.join(text)}\n")
+            else:
+                self._write(f"{t},{','.join(map(str, row))}\n")
+            self._pending_until = t
             now = _time.monotonic()
             if now - self._last_flush > self.flush_seconds:
                 self._flush()
@@ -267,20 +202,16 @@ class TimeSeriesObserver:
 
     def finish(self, execution: Any, error: BaseException | None) -> None:
         self.error = error
-        try:
-            if self._csv is not None:
-                try:
-                    self._flush(wait=True)
-                except OutputError:
-                    return  # write_error says why; the run's end reports it
-                csv, self._csv = self._csv, None
-                try:
-                    csv.close()
-                except OSError as exc:
-                    self.write_error = exc
-        finally:
-            if self._writer is not None:
-                self._writer.shutdown()
+        if self._csv is not None:
+            try:
+                self._flush()
+            except OutputError:
+                return  # write_error says why; the run's end reports it
+            csv, self._csv = self._csv, None
+            try:
+                csv.close()
+            except OSError as exc:
+                self.write_error = exc
 
     def result(self) -> np.ndarray:
         """The recorded series as a structured array whose first field is ``time``."""
@@ -296,12 +227,12 @@ class TimeSeriesObserver:
 
 
 def write_csv(path: str | Path, result: np.ndarray) -> None:
-    """Write a structured array as fmpy does: quoted header, then each value as :func:`csv_lines` writes it."""
-    kinds = {"f": "Real", "i": "Integer", "u": "Integer", "b": "Boolean"}
-    names = result.dtype.names
-    with open(path, "wb") as f:
-        f.write(csv_header(names).encode("utf-8"))
-        f.write(csv_lines([result[n] for n in names], [kinds.get(result.dtype[n].kind, "String") for n in names]))
+    """Write a structured array as fmpy does: quoted header, ``str()`` of each value (Booleans 1/0)."""
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(csv_header(result.dtype.names))
+        cols = [result[n].tolist() for n in result.dtype.names]
+        for row in zip(*cols, strict=False):
+            f.write(",".join(map(_csv_literal, row)) + "\n")
 
 
 def read_csv(path: str | Path) -> np.ndarray:

@@ -162,9 +162,9 @@ def test_info_lists_components_connectors_and_parameters(ssd_dir: Path,
 
 
 def test_csv_numbers_read_back_as_the_same_doubles_and_types(tmp_path: Path) -> None:
-    """The CSV writer's numbers (Arrow's formatter) read back bit for bit by our reader and by fmpy's;
-    an all-integral Real column stays a Real column, Booleans are 1/0, a String is quoted where it
-    must be (RFC 4180 section 2, rules 6 and 7)."""
+    """The CSV writer's numbers read back bit for bit by our reader and by fmpy's; an all-integral
+    Real column stays a Real column, Booleans are 1/0, a String is quoted where it must be (RFC 4180
+    section 2, rules 6 and 7)."""
     from fmpy.util import read_csv as fmpy_read_csv
 
     from orchestration.results import write_csv

@@ -46,7 +46,8 @@ class Layout:
     def unpack(self, v: Any) -> dict[str, list[Any]]:
         """The named parts of ``v``: an array's as floats, a symbol's as its elements."""
         if hasattr(v, "tolist"):
-            return {n: v[sl].tolist() for n, sl in self.slices.items()}
+            floats = v.tolist()  # one conversion, then list slices (not one array slice a part)
+            return {n: floats[sl] for n, sl in self.slices.items()}
         return {n: [v[i] for i in range(sl.start, sl.stop)] for n, sl in self.slices.items()}
 
     def pack(self, values: dict[str, Sequence[Any]]) -> list[Any]:
