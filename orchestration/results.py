@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import os
 import time as _time
-from itertools import chain
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
