@@ -74,7 +74,7 @@ _QRQP_PATCHES = (
     ("  casadi_int iter;\n};",
      "  casadi_int iter;\n"
      "  /* the active set (lam != 0) of the last factorisation of this QP, and its singularity */\n"
-     f"  int fact_valid;\n  casadi_int fact_sing, fact_imina;\n  casadi_real fact_mina;\n"
+     "  int fact_valid;\n  casadi_int fact_sing, fact_imina;\n  casadi_real fact_mina;\n"
      f"  unsigned char fact_active[{_QRQP_CACHE_NZ}];\n}};"),
     ("  d->tau = 0.;\n  d->sing = 0;\n", "  d->tau = 0.;\n  d->sing = 0;\n  d->fact_valid = 0;\n"),
     ("  casadi_qrqp_kkt(d);\n  casadi_qr(p->sp_kkt, d->nz_kkt, d->w, p->sp_v, d->nz_v, p->sp_r,\n"
