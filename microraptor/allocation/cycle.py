@@ -53,7 +53,7 @@ from ._problems import (
     stage2_nlp_fan_on,
 )
 from .backends.nlp import NLPDefinition
-from .config import AllocationConfig, Strategy, _fields_of, config_of_flat, flat_table
+from .config import AllocationConfig, Strategy, _fields_of, config_of_flat, default_config, flat_table
 from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, total, when
 from .limits import Window, effector_windows, fan_switch, finite_or, moment_range, surface_handoff
 from .records import EFFECTOR_NAMES
@@ -68,10 +68,20 @@ STATUS = ("Solve_Succeeded", "Search_Direction_Becomes_Too_Small", "Maximum_Iter
 _ON_IDX, _OFF_IDX = (0, 1, 2, 3, 4, 5), (0, 1, 3, 4)
 
 
+def _table_sizes() -> tuple[int, int]:
+    """Entries of the stage-1 and stage-2 AHP schedule tables (tasks times log priorities a task):
+    fixed by the data's shape (every strategy has the same tasks and matrix sizes)."""
+    strat = default_config().strategy(None)
+    return tuple(sum(len(row) for row in ahp.schedule_table(strat, k)[0]) for k in (1, 2))  # type: ignore[return-value]
+
+
 def _memory_layout() -> Layout:
     s1, on, off = stage1_nlp(default_aero), stage2_nlp_fan_on(), stage2_nlp_fan_off()
     n1, g1, non, gon, noff, goff = s1.nx, s1.ng, on.nx, on.ng, off.nx, off.ng
+    t1, t2 = _table_sizes()
     return Layout((
+        # the AHP schedule tables, from the tuning (fixed parameters) at a run's first cycle
+        ("tables_has", 1), ("table1", t1), ("table2", t2),
         ("s1_has", 1), ("s1_cmd", 6), ("s1_warm", 1), ("s1_x", n1), ("s1_lam_x", n1), ("s1_lam_g", g1),
         ("s1_x_prev", n1), ("s1_prev", 1),
         ("gk_has", 1), ("gk", 1), ("sc1_group", 3), ("sc1_sub", 9), ("sc1_on", 1),
@@ -153,13 +163,36 @@ def _build(cfg: AllocationConfig, strategy: str | None) -> tuple[Any, Any, list[
     assert S1 is not None
     strat = c.strategy(None)
 
-    y1, m1 = _stage1(c, strat, alpha_balance, vp, veh, S1, MEMORY.unpack(MEM), STAGE1_INPUTS.unpack(IN1), ops)
+    def tables(tune: Any) -> list[Any]:
+        """Both stages' schedule tables (flat) of the tuning ``tune``: ~300 logarithms, once a run."""
+        st = config_of_flat(cfg, lambda n: tune[index[n]], strategy).strategy(None)
+        return [x for k in (1, 2) for row in ahp.schedule_table(st, k, ops)[0] for x in row]
+
+    mem = MEMORY.unpack(MEM)
+    ready = when("allocation_tables", mem["tables_has"][0] < 0.5, tables, [TUNE],
+                 [*mem["table1"], *mem["table2"]])
+    ready = ca.vertsplit(ready)
+    mem.update({"tables_has": [1.0], "table1": ready[:MEMORY.size("table1")],
+                "table2": ready[MEMORY.size("table1"):]})
+
+    y1, m1 = _stage1(c, strat, alpha_balance, vp, veh, S1, mem, STAGE1_INPUTS.unpack(IN1), ops)
     f1 = ca.Function("allocation_stage1", [MEM, IN1, TUNE, VEH], [ca.vertcat(*y1), ca.vertcat(*m1)],
                      ["memory", "inputs", "tuning", "vehicle"], ["outputs", "memory_next"])
     y2, m2 = _stage2(c, strat, vp, veh, solvers, MEMORY.unpack(MEM), [M2[i] for i in range(3)], ops)
     f2 = ca.Function("allocation_stage2", [MEM, M2, TUNE, VEH], [ca.vertcat(*y2), ca.vertcat(*m2)],
                      ["memory", "moments", "tuning", "vehicle"], ["outputs", "memory_next"])
     return f1, f2, names
+
+
+def _table(strat: Strategy, stage: int, flat: Sequence[Any], ops: Any
+           ) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
+    """:func:`~.ahp.schedule_table` of ``stage`` with its entries ``flat`` (from the memory)."""
+    rows, ng, blocks = ahp.schedule_table(strat, stage, ops)  # the shape only: its expressions go unused
+    out, k = [], 0
+    for row in rows:
+        out.append(list(flat[k:k + len(row)]))
+        k += len(row)
+    return out, ng, blocks
 
 
 def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: VehicleParams, veh: list[Any],
@@ -186,8 +219,8 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     a_k = frames.matvec(frames.L_kg(gk, ck, ops), d[3:6])
     dp = [V, gk, ck, *a_k]
     memb = ahp.memberships_of(c.expert, V, gamma, dp[4], ops)
-    table, ng, blocks = ahp.schedule_table(strat, 1, ops)
-    w = ahp.schedule_weights(table, ng, blocks, memb, [*mem["sc1_group"], *mem["sc1_sub"]], c1.correction, ops)
+    w = ahp.schedule_weights(*_table(strat, 1, mem["table1"], ops), memb, [*mem["sc1_group"], *mem["sc1_sub"]],
+                             c1.correction, ops)
     has1 = mem["s1_has"][0] > 0.5
     angles0 = select(has1, mem["s1_cmd"][:3], st[3:6], ops)
     shift = ops.and_(ops.and_(c1.pitch_referenced > 0.5, mem["gk_has"][0] > 0.5), has1)
@@ -366,8 +399,8 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
     Txd, Tyd, Tzd = (finite_or(v, 0.0, ops) for v in mem["forces"])
     Tyd = ops.if_else(active, Tyd, 0.0)
     mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7], ops)
-    table, ng, blocks = ahp.schedule_table(strat, 2, ops)
-    w = ahp.schedule_weights(table, ng, blocks, mem["memberships"], [*mem["sc2_group"], *mem["sc2_sub"]],
+    w = ahp.schedule_weights(*_table(strat, 2, mem["table2"], ops), mem["memberships"],
+                             [*mem["sc2_group"], *mem["sc2_sub"]],
                              c2.correction, ops)
     prices = [c2.w_slack, c2.w_slack * c2.moment_priority]
     p9 = [Txd, Tyd, Tzd, l_c, n_c, *mr]
