@@ -16,7 +16,7 @@ from orchestration.errors import SimulationError, SspError
 
 from .interrupts import Interrupted, Signals
 from .model_description import VAR_TYPES, VariableInfo, coerce, settable_before_init
-from .slave import EarlyEnd, EndRequested
+from .slave import EarlyEnd, EndRequested, FmuSlave
 from .ssp import (
     NS_PER_S,
     Bound,
@@ -24,6 +24,14 @@ from .ssp import (
 )
 
 log = logging.getLogger(__name__)
+
+def _reader(slave: Any, typ: str, vrs: tuple[int, ...]) -> Callable[[], list[Any]]:
+    """The slave's read of ``vrs``: an FMU's :meth:`~.slave.FmuSlave.getter`, any other slave's
+    ``get`` (the :class:`~.slave.Slave` protocol asks for nothing more)."""
+    if isinstance(slave, FmuSlave):
+        return slave.getter(typ, vrs)
+    return lambda: slave.get(typ, vrs)  # type: ignore[no-any-return]
+
 
 @dataclass
 class _Link:
@@ -86,6 +94,7 @@ class Execution:
         self.values: list[dict[str, list[Any]]] = []
         """Per slave and type, its exposed variables' latest values: lists made once and updated in
         place, so that the algorithm and the observers bind to them when the run starts."""
+        self._readers: dict[int, list[tuple[str, tuple[int, ...], Callable[[], list[Any]]]]] = {}
         self._out_pos: list[dict[tuple[str, int], int]] = []
         self._index: dict[str, int] = {}
         self.stop_ns: int | None = None
@@ -220,8 +229,11 @@ class Execution:
         """Read the exposed variables of slave ``i`` (their time is ``at_ns``, default now)."""
         slave = self.slaves[i]
         vals = self.values[i]
-        for typ, vrs in self._out_vrs[i].items():
-            vals[typ][:] = got = slave.get(typ, vrs)
+        readers = self._readers.get(i)
+        if readers is None:  # made at the first read, once the slave is instantiated
+            readers = self._readers[i] = [(typ, vrs, _reader(slave, typ, vrs)) for typ, vrs in self._out_vrs[i].items()]
+        for typ, vrs, read in readers:
+            vals[typ][:] = got = read()
             if typ == "Real" and self.check_finite and not math.isfinite(sum(got)):
                 bad = next(k for k, x in enumerate(got) if not math.isfinite(x))
                 name = next(v.name for v in slave.variables.values() if v.type == "Real" and v.vr == vrs[bad])

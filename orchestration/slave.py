@@ -17,7 +17,7 @@ import math
 import shutil
 import tempfile
 import weakref
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -382,17 +382,27 @@ class FmuSlave:
         return entry
 
     def get(self, typ: str, vrs: tuple[int, ...]) -> list[Any]:
+        return self.getter(typ, vrs)()
+
+    def getter(self, typ: str, vrs: tuple[int, ...]) -> Callable[[], list[Any]]:
+        """:meth:`get` of ``typ`` and ``vrs`` as a function of nothing, its buffers found once (the
+        master reads every output of every slave at every step)."""
         vr_arr, n, buf, fn, fname, _ = self._buffers(typ, vrs, "Get")
-        status = fn(self._cv, vr_arr, n, buf)
-        if status:
-            if status != 1:
-                self._fail(fname, status, f" for {self._names(vrs, typ)}")
-            self._check(fname, status)
-        if typ == "Real" or typ == "Integer":
-            return buf[:]
-        if typ == "Boolean":
-            return list(map(bool, buf))
-        return [(v or b"").decode("utf-8") for v in buf]
+        cv = self._cv
+
+        def read() -> list[Any]:
+            status = fn(cv, vr_arr, n, buf)
+            if status:
+                if status != 1:
+                    self._fail(fname, status, f" for {self._names(vrs, typ)}")
+                self._check(fname, status)
+            if typ == "Real" or typ == "Integer":
+                return buf[:]
+            if typ == "Boolean":
+                return list(map(bool, buf))
+            return [(v or b"").decode("utf-8") for v in buf]
+
+        return read
 
     def set(self, typ: str, vrs: tuple[int, ...], values: Sequence[Any]) -> None:
         vr_arr, n, buf, fn, fname, _ = self._buffers(typ, vrs, "Set")
