@@ -25,6 +25,7 @@ from .ssp import (
 
 log = logging.getLogger(__name__)
 
+
 def _reader(slave: Any, typ: str, vrs: tuple[int, ...]) -> Callable[[], list[Any]]:
     """The slave's read of ``vrs``: an FMU's :meth:`~.slave.FmuSlave.getter`, any other slave's
     ``get`` (the :class:`~.slave.Slave` protocol asks for nothing more)."""
