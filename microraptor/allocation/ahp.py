@@ -151,12 +151,24 @@ def schedule_table(strategy: Strategy, stage: int, ops: Any = MATH
                    ) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
     """What :func:`schedule_weights` takes of a strategy's stage-1 or stage-2 matrices: per task its log
     priorities (group, then each subordinate matrix), the group's size, the subordinates' index ranges."""
-    mats = [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
+    mats = _stage_matrices(strategy, stage)
     table = [[*log_priorities(m[0], ops), *(x for sub in m[1] for x in log_priorities(sub, ops))] for m in mats]
+    return (table, *schedule_shape(strategy, stage))
+
+
+def schedule_shape(strategy: Strategy, stage: int) -> tuple[int, list[tuple[int, int]]]:
+    """The shape of :func:`schedule_table` (the group's size, the subordinates' index ranges), from the
+    matrices' sizes alone; a task's row of the table has ``n_group + blocks[-1][1]`` entries."""
+    group, subs = _stage_matrices(strategy, stage)[0]
     edges = [0]
-    for sub in mats[0][1]:
+    for sub in subs:
         edges.append(edges[-1] + len(sub))
-    return table, len(mats[0][0]), list(zip(edges[:-1], edges[1:], strict=True))
+    return len(group), list(zip(edges[:-1], edges[1:], strict=True))
+
+
+def _stage_matrices(strategy: Strategy, stage: int) -> list[Any]:
+    """Per task, the stage's (group matrix, subordinate matrices)."""
+    return [t.stage1 if stage == 1 else t.stage2 for t in strategy.tasks]
 
 
 def schedule_weights(table: Sequence[Sequence[Any]], n_group: int, blocks: Sequence[tuple[int, int]],
@@ -344,6 +356,7 @@ def scheduled_matrices(strategy: Strategy, memberships: Sequence[float], stage: 
 __all__ = [
     "RANDOM_INDEX", "row_geometric_means", "priority_vector", "consistency_ratio", "consistent_matrix",
     "group_priorities", "hierarchy_weights", "blend_matrices", "task_memberships", "memberships_of",
-    "log_priorities", "schedule_table", "schedule_weights", "ordered_sum", "out_of_range_flags", "correction_update",
+    "log_priorities", "schedule_table", "schedule_shape", "schedule_weights", "ordered_sum", "out_of_range_flags",
+    "correction_update",
     "SelfCorrectingAHP", "scheduled_matrices", "TaskSchedule",
 ]

@@ -54,7 +54,7 @@ from ._problems import (
 )
 from .backends.nlp import NLPDefinition
 from .config import AllocationConfig, Strategy, _fields_of, config_of_flat, default_config, flat_table
-from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, total, when
+from .graph_tools import GraphSolve, Layout, casadi_module, clip, graph_solvers, largest, select, when
 from .limits import Window, effector_windows, fan_switch, finite_or, moment_range, surface_handoff
 from .records import EFFECTOR_NAMES
 from .stage1 import engines_thrust, into_cone, nozzle_tangent, stage1_bounds, thrust_at_angles, vane_reach
@@ -72,7 +72,12 @@ def _table_sizes() -> tuple[int, int]:
     """Entries of the stage-1 and stage-2 AHP schedule tables (tasks times log priorities a task):
     fixed by the data's shape (every strategy has the same tasks and matrix sizes)."""
     strat = default_config().strategy(None)
-    return tuple(sum(len(row) for row in ahp.schedule_table(strat, k)[0]) for k in (1, 2))  # type: ignore[return-value]
+
+    def size(stage: int) -> int:
+        ng, blocks = ahp.schedule_shape(strat, stage)
+        return len(strat.tasks) * (ng + blocks[-1][1])
+
+    return size(1), size(2)
 
 
 def _memory_layout() -> Layout:
@@ -184,15 +189,11 @@ def _build(cfg: AllocationConfig, strategy: str | None) -> tuple[Any, Any, list[
     return f1, f2, names
 
 
-def _table(strat: Strategy, stage: int, flat: Sequence[Any], ops: Any
-           ) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
+def _table(strat: Strategy, stage: int, flat: Sequence[Any]) -> tuple[list[list[Any]], int, list[tuple[int, int]]]:
     """:func:`~.ahp.schedule_table` of ``stage`` with its entries ``flat`` (from the memory)."""
-    rows, ng, blocks = ahp.schedule_table(strat, stage, ops)  # the shape only: its expressions go unused
-    out, k = [], 0
-    for row in rows:
-        out.append(list(flat[k:k + len(row)]))
-        k += len(row)
-    return out, ng, blocks
+    ng, blocks = ahp.schedule_shape(strat, stage)
+    n = ng + blocks[-1][1]
+    return [list(flat[k:k + n]) for k in range(0, len(flat), n)], ng, blocks
 
 
 def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: VehicleParams, veh: list[Any],
@@ -219,7 +220,7 @@ def _stage1(c: AllocationConfig, strat: Strategy, alpha_balance: Any, vp: Vehicl
     a_k = frames.matvec(frames.L_kg(gk, ck, ops), d[3:6])
     dp = [V, gk, ck, *a_k]
     memb = ahp.memberships_of(c.expert, V, gamma, dp[4], ops)
-    w = ahp.schedule_weights(*_table(strat, 1, mem["table1"], ops), memb, [*mem["sc1_group"], *mem["sc1_sub"]],
+    w = ahp.schedule_weights(*_table(strat, 1, mem["table1"]), memb, [*mem["sc1_group"], *mem["sc1_sub"]],
                              c1.correction, ops)
     has1 = mem["s1_has"][0] > 0.5
     angles0 = select(has1, mem["s1_cmd"][:3], st[3:6], ops)
@@ -341,7 +342,7 @@ def _search(S: GraphSolve, rescue: GraphSolve | None, nu: int, p: Any, lbx: list
         better = ops.and_(acc, ops.or_(have < 0.5, e2["f"] < f_best))
         best = select(better, sol, best, ops)
         have = ops.or_(have > 0.5, acc)
-        slack = total(best[nu:S.nx])
+        slack = ahp.ordered_sum(best[nu:S.nx])
         done = ops.and_(acc, slack <= SLACK_TOL)
         return [ops.if_else(done, 1.0, 0.0), ops.if_else(have, 1.0, 0.0), iters, *best, *sol]
 
@@ -365,7 +366,7 @@ def _search(S: GraphSolve, rescue: GraphSolve | None, nu: int, p: Any, lbx: list
     if rescue is not None:
         # last resort, from the component guess: with no acceptable answer, or a cold search that missed
         st = ca.vertsplit(state)
-        need = ops.or_(st[1] < 0.5, ops.and_(ops.not_(warm), total(st[3:3 + n][nu:S.nx]) > SLACK_TOL))
+        need = ops.or_(st[1] < 0.5, ops.and_(ops.not_(warm), ahp.ordered_sum(st[3:3 + n][nu:S.nx]) > SLACK_TOL))
 
         def last_resort(state_: Any, x0: Any, pp: Any, lo: Any, hi: Any) -> list[Any]:
             st_ = ca.vertsplit(state_)
@@ -399,7 +400,7 @@ def _stage2(c: AllocationConfig, strat: Strategy, vp: VehicleParams, veh: list[A
     Txd, Tyd, Tzd = (finite_or(v, 0.0, ops) for v in mem["forces"])
     Tyd = ops.if_else(active, Tyd, 0.0)
     mr = moment_range(l_c, m_c, k_l, k_m, wins[6], wins[7], ops)
-    w = ahp.schedule_weights(*_table(strat, 2, mem["table2"], ops), mem["memberships"],
+    w = ahp.schedule_weights(*_table(strat, 2, mem["table2"]), mem["memberships"],
                              [*mem["sc2_group"], *mem["sc2_sub"]],
                              c2.correction, ops)
     prices = [c2.w_slack, c2.w_slack * c2.moment_priority]

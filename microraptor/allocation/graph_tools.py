@@ -89,11 +89,6 @@ def largest(values: Sequence[Any], ops: Any) -> Any:
     return top
 
 
-def total(values: Sequence[Any]) -> Any:
-    """Left-to-right sum (:func:`~.ahp.ordered_sum`: the float allocator's order)."""
-    return ordered_sum(values)
-
-
 class GraphSolve:
     """One nlpsol of an NLP inside the graph, its exit read from the patched ``lam_p``."""
 
@@ -129,7 +124,7 @@ class GraphSolve:
         """``finite``, ``success``, ``stall``, ``status`` and ``acceptable`` (converged, or stalled or at the
         iteration limit at a point feasible to FEAS_TOL: :func:`~._common.acceptable`)."""
         s = self.parts(pack)
-        finite = ops.fabs(total([*s["x"], *s["g"], *s["lam_x"], *s["lam_g"], s["f"]])) < INF
+        finite = ops.fabs(ordered_sum([*s["x"], *s["g"], *s["lam_x"], *s["lam_g"], s["f"]])) < INF
         success = ops.and_(finite, ops.and_(s["pr_inf"] < self.tol_pr, s["du_inf"] < self.tol_du))
         maxed = s["iterations"] >= self.max_iter
         stall = ops.and_(ops.and_(finite, ops.not_(success)), ops.not_(maxed))
@@ -171,4 +166,4 @@ def select(c: Any, a: Sequence[Any], b: Sequence[Any], ops: Any) -> list[Any]:
 
 
 
-__all__ = ["Layout", "casadi_module", "when", "largest", "total", "GraphSolve", "graph_solvers", "clip", "select"]
+__all__ = ["Layout", "casadi_module", "when", "largest", "GraphSolve", "graph_solvers", "clip", "select"]
